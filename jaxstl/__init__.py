@@ -1,0 +1,19 @@
+"""jaxstl: Signal Temporal Logic robustness as fast, jit-able JAX functions.
+
+The public API (pinned by SPEC.md):
+
+    phi = jaxstl.parse("eventually[0,15](v > 0.5) and always[0,20](z > 0.7)")
+    sem = jaxstl.semantics("sss")                    # classical, agm, lse, softmax, sss
+    rho = jaxstl.robustness(phi, {"v": v, "z": z}, sem)   # offline, [..., T] -> [..., T]
+    mon = jaxstl.Monitor(phi, sem)                   # online: the reward
+"""
+
+from jaxstl.offline import robustness
+from jaxstl.online import Monitor, MonitorState
+from jaxstl.parser import ParseError, parse
+from jaxstl.semantics import SEMANTICS, Semantics, semantics
+from jaxstl.syntax import F, Formula, to_past
+
+__all__ = ["parse", "ParseError", "F", "Formula", "to_past", "semantics", "Semantics",
+           "SEMANTICS", "robustness", "Monitor", "MonitorState"]
+__version__ = "0.1.0"

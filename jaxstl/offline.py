@@ -1,0 +1,113 @@
+"""Offline robustness over whole traces (SPEC §4).
+
+``rho(phi, t)`` for every ``t`` at once. Each temporal operator gathers a
+``[..., T, W]`` view of its child (``W`` = window length; ``until``/``since`` a
+``[..., T, W, b+1]`` view for their inner conjunctions) through one static index
+array, masks the samples that fall outside the trace, and aggregates along the
+last axis with the semantics' masked ``conj``/``disj``. Work and memory are
+O(T·W) (O(T·W·b) for ``until``/``since``), never O(T²).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxstl import syntax as S
+from jaxstl.parser import parse
+from jaxstl.semantics import Semantics, semantics as get_semantics
+from jaxstl.signals import predicate_margin, prepare_signals
+
+__all__ = ["robustness"]
+
+
+def _shifted(x: jax.Array, offsets: np.ndarray):
+    """``x[..., t + offsets]`` for every t: values ``[..., T, *offsets.shape]`` and the
+    static mask of the samples that lie inside the trace."""
+    T = x.shape[-1]
+    idx = np.arange(T).reshape((T,) + (1,) * offsets.ndim) + offsets
+    inside = (idx >= 0) & (idx < T)
+    return jnp.take(x, np.clip(idx, 0, T - 1), axis=-1), inside
+
+
+def _window(node, child: jax.Array, sem: Semantics) -> jax.Array:
+    a, b = node.a, node.b
+    future = isinstance(node, (S.Eventually, S.Always))
+    offsets = np.arange(a, b + 1) if future else -np.arange(a, b + 1)
+    view, inside = _shifted(child, offsets)
+    if isinstance(node, (S.Eventually, S.Once)):
+        return sem.disj(view, where=inside)
+    return sem.conj(view, where=inside)
+
+
+def _until_since(node, lhs: jax.Array, rhs: jax.Array, sem: Semantics) -> jax.Array:
+    """disj over t' in the window of conj2(rhs(t'), conj{lhs(t'') : t'' between t and t'})."""
+    a, b = node.a, node.b
+    sign = 1 if isinstance(node, S.Until) else -1
+    outer = np.arange(a, b + 1)        # |t' - t| for each window entry
+    inner = np.arange(b + 1)           # |t'' - t| for each inner entry
+    rhs_view, rhs_inside = _shifted(rhs, sign * outer)
+    lhs_view, lhs_inside = _shifted(lhs, sign * inner)          # [..., T, b+1]
+    between = inner[None, :] <= outer[:, None]                  # [W, b+1]
+    lhs_view = jnp.broadcast_to(lhs_view[..., None, :], lhs_view.shape[:-1] + between.shape)
+    lhs_mask = lhs_inside[:, None, :] & between[None]           # [T, W, b+1]
+    lhs_conj = sem.conj(lhs_view, where=lhs_mask)               # [..., T, W]
+    pair = sem.conj(jnp.stack([rhs_view, lhs_conj], axis=-1))   # conj2
+    return sem.disj(pair, where=rhs_inside)
+
+
+def evaluate(phi: S.Formula, sem: Semantics, sig: Mapping[str, jax.Array], shape) -> jax.Array:
+    """rho(phi, t) for every t of signals already prepared to ``shape`` ([..., T])."""
+    if isinstance(phi, S.TrueF):
+        return jnp.full(shape, jnp.inf, sem_dtype(sig))
+    if isinstance(phi, S.FalseF):
+        return jnp.full(shape, -jnp.inf, sem_dtype(sig))
+    if isinstance(phi, S.Predicate):
+        return predicate_margin(phi, sig, shape)
+    if isinstance(phi, S.Not):
+        return -evaluate(phi.child, sem, sig, shape)
+    if isinstance(phi, (S.And, S.Or)):
+        parts = jnp.stack([evaluate(c, sem, sig, shape) for c in phi.children_], axis=-1)
+        return sem.conj(parts) if isinstance(phi, S.And) else sem.disj(parts)
+    if isinstance(phi, S.Implies):
+        parts = jnp.stack([-evaluate(phi.lhs, sem, sig, shape),
+                           evaluate(phi.rhs, sem, sig, shape)], axis=-1)
+        return sem.disj(parts)
+    if isinstance(phi, (S.Eventually, S.Always, S.Once, S.Historically)):
+        return _window(phi, evaluate(phi.child, sem, sig, shape), sem)
+    if isinstance(phi, (S.Until, S.Since)):
+        return _until_since(phi, evaluate(phi.lhs, sem, sig, shape),
+                            evaluate(phi.rhs, sem, sig, shape), sem)
+    raise TypeError(f"not a formula: {phi!r}")
+
+
+def sem_dtype(sig: Mapping[str, jax.Array]):
+    return next(iter(sig.values())).dtype
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _robustness(phi: S.Formula, sem: Semantics, sig: dict) -> jax.Array:
+    shape = next(iter(sig.values())).shape
+    return evaluate(phi, sem, sig, shape)
+
+
+def robustness(phi, signals: Mapping, sem="classical") -> jax.Array:
+    """Offline robustness ``rho(phi, t)`` for every ``t`` of the traces in ``signals``.
+
+    ``phi``: a formula or its text. ``signals``: name -> array ``[..., T]`` (time last;
+    arrays broadcast together, extra names ignored). ``sem``: a semantics or its name.
+    Returns ``[..., T]``. Works under ``jit``, ``vmap`` and ``grad``.
+    """
+    phi = parse(phi)
+    sem = get_semantics(sem)
+    sig = prepare_signals(phi, signals)
+    shape = next(iter(sig.values())).shape
+    if len(shape) == 0:
+        raise ValueError("signals need a time axis (the last one); got scalars")
+    if shape[-1] == 0:
+        raise ValueError("the traces are empty (T = 0)")
+    return _robustness(phi, sem, sig)

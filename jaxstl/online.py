@@ -1,0 +1,261 @@
+"""The online monitor: the paper's reward (SPEC §5).
+
+Future operators are read as their past twins (``eventually`` -> ``once``,
+``always`` -> ``historically``, ``until`` -> ``since``). Each temporal node keeps a
+ring buffer of its children's last ``b + 1`` values; every stream keeps the number of
+samples since its last reset. Because every semantics aggregates a *set*, a window
+is read straight off the ring: the age of slot ``i`` is ``(head - i) mod (b+1)`` and
+the window is a mask on ages, so a step writes one column and reads ``b + 1``
+(``since`` reads an ``(b+1) x (b+1)`` age mask for its inner conjunctions).
+
+All streams step together, so a node's write position ``head`` is one scalar shared by
+the batch (one dynamic-update-slice per step), while ``count`` is per stream, which is
+what a per-stream reset needs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxstl import syntax as S
+from jaxstl.parser import parse
+from jaxstl.semantics import Semantics, float_dtype, semantics as get_semantics
+from jaxstl.signals import predicate_margin, prepare_signals
+
+__all__ = ["Monitor", "MonitorState"]
+
+
+@functools.partial(jax.tree_util.register_dataclass,
+                   data_fields=["count", "heads", "buffers"], meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class MonitorState:
+    """``count``: samples since the last reset, per stream (saturates at the longest
+    window). ``heads``: per temporal node, the ring slot of the newest sample.
+    ``buffers``: per temporal node, a tuple of rings ``[*batch, b+1]`` (one per child)."""
+
+    count: jax.Array
+    heads: tuple
+    buffers: tuple
+
+
+_PAST = (S.Once, S.Historically, S.Since)
+
+
+def _temporal_nodes(phi: S.Formula) -> list:
+    """The temporal nodes of a past formula, in the (pre-)order `step` visits them."""
+    return [n for n in phi.walk() if isinstance(n, _PAST)]
+
+
+# Which infinite values a node can take at some step after a reset (for finite signals).
+def _possible_infinities(phi: S.Formula) -> frozenset:
+    INF, NINF = "+inf", "-inf"
+
+    def flip(s):
+        return frozenset({INF: NINF, NINF: INF}[v] for v in s)
+
+    def conj(parts):  # -inf if any part can be; +inf only if every part can be
+        out = set()
+        if any(NINF in p for p in parts):
+            out.add(NINF)
+        if all(INF in p for p in parts):
+            out.add(INF)
+        return frozenset(out)
+
+    def disj(parts):
+        return flip(conj([flip(p) for p in parts]))
+
+    if isinstance(phi, S.TrueF):
+        return frozenset({INF})
+    if isinstance(phi, S.FalseF):
+        return frozenset({NINF})
+    if isinstance(phi, S.Predicate):
+        return frozenset()
+    if isinstance(phi, S.Not):
+        return flip(_possible_infinities(phi.child))
+    if isinstance(phi, S.And):
+        return conj([_possible_infinities(c) for c in phi.children_])
+    if isinstance(phi, S.Or):
+        return disj([_possible_infinities(c) for c in phi.children_])
+    if isinstance(phi, S.Implies):
+        return disj([flip(_possible_infinities(phi.lhs)), _possible_infinities(phi.rhs)])
+    if isinstance(phi, (S.Once, S.Historically)):
+        child = set(_possible_infinities(phi.child))
+        if phi.a > 0:  # the window is empty for the first a samples after a reset
+            child.add(NINF if isinstance(phi, S.Once) else INF)
+        return frozenset(child)
+    if isinstance(phi, S.Since):
+        pair = set(conj([_possible_infinities(phi.rhs), _possible_infinities(phi.lhs)]))
+        if phi.a > 0:
+            pair.add(NINF)
+        return frozenset(pair)
+    raise TypeError(f"not a past formula node: {phi!r}")
+
+
+class Monitor:
+    """Online robustness of ``phi`` under ``sem``, one sample at a time.
+
+    >>> mon = Monitor("eventually[0,15](v > 0.5)", "sss")
+    >>> state = mon.init(batch_shape=(8,))
+    >>> state, reward = mon.step(state, {"v": v_t})      # v_t: [8]
+    """
+
+    def __init__(self, phi, sem="classical"):
+        self.formula: S.Formula = parse(phi)
+        self.past_formula: S.Formula = S.to_past(self.formula)
+        self.semantics: Semantics = get_semantics(sem)
+        self._nodes = _temporal_nodes(self.past_formula)
+        self._lengths = tuple(n.b + 1 for n in self._nodes)
+        # `count` only needs to reach the longest ring: older ages are never read.
+        self._count_cap = max(self._lengths, default=1)
+        self.finite_from_start: bool = not _possible_infinities(self.past_formula)
+
+    # ---- descriptive properties --------------------------------------------
+    @property
+    def signals(self) -> tuple[str, ...]:
+        return self.formula.signals
+
+    @property
+    def horizon(self) -> int:
+        return self.formula.horizon
+
+    def __repr__(self) -> str:
+        return f"Monitor({str(self.formula)!r}, {self.semantics})"
+
+    def __eq__(self, other) -> bool:
+        return (isinstance(other, Monitor) and self.formula == other.formula
+                and self.semantics == other.semantics)
+
+    def __hash__(self) -> int:
+        return hash((Monitor, self.formula, self.semantics))
+
+    # ---- the state machine --------------------------------------------------
+    def init(self, batch_shape: Sequence[int] = ()) -> MonitorState:
+        """A fresh state for streams of ``batch_shape`` (``()`` for one stream)."""
+        batch_shape = tuple(int(d) for d in np.atleast_1d(batch_shape)) if batch_shape != () \
+            else ()
+        dtype = float_dtype()
+        buffers = tuple(
+            tuple(jnp.zeros(batch_shape + (L,), dtype)
+                  for _ in range(2 if isinstance(node, S.Since) else 1))
+            for node, L in zip(self._nodes, self._lengths))
+        heads = tuple(jnp.zeros((), jnp.int32) for _ in self._nodes)
+        return MonitorState(jnp.zeros(batch_shape, jnp.int32), heads, buffers)
+
+    def reset(self, state: MonitorState, where=None) -> MonitorState:
+        """Restart the streams where ``where`` is True (all of them without ``where``).
+
+        The rings are not cleared: samples from before the reset are masked by age."""
+        if where is None:
+            count = jnp.zeros_like(state.count)
+        else:
+            where = jnp.broadcast_to(jnp.asarray(where, bool), state.count.shape)
+            count = jnp.where(where, 0, state.count)
+        return dataclasses.replace(state, count=count)
+
+    def step(self, state: MonitorState, signals: Mapping) -> tuple[MonitorState, jax.Array]:
+        """Feed one sample per stream; returns the new state and the online robustness."""
+        sig = prepare_signals(self.formula, signals, what="step's signals")
+        batch_shape = state.count.shape
+        try:
+            sig = {k: jnp.broadcast_to(v, batch_shape) for k, v in sig.items()}
+        except ValueError:
+            raise ValueError(f"step's signals have shape {next(iter(sig.values())).shape}, "
+                             f"but the state's streams are {batch_shape}") from None
+        count = jnp.minimum(state.count + 1, self._count_cap)
+        run = _Step(self.semantics, sig, state, count, batch_shape)
+        value = run.eval(self.past_formula)
+        new_state = MonitorState(count, tuple(run.heads), tuple(run.buffers))
+        return new_state, value
+
+    def run(self, signals: Mapping) -> jax.Array:
+        """Online robustness of whole traces ``[..., T]`` from a fresh state (a scan of
+        ``step``); equals ``robustness(to_past(phi), signals)``."""
+        sig = prepare_signals(self.formula, signals)
+        shape = next(iter(sig.values())).shape
+        if len(shape) == 0 or shape[-1] == 0:
+            raise ValueError(f"run() needs traces with a non-empty time axis, got shape {shape}")
+        return _run(self, sig)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _run(monitor: Monitor, sig: dict) -> jax.Array:
+    batch_shape = next(iter(sig.values())).shape[:-1]
+    xs = {k: jnp.moveaxis(v, -1, 0) for k, v in sig.items()}
+
+    def body(state, sample):
+        return monitor.step(state, sample)
+
+    _, values = jax.lax.scan(body, monitor.init(batch_shape), xs)
+    return jnp.moveaxis(values, 0, -1)
+
+
+class _Step:
+    """One step's evaluation: visits the past formula in the order `_temporal_nodes` does."""
+
+    def __init__(self, sem, sig, state, count, batch_shape):
+        self.sem, self.sig, self.state = sem, sig, state
+        self.count, self.batch_shape = count, batch_shape
+        self.heads: list = []
+        self.buffers: list = []
+
+    def eval(self, phi: S.Formula) -> jax.Array:
+        sem, shape = self.sem, self.batch_shape
+        if isinstance(phi, S.TrueF):
+            return jnp.full(shape, jnp.inf, float_dtype())
+        if isinstance(phi, S.FalseF):
+            return jnp.full(shape, -jnp.inf, float_dtype())
+        if isinstance(phi, S.Predicate):
+            return predicate_margin(phi, self.sig, shape)
+        if isinstance(phi, S.Not):
+            return -self.eval(phi.child)
+        if isinstance(phi, (S.And, S.Or)):
+            parts = jnp.stack([self.eval(c) for c in phi.children_], axis=-1)
+            return sem.conj(parts) if isinstance(phi, S.And) else sem.disj(parts)
+        if isinstance(phi, S.Implies):
+            parts = jnp.stack([-self.eval(phi.lhs), self.eval(phi.rhs)], axis=-1)
+            return sem.disj(parts)
+        if isinstance(phi, (S.Once, S.Historically)):
+            slot = self._claim_slot()
+            child = self.eval(phi.child)
+            (ring,), ages = self._write(slot, phi.b + 1, (child,))
+            in_window = (ages >= phi.a) & (ages < self.count[..., None])
+            if isinstance(phi, S.Once):
+                return sem.disj(ring, where=in_window)
+            return sem.conj(ring, where=in_window)
+        if isinstance(phi, S.Since):
+            slot = self._claim_slot()
+            lhs, rhs = self.eval(phi.lhs), self.eval(phi.rhs)
+            (lhs_ring, rhs_ring), ages = self._write(slot, phi.b + 1, (lhs, rhs))
+            seen = ages < self.count[..., None]                      # [*batch, L]
+            in_window = (ages >= phi.a) & seen
+            # Inner conjunction for the window entry of age d: lhs over ages 0..d.
+            between = ages[None, :] <= ages[:, None]                 # [L(entry), L(inner)]
+            inner_mask = between & seen[..., None, :]
+            inner_vals = jnp.broadcast_to(lhs_ring[..., None, :], inner_mask.shape)
+            lhs_conj = sem.conj(inner_vals, where=inner_mask)        # [*batch, L]
+            pair = sem.conj(jnp.stack([rhs_ring, lhs_conj], axis=-1))
+            return sem.disj(pair, where=in_window)
+        raise TypeError(f"not a past formula node: {phi!r}")
+
+    def _claim_slot(self) -> int:
+        # Claimed before the children are evaluated: pre-order, as _temporal_nodes.
+        self.heads.append(None)
+        self.buffers.append(None)
+        return len(self.heads) - 1
+
+    def _write(self, slot: int, length: int, values: tuple):
+        head = (self.state.heads[slot] + 1) % length
+        rings = tuple(
+            jax.lax.dynamic_update_slice_in_dim(ring, v[..., None].astype(ring.dtype), head,
+                                                axis=ring.ndim - 1)
+            for ring, v in zip(self.state.buffers[slot], values))
+        self.heads[slot] = head
+        self.buffers[slot] = rings
+        ages = (head - jnp.arange(length)) % length
+        return rings, ages

@@ -1,0 +1,544 @@
+"""The STL syntax tree: immutable, hashable dataclasses, and a Python builder.
+
+Formulas and expressions are frozen dataclasses, so a formula can be a static
+argument to ``jax.jit`` and two formulas compare equal exactly when their trees
+do. Boolean nodes of the same kind are flattened on construction (SPEC §2):
+``And((a, And((b, c))))`` *is* ``And((a, b, c))``, because the smooth
+semantics aggregate n-ary conjunctions differently from nested binary ones.
+
+``str(phi)`` prints text that :func:`jaxstl.parse` reads back to an equal tree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Iterator, Union
+
+__all__ = [
+    "Expr", "Const", "Var", "BinOp", "Neg", "Abs",
+    "Formula", "TrueF", "FalseF", "Predicate", "Not", "And", "Or", "Implies",
+    "Eventually", "Always", "Until", "Once", "Historically", "Since",
+    "to_past", "F",
+]
+
+ExprLike = Union["Expr", float, int, str]
+
+
+# --------------------------------------------------------------------------
+# Arithmetic expressions over signals
+# --------------------------------------------------------------------------
+
+class Expr:
+    """Base class of arithmetic expressions; comparisons build predicates."""
+
+    __slots__ = ()
+
+    def __add__(self, other: ExprLike) -> "Expr":
+        return BinOp("+", self, as_expr(other))
+
+    def __radd__(self, other: ExprLike) -> "Expr":
+        return BinOp("+", as_expr(other), self)
+
+    def __sub__(self, other: ExprLike) -> "Expr":
+        return BinOp("-", self, as_expr(other))
+
+    def __rsub__(self, other: ExprLike) -> "Expr":
+        return BinOp("-", as_expr(other), self)
+
+    def __mul__(self, other: ExprLike) -> "Expr":
+        return BinOp("*", self, as_expr(other))
+
+    def __rmul__(self, other: ExprLike) -> "Expr":
+        return BinOp("*", as_expr(other), self)
+
+    def __truediv__(self, other: ExprLike) -> "Expr":
+        return BinOp("/", self, as_expr(other))
+
+    def __rtruediv__(self, other: ExprLike) -> "Expr":
+        return BinOp("/", as_expr(other), self)
+
+    def __neg__(self) -> "Expr":
+        return negate(self)
+
+    def __abs__(self) -> "Expr":
+        return Abs(self)
+
+    # Comparisons build predicates.  ``==`` stays structural equality (the
+    # dataclasses need it for hashing), as the grammar has no ``==`` anyway.
+    def __gt__(self, other: ExprLike) -> "Predicate":
+        return Predicate(self, ">", as_expr(other))
+
+    def __ge__(self, other: ExprLike) -> "Predicate":
+        return Predicate(self, ">=", as_expr(other))
+
+    def __lt__(self, other: ExprLike) -> "Predicate":
+        return Predicate(self, "<", as_expr(other))
+
+    def __le__(self, other: ExprLike) -> "Predicate":
+        return Predicate(self, "<=", as_expr(other))
+
+    @property
+    def signals(self) -> tuple[str, ...]:
+        return tuple(sorted(set(_expr_names(self))))
+
+
+@dataclasses.dataclass(frozen=True, eq=True, order=False)
+class Const(Expr):
+    value: float
+
+    def __post_init__(self):
+        value = float(self.value)
+        if not math.isfinite(value):
+            raise ValueError(f"constants must be finite, got {self.value!r}")
+        object.__setattr__(self, "value", value)
+
+    def __str__(self) -> str:
+        return repr(self.value)
+
+
+@dataclasses.dataclass(frozen=True, eq=True, order=False)
+class Var(Expr):
+    name: str
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"a signal name must be a non-empty string, got {self.name!r}")
+
+    def __str__(self) -> str:
+        return self.name
+
+
+@dataclasses.dataclass(frozen=True, eq=True, order=False)
+class BinOp(Expr):
+    op: str
+    left: Expr
+    right: Expr
+
+    def __post_init__(self):
+        if self.op not in ("+", "-", "*", "/"):
+            raise ValueError(f"unknown arithmetic operator {self.op!r}")
+
+    def __str__(self) -> str:
+        return f"({self.left} {self.op} {self.right})"
+
+
+@dataclasses.dataclass(frozen=True, eq=True, order=False)
+class Neg(Expr):
+    operand: Expr
+
+    def __str__(self) -> str:
+        return f"-({self.operand})"
+
+
+@dataclasses.dataclass(frozen=True, eq=True, order=False)
+class Abs(Expr):
+    operand: Expr
+
+    def __str__(self) -> str:
+        return f"abs({self.operand})"
+
+
+def negate(expr: Expr) -> Expr:
+    """``-expr``; a negated literal is folded so that ``-1`` is ``Const(-1.0)``."""
+    if isinstance(expr, Const):
+        return Const(-expr.value)
+    return Neg(expr)
+
+
+def as_expr(x: ExprLike) -> Expr:
+    if isinstance(x, Expr):
+        return x
+    if isinstance(x, bool):
+        raise TypeError("a Boolean is not an arithmetic expression; use F.true / F.false")
+    if isinstance(x, (int, float)):
+        return Const(x)
+    if isinstance(x, str):
+        return Var(x)
+    raise TypeError(f"cannot use {type(x).__name__} {x!r} as an STL expression")
+
+
+def _expr_names(e: Expr) -> Iterator[str]:
+    if isinstance(e, Var):
+        yield e.name
+    elif isinstance(e, BinOp):
+        yield from _expr_names(e.left)
+        yield from _expr_names(e.right)
+    elif isinstance(e, (Neg, Abs)):
+        yield from _expr_names(e.operand)
+
+
+# --------------------------------------------------------------------------
+# Formulas
+# --------------------------------------------------------------------------
+
+FormulaLike = Union["Formula", str]
+
+
+class Formula:
+    """Base class of STL formulas; ``&``, ``|``, ``~`` and ``>>`` (implies) build trees."""
+
+    __slots__ = ()
+
+    def __and__(self, other: FormulaLike) -> "Formula":
+        return And((self, as_formula(other)))
+
+    def __rand__(self, other: FormulaLike) -> "Formula":
+        return And((as_formula(other), self))
+
+    def __or__(self, other: FormulaLike) -> "Formula":
+        return Or((self, as_formula(other)))
+
+    def __ror__(self, other: FormulaLike) -> "Formula":
+        return Or((as_formula(other), self))
+
+    def __invert__(self) -> "Formula":
+        return Not(self)
+
+    def __rshift__(self, other: FormulaLike) -> "Formula":
+        return Implies(self, as_formula(other))
+
+    def children(self) -> tuple["Formula", ...]:
+        return ()
+
+    @property
+    def signals(self) -> tuple[str, ...]:
+        """The signal names the formula reads, sorted."""
+        return tuple(sorted(set(_formula_names(self))))
+
+    @property
+    def horizon(self) -> int:
+        """The depth of history (or future) the formula reads (SPEC §5)."""
+        return _horizon(self)
+
+    @property
+    def is_past(self) -> bool:
+        """True when the formula has no future operator."""
+        return not any(isinstance(n, (Eventually, Always, Until)) for n in self.walk())
+
+    def walk(self) -> Iterator["Formula"]:
+        """Every node of the tree, parents before children."""
+        yield self
+        for child in self.children():
+            yield from child.walk()
+
+
+@dataclasses.dataclass(frozen=True)
+class TrueF(Formula):
+    def __str__(self) -> str:
+        return "true"
+
+
+@dataclasses.dataclass(frozen=True)
+class FalseF(Formula):
+    def __str__(self) -> str:
+        return "false"
+
+
+COMPARISONS = ("<", "<=", ">", ">=")
+
+
+@dataclasses.dataclass(frozen=True)
+class Predicate(Formula):
+    """``lhs op rhs``; robustness is ``lhs - rhs`` for ``>``/``>=``, ``rhs - lhs`` otherwise."""
+
+    lhs: Expr
+    op: str
+    rhs: Expr
+
+    def __post_init__(self):
+        if self.op not in COMPARISONS:
+            raise ValueError(f"unknown comparison {self.op!r}; expected one of {COMPARISONS}")
+        object.__setattr__(self, "lhs", as_expr(self.lhs))
+        object.__setattr__(self, "rhs", as_expr(self.rhs))
+
+    def __str__(self) -> str:
+        return f"({self.lhs} {self.op} {self.rhs})"
+
+
+@dataclasses.dataclass(frozen=True)
+class Not(Formula):
+    child: Formula
+
+    def __post_init__(self):
+        object.__setattr__(self, "child", as_formula(self.child))
+
+    def children(self):
+        return (self.child,)
+
+    def __str__(self) -> str:
+        return f"(not {self.child})"
+
+
+class _NaryBool(Formula):
+    """Shared flattening for ``And`` and ``Or``."""
+
+    __slots__ = ()
+    _word = ""
+
+    def __post_init__(self):
+        flat: list[Formula] = []
+        for child in self.children_:
+            child = as_formula(child)
+            if type(child) is type(self):
+                flat.extend(child.children_)
+            else:
+                flat.append(child)
+        if len(flat) < 2:
+            raise ValueError(f"'{self._word}' needs at least two operands, got {len(flat)}")
+        object.__setattr__(self, "children_", tuple(flat))
+
+    def children(self):
+        return self.children_
+
+    def __str__(self) -> str:
+        return "(" + f" {self._word} ".join(str(c) for c in self.children_) + ")"
+
+
+@dataclasses.dataclass(frozen=True)
+class And(_NaryBool):
+    children_: tuple
+    _word = "and"
+
+
+@dataclasses.dataclass(frozen=True)
+class Or(_NaryBool):
+    children_: tuple
+    _word = "or"
+
+
+@dataclasses.dataclass(frozen=True)
+class Implies(Formula):
+    lhs: Formula
+    rhs: Formula
+
+    def __post_init__(self):
+        object.__setattr__(self, "lhs", as_formula(self.lhs))
+        object.__setattr__(self, "rhs", as_formula(self.rhs))
+
+    def children(self):
+        return (self.lhs, self.rhs)
+
+    def __str__(self) -> str:
+        return f"({self.lhs} implies {self.rhs})"
+
+
+def _check_bounds(word: str, a, b) -> tuple[int, int]:
+    for name, v in (("lower", a), ("upper", b)):
+        if isinstance(v, bool) or not isinstance(v, int) and not (
+            hasattr(v, "__index__")
+        ):
+            raise ValueError(f"{word}: the {name} bound must be an integer sample offset, got {v!r}")
+    a, b = int(a), int(b)
+    if a < 0:
+        raise ValueError(f"{word}[{a},{b}]: bounds must be non-negative")
+    if b < a:
+        raise ValueError(f"{word}[{a},{b}]: the upper bound must be >= the lower bound")
+    return a, b
+
+
+class _Unary(Formula):
+    """A unary temporal operator with an integer window ``[a, b]``."""
+
+    __slots__ = ()
+    _word = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "child", as_formula(self.child))
+        a, b = _check_bounds(self._word, self.a, self.b)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+
+    def children(self):
+        return (self.child,)
+
+    def __str__(self) -> str:
+        return f"({self._word}[{self.a},{self.b}] {self.child})"
+
+
+class _Binary(Formula):
+    """``lhs until[a,b] rhs`` / ``lhs since[a,b] rhs``."""
+
+    __slots__ = ()
+    _word = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "lhs", as_formula(self.lhs))
+        object.__setattr__(self, "rhs", as_formula(self.rhs))
+        a, b = _check_bounds(self._word, self.a, self.b)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+
+    def children(self):
+        return (self.lhs, self.rhs)
+
+    def __str__(self) -> str:
+        return f"({self.lhs} {self._word}[{self.a},{self.b}] {self.rhs})"
+
+
+@dataclasses.dataclass(frozen=True)
+class Eventually(_Unary):
+    child: Formula
+    a: int
+    b: int
+    _word = "eventually"
+
+
+@dataclasses.dataclass(frozen=True)
+class Always(_Unary):
+    child: Formula
+    a: int
+    b: int
+    _word = "always"
+
+
+@dataclasses.dataclass(frozen=True)
+class Once(_Unary):
+    child: Formula
+    a: int
+    b: int
+    _word = "once"
+
+
+@dataclasses.dataclass(frozen=True)
+class Historically(_Unary):
+    child: Formula
+    a: int
+    b: int
+    _word = "historically"
+
+
+@dataclasses.dataclass(frozen=True)
+class Until(_Binary):
+    lhs: Formula
+    rhs: Formula
+    a: int
+    b: int
+    _word = "until"
+
+
+@dataclasses.dataclass(frozen=True)
+class Since(_Binary):
+    lhs: Formula
+    rhs: Formula
+    a: int
+    b: int
+    _word = "since"
+
+
+def as_formula(x: FormulaLike) -> Formula:
+    if isinstance(x, Formula):
+        return x
+    if isinstance(x, str):
+        from jaxstl.parser import parse  # local import: the parser builds on this module
+
+        return parse(x)
+    raise TypeError(f"expected an STL formula or its text, got {type(x).__name__} {x!r}")
+
+
+def _formula_names(phi: Formula) -> Iterator[str]:
+    for node in phi.walk():
+        if isinstance(node, Predicate):
+            yield from _expr_names(node.lhs)
+            yield from _expr_names(node.rhs)
+
+
+def _horizon(phi: Formula) -> int:
+    if isinstance(phi, (_Unary,)):
+        return phi.b + _horizon(phi.child)
+    if isinstance(phi, _Binary):
+        return phi.b + max(_horizon(phi.lhs), _horizon(phi.rhs))
+    children = phi.children()
+    return max((_horizon(c) for c in children), default=0)
+
+
+_PAST_TWIN = {Eventually: Once, Always: Historically}
+
+
+def to_past(phi: FormulaLike) -> Formula:
+    """``phi`` with every future operator replaced by its past twin (SPEC §5)."""
+    phi = as_formula(phi)
+    if isinstance(phi, (Eventually, Always)):
+        return _PAST_TWIN[type(phi)](to_past(phi.child), phi.a, phi.b)
+    if isinstance(phi, (Once, Historically)):
+        return type(phi)(to_past(phi.child), phi.a, phi.b)
+    if isinstance(phi, (Until, Since)):
+        return Since(to_past(phi.lhs), to_past(phi.rhs), phi.a, phi.b)
+    if isinstance(phi, Not):
+        return Not(to_past(phi.child))
+    if isinstance(phi, (And, Or)):
+        return type(phi)(tuple(to_past(c) for c in phi.children_))
+    if isinstance(phi, Implies):
+        return Implies(to_past(phi.lhs), to_past(phi.rhs))
+    return phi
+
+
+# --------------------------------------------------------------------------
+# The builder: ``F.signal("v") > 0.5``, ``F.eventually(phi, 0, 15)``, ...
+# --------------------------------------------------------------------------
+
+class _Builder:
+    """Builds the same trees as :func:`jaxstl.parse` from Python.
+
+    >>> from jaxstl import F
+    >>> v, z = F.signals("v", "z")
+    >>> phi = F.eventually(v > 0.5, 0, 15) & F.always(z > 0.7, 0, 20)
+    """
+
+    true = TrueF()
+    false = FalseF()
+
+    @staticmethod
+    def signal(name: str) -> Var:
+        return Var(name)
+
+    @staticmethod
+    def signals(*names: str) -> tuple[Var, ...]:
+        return tuple(Var(n) for n in names)
+
+    @staticmethod
+    def const(value: float) -> Const:
+        return Const(value)
+
+    @staticmethod
+    def abs(expr: ExprLike) -> Abs:
+        return Abs(as_expr(expr))
+
+    @staticmethod
+    def all_of(*phis: FormulaLike) -> Formula:
+        return phis[0] if len(phis) == 1 else And(tuple(phis))
+
+    @staticmethod
+    def any_of(*phis: FormulaLike) -> Formula:
+        return phis[0] if len(phis) == 1 else Or(tuple(phis))
+
+    @staticmethod
+    def implies(phi: FormulaLike, psi: FormulaLike) -> Implies:
+        return Implies(phi, psi)
+
+    @staticmethod
+    def eventually(phi: FormulaLike, a: int, b: int) -> Eventually:
+        return Eventually(phi, a, b)
+
+    @staticmethod
+    def always(phi: FormulaLike, a: int, b: int) -> Always:
+        return Always(phi, a, b)
+
+    @staticmethod
+    def once(phi: FormulaLike, a: int, b: int) -> Once:
+        return Once(phi, a, b)
+
+    @staticmethod
+    def historically(phi: FormulaLike, a: int, b: int) -> Historically:
+        return Historically(phi, a, b)
+
+    @staticmethod
+    def until(phi: FormulaLike, psi: FormulaLike, a: int, b: int) -> Until:
+        return Until(phi, psi, a, b)
+
+    @staticmethod
+    def since(phi: FormulaLike, psi: FormulaLike, a: int, b: int) -> Since:
+        return Since(phi, psi, a, b)
+
+
+F = _Builder()
