@@ -191,7 +191,7 @@ class _Parser:
     def bounds(self, word: Token) -> tuple[int, int]:
         if not self.at("["):
             self.fail(f"'{word.text}' needs a bounded window such as {word.text}[0,10]; "
-                      "unbounded temporal operators are not supported")
+                      "unbounded temporal operators are not supported", word)
         self.i += 1
         a = self.bound_value()
         if not (self.at(",") or self.at(":")):

@@ -15,6 +15,7 @@ not silently aggregated away.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import ClassVar, Optional
 
@@ -63,17 +64,16 @@ class Semantics:
     def conj(self, x, axis: int = -1, where=None) -> jax.Array:
         """n-ary conjunction of ``x`` along ``axis``; ``where`` masks entries out."""
         x = jnp.asarray(x)
-        x = x.astype(float_dtype()) if not jnp.issubdtype(x.dtype, jnp.floating) or \
-            x.dtype != float_dtype() else x
+        if x.dtype != float_dtype():
+            x = x.astype(float_dtype())
         if where is None:
             where = jnp.ones(x.shape, dtype=bool)
         else:
             where = jnp.broadcast_to(jnp.asarray(where, dtype=bool), x.shape)
-        x = jnp.moveaxis(x, axis, -1)
-        where = jnp.moveaxis(where, axis, -1)
-        if x.shape[-1] == 0:
-            return jnp.full(x.shape[:-1], jnp.inf, x.dtype)
-        return jnp.vectorize(self._conj_vector, signature="(n),(n)->()")(x, where)
+        axis = int(axis) % max(x.ndim, 1)
+        if x.shape[axis] == 0:
+            return jnp.full(x.shape[:axis] + x.shape[axis + 1:], jnp.inf, x.dtype)
+        return _conj_along(self, axis, x, where)
 
     def disj(self, x, axis: int = -1, where=None) -> jax.Array:
         """n-ary disjunction: ``-conj(-x)``."""
@@ -209,6 +209,12 @@ class SSS(Semantics):
         count = jnp.maximum(n, 1).astype(r.dtype)
         total = jnp.sum(jnp.where(mask, r, 0.0))
         return (total - spread * jax.scipy.special.erf(self.mu * spread)) / count
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _conj_along(sem: Semantics, axis: int, x: jax.Array, where: jax.Array) -> jax.Array:
+    x, where = jnp.moveaxis(x, axis, -1), jnp.moveaxis(where, axis, -1)
+    return jnp.vectorize(sem._conj_vector, signature="(n),(n)->()")(x, where)
 
 
 _REGISTRY = {cls.name: cls for cls in (Classical, AGM, LSE, SoftMax, SSS)}
