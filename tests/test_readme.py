@@ -1,0 +1,17 @@
+"""The README's Python examples run as written (and check themselves with asserts)."""
+
+import pathlib
+import re
+
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_readme_python_blocks_run():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    assert len(blocks) >= 2
+    namespace: dict = {}
+    for block in blocks:
+        exec(compile(block, str(README), "exec"), namespace)  # noqa: S102
+    assert namespace["rho"].shape == (100,)
+    assert namespace["rewards"].shape == (100,)
+    assert namespace["reward"].shape == (4,)
