@@ -90,9 +90,16 @@ class Semantics:
         low = _masked_min(jnp.where(finite, r, 0.0), finite)
         safe = jnp.where(finite, r, low)  # in range, so every exponent below stays <= 0
         value = self._aggregate(safe, finite, n)
-        out = jnp.where(n == 0, jnp.inf, value)
+        # One finite entry gives itself (SPEC), exactly, whatever the formula's rounding.
+        single = self._single(jnp.sum(jnp.where(finite, r, 0.0)))
+        out = jnp.where(n == 1, single, value)
+        out = jnp.where(n == 0, jnp.inf, out)
         out = jnp.where(any_neg_inf, -jnp.inf, out)
         return jnp.where(any_nan, jnp.nan, out).astype(r.dtype)
+
+    def _single(self, x: chex.Array) -> chex.Array:
+        """conj of one finite entry."""
+        return x
 
     def _aggregate(self, r: chex.Array, mask: chex.Array, n: chex.Array) -> chex.Array:
         """conj of the finite entries ``r[mask]`` (n of them); finite for any mask."""
@@ -149,6 +156,11 @@ class SoftMax(Semantics):
 
     def _aggregate(self, r, mask, n):
         low = _masked_min(r, mask)
+        # Below sqrt(smallest normal) (1e-19 in float32) 1/low**2, which the backward
+        # pass of s forms, overflows. There the result lies in [low, 36 low] (only entries
+        # whose weight does not underflow count), i.e. within 4e-18 of the m = 0 case,
+        # which is what it is taken as.
+        low = jnp.where(jnp.abs(low) < np.sqrt(np.finfo(r.dtype).tiny), 0.0, low)
         safe_low = jnp.where(low == 0, 1.0, low)
         # Entries whose weight is exactly 0 in this dtype are taken out before the
         # division by `low`, so that a tiny |low| never meets a zero weight as
@@ -177,6 +189,9 @@ class AGM(Semantics):
 
     name: ClassVar[str] = "agm"
     reference: ClassVar[str] = "Mehdipour, Vasile & Belta 2019"
+
+    def _single(self, x):
+        return jnp.clip(x, -1.0, 1.0)
 
     def _aggregate(self, r, mask, n):
         r = jnp.clip(r, -1.0, 1.0)
