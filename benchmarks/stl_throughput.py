@@ -45,10 +45,9 @@ OFFLINE_BATCH = 64
 def machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line.split(":", 1)[1].strip() for line in fh
+                        if line.startswith("model name")), cpu)
     except OSError:
         pass
     return (f"{cpu}, {os.cpu_count()} cores, jax {jax.__version__} "
@@ -143,7 +142,10 @@ def offline(spec: str, T: int, repeats: int) -> dict:
         jax.block_until_ready(fn(x))
         out[f"{label}_compile_s"] = time.perf_counter() - start
         out[f"{label}_s"] = best_time(lambda: fn(x), repeats)
-    out["max_abs_diff"] = float(jnp.max(jnp.abs(ours(x) - theirs(x))))
+    # stljax pads past the trace's end with -1e9 (a violation), where SPEC §4 cuts the
+    # window; the traces agree wherever the window lies inside the trace.
+    complete = T - b
+    out["max_abs_diff"] = float(jnp.max(jnp.abs(ours(x)[:, :complete] - theirs(x)[:, :complete])))
     return out
 
 
@@ -234,7 +236,8 @@ def main() -> None:
         online_table(online, rtamt_rate),
         "",
         f"**Offline** (classical robustness traces, batch {OFFLINE_BATCH}; stljax is `jax.vmap` "
-        "of its formula, jitted; both give the same trace):",
+        "of its formula, jitted; the traces agree wherever the window lies inside the trace — "
+        "past the end stljax pads with -1e9 where we cut the window):",
         "",
         offline_table(off),
     ])

@@ -1,11 +1,12 @@
 """Offline robustness over whole traces (SPEC §4).
 
 ``rho(phi, t)`` for every ``t`` at once. Each temporal operator gathers a
-``[..., T, W]`` view of its child (``W`` = window length; ``until``/``since`` a
-``[..., T, W, b+1]`` view for their inner conjunctions) through one static index
+``[..., W, T]`` view of its child (``W`` = window length; ``until``/``since`` a
+``[..., W, b+1, T]`` view for their inner conjunctions) through one static index
 array, masks the samples that fall outside the trace, and aggregates along the
-last axis with the semantics' masked ``conj``/``disj``. Work and memory are
-O(T·W) (O(T·W·b) for ``until``/``since``), never O(T²).
+window axis with the semantics' masked ``conj``/``disj``; classical windows use
+``lax.reduce_window`` instead, which needs no view. Work is O(T·W) (O(T·W·b) for
+``until``/``since``), never O(T²).
 """
 
 from __future__ import annotations
@@ -19,29 +20,49 @@ import numpy as np
 
 from jaxstl import syntax as S
 from jaxstl.parser import parse
-from jaxstl.semantics import Semantics, semantics as get_semantics
+from jaxstl.semantics import Classical, Semantics, semantics as get_semantics
 from jaxstl.signals import predicate_margin, prepare_signals
 
 __all__ = ["robustness"]
 
 
 def _shifted(x: jax.Array, offsets: np.ndarray):
-    """``x[..., t + offsets]`` for every t: values ``[..., T, *offsets.shape]`` and the
-    static mask of the samples that lie inside the trace."""
+    """``x[..., t + offsets]`` for every t: values ``[..., *offsets.shape, T]`` and the
+    static mask of the samples that lie inside the trace. Time stays the minor axis, so
+    the aggregations below reduce over a major one (vectorised across time)."""
     T = x.shape[-1]
-    idx = np.arange(T).reshape((T,) + (1,) * offsets.ndim) + offsets
+    idx = offsets[..., None] + np.arange(T)
     inside = (idx >= 0) & (idx < T)
     return jnp.take(x, np.clip(idx, 0, T - 1), axis=-1), inside
 
 
+def _classical_window(node, child: jax.Array) -> jax.Array:
+    """min/max over the window with ``lax.reduce_window``: O(T·W) without materialising
+    the view. Padding with the identity (-inf for max, +inf for min) cuts the window at
+    the trace's ends exactly as SPEC §4 does (an empty window gives the identity)."""
+    a, b = node.a, node.b
+    is_max = isinstance(node, (S.Eventually, S.Once))
+    identity = -jnp.inf if is_max else jnp.inf
+    T, width = child.shape[-1], b - a + 1
+    pad = [(0, 0)] * (child.ndim - 1)
+    if isinstance(node, (S.Eventually, S.Always)):   # t' in [t+a, t+b]
+        padded = jnp.pad(child, pad + [(0, b)], constant_values=identity)[..., a:]
+    else:                                            # t' in [t-b, t-a]
+        padded = jnp.pad(child, pad + [(b, 0)], constant_values=identity)[..., :T + b - a]
+    return jax.lax.reduce_window(padded, identity, jax.lax.max if is_max else jax.lax.min,
+                                 (1,) * (child.ndim - 1) + (width,), (1,) * child.ndim, "VALID")
+
+
 def _window(node, child: jax.Array, sem: Semantics) -> jax.Array:
+    if isinstance(sem, Classical):
+        return _classical_window(node, child)
     a, b = node.a, node.b
     future = isinstance(node, (S.Eventually, S.Always))
     offsets = np.arange(a, b + 1) if future else -np.arange(a, b + 1)
-    view, inside = _shifted(child, offsets)
+    view, inside = _shifted(child, offsets)                     # [..., W, T]
     if isinstance(node, (S.Eventually, S.Once)):
-        return sem.disj(view, where=inside)
-    return sem.conj(view, where=inside)
+        return sem.disj(view, axis=-2, where=inside)
+    return sem.conj(view, axis=-2, where=inside)
 
 
 def _until_since(node, lhs: jax.Array, rhs: jax.Array, sem: Semantics) -> jax.Array:
@@ -50,14 +71,14 @@ def _until_since(node, lhs: jax.Array, rhs: jax.Array, sem: Semantics) -> jax.Ar
     sign = 1 if isinstance(node, S.Until) else -1
     outer = np.arange(a, b + 1)        # |t' - t| for each window entry
     inner = np.arange(b + 1)           # |t'' - t| for each inner entry
-    rhs_view, rhs_inside = _shifted(rhs, sign * outer)
-    lhs_view, lhs_inside = _shifted(lhs, sign * inner)          # [..., T, b+1]
-    between = inner[None, :] <= outer[:, None]                  # [W, b+1]
-    lhs_view = jnp.broadcast_to(lhs_view[..., None, :], lhs_view.shape[:-1] + between.shape)
-    lhs_mask = lhs_inside[:, None, :] & between[None]           # [T, W, b+1]
-    lhs_conj = sem.conj(lhs_view, where=lhs_mask)               # [..., T, W]
-    pair = sem.conj(jnp.stack([rhs_view, lhs_conj], axis=-1))   # conj2
-    return sem.disj(pair, where=rhs_inside)
+    rhs_view, rhs_inside = _shifted(rhs, sign * outer)          # [..., W, T]
+    lhs_view, lhs_inside = _shifted(lhs, sign * inner)          # [..., L, T]
+    between = inner[None, :] <= outer[:, None]                  # [W, L]
+    lhs_mask = between[:, :, None] & lhs_inside[None]           # [W, L, T]
+    lhs_view = jnp.broadcast_to(lhs_view[..., None, :, :], lhs_view.shape[:-2] + lhs_mask.shape)
+    lhs_conj = sem.conj(lhs_view, axis=-2, where=lhs_mask)      # [..., W, T]
+    pair = sem.conj(jnp.stack([rhs_view, lhs_conj]), axis=0)    # conj2
+    return sem.disj(pair, axis=-2, where=rhs_inside)
 
 
 def evaluate(phi: S.Formula, sem: Semantics, sig: Mapping[str, jax.Array], shape) -> jax.Array:
@@ -71,12 +92,12 @@ def evaluate(phi: S.Formula, sem: Semantics, sig: Mapping[str, jax.Array], shape
     if isinstance(phi, S.Not):
         return -evaluate(phi.child, sem, sig, shape)
     if isinstance(phi, (S.And, S.Or)):
-        parts = jnp.stack([evaluate(c, sem, sig, shape) for c in phi.children_], axis=-1)
-        return sem.conj(parts) if isinstance(phi, S.And) else sem.disj(parts)
+        parts = jnp.stack([evaluate(c, sem, sig, shape) for c in phi.children_])
+        return sem.conj(parts, axis=0) if isinstance(phi, S.And) else sem.disj(parts, axis=0)
     if isinstance(phi, S.Implies):
         parts = jnp.stack([-evaluate(phi.lhs, sem, sig, shape),
-                           evaluate(phi.rhs, sem, sig, shape)], axis=-1)
-        return sem.disj(parts)
+                           evaluate(phi.rhs, sem, sig, shape)])
+        return sem.disj(parts, axis=0)
     if isinstance(phi, (S.Eventually, S.Always, S.Once, S.Historically)):
         return _window(phi, evaluate(phi.child, sem, sig, shape), sem)
     if isinstance(phi, (S.Until, S.Since)):

@@ -37,7 +37,8 @@ __all__ = ["Monitor", "MonitorState"]
 class MonitorState:
     """``count``: samples since the last reset, per stream (saturates at the longest
     window). ``heads``: per temporal node, the ring slot of the newest sample.
-    ``buffers``: per temporal node, a tuple of rings ``[*batch, b+1]`` (one per child)."""
+    ``buffers``: per temporal node, a tuple of rings ``[b+1, *batch]`` (one per child;
+    window-major, so that every aggregation reduces across streams, which vectorises)."""
 
     count: jax.Array
     heads: tuple
@@ -141,7 +142,7 @@ class Monitor:
             else ()
         dtype = float_dtype()
         buffers = tuple(
-            tuple(jnp.zeros(batch_shape + (L,), dtype)
+            tuple(jnp.zeros((L,) + batch_shape, dtype)
                   for _ in range(2 if isinstance(node, S.Since) else 1))
             for node, L in zip(self._nodes, self._lengths))
         heads = tuple(jnp.zeros((), jnp.int32) for _ in self._nodes)
@@ -215,33 +216,41 @@ class _Step:
         if isinstance(phi, S.Not):
             return -self.eval(phi.child)
         if isinstance(phi, (S.And, S.Or)):
-            parts = jnp.stack([self.eval(c) for c in phi.children_], axis=-1)
-            return sem.conj(parts) if isinstance(phi, S.And) else sem.disj(parts)
+            parts = jnp.stack([self.eval(c) for c in phi.children_])
+            return sem.conj(parts, axis=0) if isinstance(phi, S.And) else sem.disj(parts, axis=0)
         if isinstance(phi, S.Implies):
-            parts = jnp.stack([-self.eval(phi.lhs), self.eval(phi.rhs)], axis=-1)
-            return sem.disj(parts)
+            parts = jnp.stack([-self.eval(phi.lhs), self.eval(phi.rhs)])
+            return sem.disj(parts, axis=0)
         if isinstance(phi, (S.Once, S.Historically)):
             slot = self._claim_slot()
             child = self.eval(phi.child)
             (ring,), ages = self._write(slot, phi.b + 1, (child,))
-            in_window = (ages >= phi.a) & (ages < self.count[..., None])
+            in_window = self._column(ages >= phi.a) & self._seen(ages)  # [L, *batch]
             if isinstance(phi, S.Once):
-                return sem.disj(ring, where=in_window)
-            return sem.conj(ring, where=in_window)
+                return sem.disj(ring, axis=0, where=in_window)
+            return sem.conj(ring, axis=0, where=in_window)
         if isinstance(phi, S.Since):
             slot = self._claim_slot()
             lhs, rhs = self.eval(phi.lhs), self.eval(phi.rhs)
             (lhs_ring, rhs_ring), ages = self._write(slot, phi.b + 1, (lhs, rhs))
-            seen = ages < self.count[..., None]                      # [*batch, L]
-            in_window = (ages >= phi.a) & seen
+            seen = self._seen(ages)                                  # [L, *batch]
+            in_window = self._column(ages >= phi.a) & seen
             # Inner conjunction for the window entry of age d: lhs over ages 0..d.
             between = ages[None, :] <= ages[:, None]                 # [L(entry), L(inner)]
-            inner_mask = between & seen[..., None, :]
-            inner_vals = jnp.broadcast_to(lhs_ring[..., None, :], inner_mask.shape)
-            lhs_conj = sem.conj(inner_vals, where=inner_mask)        # [*batch, L]
-            pair = sem.conj(jnp.stack([rhs_ring, lhs_conj], axis=-1))
-            return sem.disj(pair, where=in_window)
+            inner_mask = self._column(between) & seen[None]
+            inner_vals = jnp.broadcast_to(lhs_ring[None], inner_mask.shape)
+            lhs_conj = sem.conj(inner_vals, axis=1, where=inner_mask)  # [L, *batch]
+            pair = sem.conj(jnp.stack([rhs_ring, lhs_conj]), axis=0)
+            return sem.disj(pair, axis=0, where=in_window)
         raise TypeError(f"not a past formula node: {phi!r}")
+
+    def _column(self, x: jax.Array) -> jax.Array:
+        """``x`` with trailing unit axes, to broadcast against ``[..., *batch]``."""
+        return x.reshape(x.shape + (1,) * len(self.batch_shape))
+
+    def _seen(self, ages: jax.Array) -> jax.Array:
+        """Which ring slots hold samples since the stream's last reset: ``[L, *batch]``."""
+        return self._column(ages) < self.count[None]
 
     def _claim_slot(self) -> int:
         # Claimed before the children are evaluated: pre-order, as _temporal_nodes.
@@ -252,8 +261,7 @@ class _Step:
     def _write(self, slot: int, length: int, values: tuple):
         head = (self.state.heads[slot] + 1) % length
         rings = tuple(
-            jax.lax.dynamic_update_slice_in_dim(ring, v[..., None].astype(ring.dtype), head,
-                                                axis=ring.ndim - 1)
+            jax.lax.dynamic_update_slice_in_dim(ring, v[None].astype(ring.dtype), head, axis=0)
             for ring, v in zip(self.state.buffers[slot], values))
         self.heads[slot] = head
         self.buffers[slot] = rings

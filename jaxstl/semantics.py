@@ -33,24 +33,21 @@ def float_dtype():
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
-def _masked_min(r: chex.Array, mask: chex.Array) -> chex.Array:
-    """min over the masked entries; 0 when there are none (a safe placeholder)."""
-    return jnp.where(jnp.any(mask), jnp.min(jnp.where(mask, r, jnp.inf)), 0.0).astype(r.dtype)
-
-
-def _masked_max(r: chex.Array, mask: chex.Array) -> chex.Array:
-    return jnp.where(jnp.any(mask), jnp.max(jnp.where(mask, r, -jnp.inf)), 0.0).astype(r.dtype)
-
-
-def _log_masked_sum_exp_nonpos(z: chex.Array, mask: chex.Array) -> chex.Array:
-    """log sum over the mask of exp(z), for z <= 0 with at least one z = 0 in the mask."""
-    total = jnp.sum(jnp.where(mask, jnp.exp(z), 0.0))
-    return jnp.log(jnp.where(total > 0, total, 1.0))
-
-
 def _underflow_exponent(dtype) -> float:
     """-log of the smallest positive subnormal: exp(-x) is exactly 0 beyond it."""
     return float(-np.log(np.finfo(dtype).smallest_subnormal)) + 1.0
+
+
+def _log_sum_exp_nonpos(z: chex.Array, mask: chex.Array, axis: int) -> chex.Array:
+    """log of the masked sum of exp(z) along ``axis`` (kept), for z <= 0 with at least one
+    z = 0 in the mask; 0 where the mask is empty (a branch that `where` discards)."""
+    total = jnp.sum(jnp.where(mask, jnp.exp(z), 0.0), axis=axis, keepdims=True)
+    return jnp.log(jnp.where(total > 0, total, 1.0))
+
+
+def _nonzero(x):
+    """x, or 1 where x is 0 (only in a branch that `where` discards)."""
+    return jnp.where(x == 0, 1.0, x)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,11 +63,10 @@ class Semantics:
         x = jnp.asarray(x)
         if x.dtype != float_dtype():
             x = x.astype(float_dtype())
-        if where is None:
-            where = jnp.ones(x.shape, dtype=bool)
-        else:
-            where = jnp.broadcast_to(jnp.asarray(where, dtype=bool), x.shape)
-        axis = int(axis) % max(x.ndim, 1)
+        if x.ndim == 0:
+            raise ValueError("conj/disj aggregate along an axis; got a scalar")
+        axis = int(axis) % x.ndim
+        where = None if where is None else jnp.broadcast_to(jnp.asarray(where, bool), x.shape)
         if x.shape[axis] == 0:
             return jnp.full(x.shape[:axis] + x.shape[axis + 1:], jnp.inf, x.dtype)
         return _conj_along(self, axis, x, where)
@@ -79,30 +75,39 @@ class Semantics:
         """n-ary disjunction: ``-conj(-x)``."""
         return -self.conj(-jnp.asarray(x), axis=axis, where=where)
 
-    # ---- one vector -----------------------------------------------------------------
-    def _conj_vector(self, r: chex.Array, where: chex.Array) -> chex.Array:
-        chex.assert_rank([r, where], 1)
-        chex.assert_equal_shape([r, where])
-        any_nan = jnp.any(where & jnp.isnan(r))
-        any_neg_inf = jnp.any(where & (r == -jnp.inf))
-        finite = where & jnp.isfinite(r)
-        n = jnp.sum(finite)
-        low = _masked_min(jnp.where(finite, r, 0.0), finite)
-        safe = jnp.where(finite, r, low)  # in range, so every exponent below stays <= 0
-        value = self._aggregate(safe, finite, n)
-        # One finite entry gives itself (SPEC), exactly, whatever the formula's rounding.
-        single = self._single(jnp.sum(jnp.where(finite, r, 0.0)))
-        out = jnp.where(n == 1, single, value)
+    # ---- along one axis ------------------------------------------------------------
+    def _conj_axis(self, r: chex.Array, where: Optional[chex.Array], axis: int) -> chex.Array:
+        """conj along ``axis`` (SPEC §3): infinities first, then the semantics' formula.
+
+        Written over one axis of an array rather than over one vector, so that the online
+        monitor can keep its rings as ``[window, *streams]`` and every reduction runs
+        across streams, which vectorises on a CPU; there are no transposes anywhere."""
+        taking_part = jnp.ones(r.shape, bool) if where is None else where
+        chex.assert_equal_shape([r, taking_part])
+        # One reduction tells NaN (min propagates it), -inf and the finite minimum.
+        smallest = jnp.min(jnp.where(taking_part, r, jnp.inf), axis=axis, keepdims=True)
+        finite = taking_part & jnp.isfinite(r)
+        n = jnp.sum(finite, axis=axis, keepdims=True)
+        # Where the result is decided by a -inf, a NaN or an empty set, the formula runs on
+        # zeros instead, so that its (discarded) branch stays finite in the backward pass.
+        decided = ~jnp.isfinite(smallest)
+        low = jnp.where(decided, 0.0, smallest)          # else the finite minimum
+        finite = finite & ~decided
+        safe = jnp.where(finite, r, low)  # in range: every exponent below stays <= 0
+        value = self._aggregate(safe, finite, n, low, axis)
+        out = jnp.where(n == 1, self._single(low), value)  # one finite entry gives itself
         out = jnp.where(n == 0, jnp.inf, out)
-        out = jnp.where(any_neg_inf, -jnp.inf, out)
-        return jnp.where(any_nan, jnp.nan, out).astype(r.dtype)
+        out = jnp.where(smallest == -jnp.inf, -jnp.inf, out)
+        out = jnp.where(jnp.isnan(smallest), jnp.nan, out)
+        return jnp.squeeze(out, axis).astype(r.dtype)
 
     def _single(self, x: chex.Array) -> chex.Array:
         """conj of one finite entry."""
         return x
 
-    def _aggregate(self, r: chex.Array, mask: chex.Array, n: chex.Array) -> chex.Array:
-        """conj of the finite entries ``r[mask]`` (n of them); finite for any mask."""
+    def _aggregate(self, r, mask, n, low, axis) -> chex.Array:
+        """conj of the finite entries ``r[mask]`` along ``axis`` (kept), ``n`` of them with
+        minimum ``low``; entries outside the mask hold ``low``. Finite for any mask."""
         raise NotImplementedError
 
     def params(self) -> dict:
@@ -129,8 +134,12 @@ class Classical(Semantics):
     name: ClassVar[str] = "classical"
     reference: ClassVar[str] = "Donzé & Maler 2010"
 
-    def _aggregate(self, r, mask, n):
-        return _masked_min(r, mask)
+    def _conj_axis(self, r, where, axis):
+        # min already is SPEC's conj: +inf entries never win, -inf always does, NaN
+        # propagates, and the empty set (all masked) gives +inf. One reduction.
+        if where is not None:
+            r = jnp.where(where, r, jnp.inf)
+        return jnp.min(r, axis=axis)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,9 +150,9 @@ class LSE(Semantics):
     name: ClassVar[str] = "lse"
     reference: ClassVar[str] = "Li, Ma & Belta 2018; Pant et al. 2017"
 
-    def _aggregate(self, r, mask, n):
-        low = jax.lax.stop_gradient(_masked_min(r, mask))  # shift: cancels in value and gradient
-        return low - _log_masked_sum_exp_nonpos(-self.beta * (r - low), mask) / self.beta
+    def _aggregate(self, r, mask, n, low, axis):
+        low = jax.lax.stop_gradient(low)  # the shift cancels in value and gradient
+        return low - _log_sum_exp_nonpos(-self.beta * (r - low), mask, axis) / self.beta
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,8 +163,7 @@ class SoftMax(Semantics):
     name: ClassVar[str] = "softmax"
     reference: ClassVar[str] = "Várnai & Dimarogonas 2020"
 
-    def _aggregate(self, r, mask, n):
-        low = _masked_min(r, mask)
+    def _aggregate(self, r, mask, n, low, axis):
         # Below sqrt(smallest normal) (1e-19 in float32) 1/low**2, which the backward
         # pass of s forms, overflows. There the result lies in [low, 36 low] (only entries
         # whose weight does not underflow count), i.e. within 4e-18 of the m = 0 case,
@@ -163,24 +171,19 @@ class SoftMax(Semantics):
         low = jnp.where(jnp.abs(low) < np.sqrt(np.finfo(r.dtype).tiny), 0.0, low)
         safe_low = jnp.where(low == 0, 1.0, low)
         # Entries whose weight is exactly 0 in this dtype are taken out before the
-        # division by `low`, so that a tiny |low| never meets a zero weight as
-        # 0 * inf in the backward pass. Values are unchanged.
+        # division by `low`, so that a tiny |low| never meets a zero weight as 0 * inf in
+        # the backward pass. Values are unchanged.
         cutoff = _underflow_exponent(r.dtype)
         live = mask & (self.nu * jnp.abs(r - low) < cutoff * jnp.abs(safe_low))
-        s = (jnp.where(live, r, low) - low) / safe_low
-        s_pos = jnp.where(low > 0, s, 0.0)  # >= 0: every exponent below is <= 0
-        s_neg = jnp.where(low < 0, s, 0.0)  # <= 0
-        w_pos = jnp.where(live, jnp.exp(-self.nu * s_pos), 0.0)
-        w_neg = jnp.where(live, jnp.exp(self.nu * s_neg), 0.0)
-        w_num = jnp.where(live, jnp.exp((1.0 + self.nu) * s_neg), 0.0)
-        positive = jnp.sum(w_pos * r) / _nonzero(jnp.sum(w_pos))
-        negative = low * jnp.sum(w_num) / _nonzero(jnp.sum(w_neg))
-        return jnp.where(low > 0, positive, jnp.where(low < 0, negative, 0.0))
-
-
-def _nonzero(x):
-    """x, or 1 where x is 0 (only in a branch that `where` discards)."""
-    return jnp.where(x == 0, 1.0, x)
+        s = (jnp.where(live, r, low) - low) / safe_low  # >= 0 if low > 0, <= 0 if low < 0
+        positive = low > 0
+        # low > 0: sum r e^{-nu s} / sum e^{-nu s}; low < 0: sum low e^{s} e^{nu s} / sum
+        # e^{nu s}. Either way every exponent is <= 0.
+        weight = jnp.where(live, jnp.exp(jnp.where(positive, -self.nu, self.nu) * s), 0.0)
+        term = jnp.where(positive, r, low * jnp.exp(jnp.where(positive, 0.0, s)))
+        num = jnp.sum(weight * term, axis=axis, keepdims=True)
+        den = jnp.sum(weight, axis=axis, keepdims=True)
+        return jnp.where(low == 0, 0.0, num / _nonzero(den))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -193,13 +196,15 @@ class AGM(Semantics):
     def _single(self, x):
         return jnp.clip(x, -1.0, 1.0)
 
-    def _aggregate(self, r, mask, n):
+    def _aggregate(self, r, mask, n, low, axis):
         r = jnp.clip(r, -1.0, 1.0)
         count = jnp.maximum(n, 1).astype(r.dtype)
-        some_nonpositive = jnp.any(mask & (r <= 0))
-        negative = jnp.sum(jnp.where(mask, jnp.minimum(r, 0.0), 0.0)) / count
+        some_nonpositive = low <= 0  # the minimum of the finite entries
+        negative = jnp.sum(jnp.where(mask, jnp.minimum(r, 0.0), 0.0), axis=axis,
+                           keepdims=True) / count
         pos_safe = jnp.where(some_nonpositive | ~mask, 0.5, r)  # log1p never sees -1
-        positive = jnp.expm1(jnp.sum(jnp.where(mask, jnp.log1p(pos_safe), 0.0)) / count)
+        positive = jnp.expm1(jnp.sum(jnp.where(mask, jnp.log1p(pos_safe), 0.0), axis=axis,
+                                     keepdims=True) / count)
         return jnp.where(some_nonpositive, negative, positive)
 
 
@@ -212,24 +217,23 @@ class SSS(Semantics):
     name: ClassVar[str] = "sss"
     reference: ClassVar[str] = "Singh & Saha 2023"
 
-    def _aggregate(self, r, mask, n):
-        high = jax.lax.stop_gradient(_masked_max(r, mask))
-        low = jax.lax.stop_gradient(_masked_min(r, mask))
+    def _aggregate(self, r, mask, n, low, axis):
+        low = jax.lax.stop_gradient(low)
+        high = jax.lax.stop_gradient(jnp.max(r, axis=axis, keepdims=True))  # masked = low
         # D = (LSE(eta r) + LSE(-eta r)) / eta, each log-sum-exp shifted by its extreme,
         # so that every exponent is <= 0 whatever eta and the range of r.
         spread = (high - low) + (
-            _log_masked_sum_exp_nonpos(self.eta * (r - high), mask)
-            + _log_masked_sum_exp_nonpos(-self.eta * (r - low), mask)
+            _log_sum_exp_nonpos(self.eta * (r - high), mask, axis)
+            + _log_sum_exp_nonpos(-self.eta * (r - low), mask, axis)
         ) / self.eta
         count = jnp.maximum(n, 1).astype(r.dtype)
-        total = jnp.sum(jnp.where(mask, r, 0.0))
+        total = jnp.sum(jnp.where(mask, r, 0.0), axis=axis, keepdims=True)
         return (total - spread * jax.scipy.special.erf(self.mu * spread)) / count
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
-def _conj_along(sem: Semantics, axis: int, x: jax.Array, where: jax.Array) -> jax.Array:
-    x, where = jnp.moveaxis(x, axis, -1), jnp.moveaxis(where, axis, -1)
-    return jnp.vectorize(sem._conj_vector, signature="(n),(n)->()")(x, where)
+def _conj_along(sem: Semantics, axis: int, x: jax.Array, where) -> jax.Array:
+    return sem._conj_axis(x, where, axis)
 
 
 _REGISTRY = {cls.name: cls for cls in (Classical, AGM, LSE, SoftMax, SSS)}

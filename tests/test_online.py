@@ -180,4 +180,4 @@ def test_monitor_describes_itself():
     leaves = jax.tree_util.tree_leaves(state)
     assert all(isinstance(leaf, jax.Array) for leaf in leaves)
     # one ring per child per temporal node, each of length b + 1
-    assert sorted(buf[0].shape for buf in state.buffers) == [(4, 16), (4, 21)]
+    assert sorted(buf[0].shape for buf in state.buffers) == [(16, 4), (21, 4)]
