@@ -1,16 +1,23 @@
 """The online monitor: the paper's reward (SPEC §5).
 
 Future operators are read as their past twins (``eventually`` -> ``once``,
-``always`` -> ``historically``, ``until`` -> ``since``). Each temporal node keeps a
-ring buffer of its children's last ``b + 1`` values; every stream keeps the number of
-samples since its last reset. Because every semantics aggregates a *set*, a window
-is read straight off the ring: the age of slot ``i`` is ``(head - i) mod (b+1)`` and
-the window is a mask on ages, so a step writes one column and reads ``b + 1``
-(``since`` reads an ``(b+1) x (b+1)`` age mask for its inner conjunctions).
+``always`` -> ``historically``, ``until`` -> ``since``). Every stream keeps the number
+of samples since its last reset; windows reaching before it use only the samples since.
 
-All streams step together, so a node's write position ``head`` is one scalar shared by
+Two kinds of temporal node:
+
+- ``once``/``historically`` under classical, LSE, AGM and SSS *slide*: their conj is a
+  monoid over a few statistics, so a step costs O(1) combines plus one suffix scan per
+  ``W`` steps (``jaxstl/sliding.py``), instead of re-aggregating ``W`` samples.
+- ``since``, and SoftMax windows (not a monoid), keep a *ring* of their children's last
+  ``b + 1`` values. Every semantics aggregates a set, so a window is read straight off
+  the ring: the age of slot ``i`` is ``(head - i) mod (b+1)`` and the window is a mask on
+  ages; ``since`` reads a ``(b+1) x (b+1)`` age mask for its inner conjunctions.
+
+All streams step together, so write positions (``head``, ``pos``) are scalars shared by
 the batch (one dynamic-update-slice per step), while ``count`` is per stream, which is
-what a per-stream reset needs.
+what a per-stream reset needs. Buffers are window-major (``[W, *batch]``): reductions
+run across streams, which vectorises on a CPU.
 """
 
 from __future__ import annotations
@@ -27,22 +34,30 @@ from jaxstl import syntax as S
 from jaxstl.parser import parse
 from jaxstl.semantics import Semantics, float_dtype, semantics as get_semantics
 from jaxstl.signals import predicate_margin, prepare_signals
+from jaxstl.sliding import window_monoid
 
 __all__ = ["Monitor", "MonitorState"]
 
 
 @functools.partial(jax.tree_util.register_dataclass,
-                   data_fields=["count", "heads", "buffers"], meta_fields=[])
+                   data_fields=["count", "nodes"], meta_fields=[])
 @dataclasses.dataclass(frozen=True)
 class MonitorState:
     """``count``: samples since the last reset, per stream (saturates at the longest
-    window). ``heads``: per temporal node, the ring slot of the newest sample.
-    ``buffers``: per temporal node, a tuple of rings ``[b+1, *batch]`` (one per child;
-    window-major, so that every aggregation reduces across streams, which vectorises)."""
+    window). ``nodes``: per temporal node (pre-order), a dict of its arrays:
+
+    - a ring node (``since``; SoftMax windows): ``head`` (ring slot of the newest sample,
+      shared by the streams) and ``rings``, one ``[b+1, *batch]`` ring per child;
+    - a sliding node (the other windows): ``pos`` (position in the block schedule),
+      ``block`` ``[W, *batch]`` (this block's samples), ``front`` (suffix statistics of
+      the previous block, ``[W+1, *batch]`` each), ``back`` (statistics of this block's
+      samples since the block start or the stream's reset), and for ``a > 0`` a delay
+      ring ``delay`` ``[a+1, *batch]`` with its ``delay_head``.
+
+    Rings are window-major so that every aggregation reduces across streams."""
 
     count: jax.Array
-    heads: tuple
-    buffers: tuple
+    nodes: tuple
 
 
 _PAST = (S.Once, S.Historically, S.Since)
@@ -111,9 +126,9 @@ class Monitor:
         self.past_formula: S.Formula = S.to_past(self.formula)
         self.semantics: Semantics = get_semantics(sem)
         self._nodes = _temporal_nodes(self.past_formula)
-        self._lengths = tuple(n.b + 1 for n in self._nodes)
-        # `count` only needs to reach the longest ring: older ages are never read.
-        self._count_cap = max(self._lengths, default=1)
+        self._monoid = window_monoid(self.semantics)
+        # `count` only needs to reach the longest window: older ages are never read.
+        self._count_cap = max((n.b + 1 for n in self._nodes), default=1)
         self.finite_from_start: bool = not _possible_infinities(self.past_formula)
 
     # ---- descriptive properties --------------------------------------------
@@ -141,17 +156,35 @@ class Monitor:
         batch_shape = tuple(int(d) for d in np.atleast_1d(batch_shape)) if batch_shape != () \
             else ()
         dtype = float_dtype()
-        buffers = tuple(
-            tuple(jnp.zeros((L,) + batch_shape, dtype)
-                  for _ in range(2 if isinstance(node, S.Since) else 1))
-            for node, L in zip(self._nodes, self._lengths))
-        heads = tuple(jnp.zeros((), jnp.int32) for _ in self._nodes)
-        return MonitorState(jnp.zeros(batch_shape, jnp.int32), heads, buffers)
+        nodes = tuple(self._node_init(node, batch_shape, dtype) for node in self._nodes)
+        return MonitorState(jnp.zeros(batch_shape, jnp.int32), nodes)
+
+    def _is_sliding(self, node) -> bool:
+        return self._monoid is not None and isinstance(node, (S.Once, S.Historically))
+
+    def _node_init(self, node, batch_shape, dtype) -> dict:
+        if not self._is_sliding(node):
+            L = node.b + 1
+            rings = tuple(jnp.zeros((L,) + batch_shape, dtype)
+                          for _ in range(2 if isinstance(node, S.Since) else 1))
+            return {"head": jnp.zeros((), jnp.int32), "rings": rings}
+        width = node.b - node.a + 1
+        identity = self._monoid.identity
+        out = {
+            "pos": jnp.full((), width - 1, jnp.int32),  # the first sample opens a block
+            "block": jnp.zeros((width,) + batch_shape, dtype),
+            "front": identity((width + 1,) + batch_shape, dtype),
+            "back": identity(batch_shape, dtype),
+        }
+        if node.a > 0:
+            out["delay"] = jnp.zeros((node.a + 1,) + batch_shape, dtype)
+            out["delay_head"] = jnp.zeros((), jnp.int32)
+        return out
 
     def reset(self, state: MonitorState, where=None) -> MonitorState:
         """Restart the streams where ``where`` is True (all of them without ``where``).
 
-        The rings are not cleared: samples from before the reset are masked by age."""
+        Nothing else is cleared: samples from before the reset are masked by age."""
         if where is None:
             count = jnp.zeros_like(state.count)
         else:
@@ -169,10 +202,9 @@ class Monitor:
             raise ValueError(f"step's signals have shape {next(iter(sig.values())).shape}, "
                              f"but the state's streams are {batch_shape}") from None
         count = jnp.minimum(state.count + 1, self._count_cap)
-        run = _Step(self.semantics, sig, state, count, batch_shape)
+        run = _Step(self, sig, state, count, batch_shape)
         value = run.eval(self.past_formula)
-        new_state = MonitorState(count, tuple(run.heads), tuple(run.buffers))
-        return new_state, value
+        return MonitorState(count, tuple(run.nodes)), value
 
     def run(self, signals: Mapping) -> jax.Array:
         """Online robustness of whole traces ``[..., T]`` from a fresh state (a scan of
@@ -199,11 +231,10 @@ def _run(monitor: Monitor, sig: dict) -> jax.Array:
 class _Step:
     """One step's evaluation: visits the past formula in the order `_temporal_nodes` does."""
 
-    def __init__(self, sem, sig, state, count, batch_shape):
-        self.sem, self.sig, self.state = sem, sig, state
+    def __init__(self, monitor: Monitor, sig, state, count, batch_shape):
+        self.monitor, self.sem, self.sig, self.state = monitor, monitor.semantics, sig, state
         self.count, self.batch_shape = count, batch_shape
-        self.heads: list = []
-        self.buffers: list = []
+        self.nodes: list = []
 
     def eval(self, phi: S.Formula) -> jax.Array:
         sem, shape = self.sem, self.batch_shape
@@ -221,6 +252,9 @@ class _Step:
         if isinstance(phi, S.Implies):
             parts = jnp.stack([-self.eval(phi.lhs), self.eval(phi.rhs)])
             return sem.disj(parts, axis=0)
+        if isinstance(phi, (S.Once, S.Historically)) and self.monitor._is_sliding(phi):
+            slot = self._claim_slot()
+            return self._sliding_window(phi, slot, self.eval(phi.child))
         if isinstance(phi, (S.Once, S.Historically)):
             slot = self._claim_slot()
             child = self.eval(phi.child)
@@ -244,6 +278,70 @@ class _Step:
             return sem.disj(pair, axis=0, where=in_window)
         raise TypeError(f"not a past formula node: {phi!r}")
 
+    # ---- sliding windows (O(1) amortised per step; see jaxstl/sliding.py) -----------
+    def _sliding_window(self, phi, slot: int, child: jax.Array) -> jax.Array:
+        monoid, old = self.monitor._monoid, self.state.nodes[slot]
+        a, width = phi.a, phi.b - phi.a + 1
+        new = {}
+        if a > 0:
+            # Delay the child by a samples: the window [a, b] of the child is the window
+            # [0, b-a] of the delayed child. The sample of age a is the ring's oldest.
+            head = (old["delay_head"] + 1) % (a + 1)
+            delay = jax.lax.dynamic_update_slice_in_dim(old["delay"], child[None], head, axis=0)
+            child = jax.lax.dynamic_index_in_dim(delay, (head + 1) % (a + 1), axis=0,
+                                                 keepdims=False)
+            new.update(delay=delay, delay_head=head)
+        sign = 1.0 if isinstance(phi, S.Historically) else -1.0  # disj(r) = -conj(-r)
+        valid = self.count - a          # samples of the delayed child since the reset
+        pos = (old["pos"] + 1) % width
+        block = jax.lax.dynamic_update_slice_in_dim(old["block"], child[None], pos, axis=0)
+        lifted = monoid.lift(sign * child)
+        restart = (pos == 0) | (valid <= 1)
+        opened = _tree_where(valid >= 1, lifted, monoid.identity(valid.shape, child.dtype))
+        back = _tree_where(restart, opened, monoid.combine(old["back"], lifted))
+        # When this sample completes the block, `front` becomes the block's suffixes. The
+        # flip happens before the read below: that lets XLA update `front` in place (a
+        # read of the old buffer after the conditional forced a copy of it every step),
+        # and is exact, since on that step the read is j0 = W, the identity either way.
+        front = jax.lax.cond(pos == width - 1, lambda f, blk: self._suffixes(blk, sign),
+                             lambda f, blk: f, old["front"], block)
+        # The previous block's samples still in the window and since the reset: j >= j0.
+        j0 = jnp.clip(jnp.maximum(pos + 1, pos + width - valid + 1), 0, width)
+        front_part = {k: jnp.take_along_axis(v, j0[None], axis=0)[0] for k, v in front.items()}
+        value = sign * monoid.finalize(monoid.combine(back, front_part))
+        new.update(pos=pos, block=block, front=front, back=back)
+        self.nodes[slot] = new
+        return value
+
+    def _suffixes(self, block: jax.Array, sign: float) -> dict:
+        """front[j] = statistics of block[j:], and the identity at j = W."""
+        monoid = self.monitor._monoid
+        empty = monoid.identity((1,) + block.shape[1:], block.dtype)
+
+        def accumulate(later, entry):
+            merged = monoid.combine(entry, later)
+            return merged, merged
+
+        _, suffix = jax.lax.scan(accumulate, {k: v[0] for k, v in empty.items()},
+                                 monoid.lift(sign * block), reverse=True)
+        return {k: jnp.concatenate([suffix[k], empty[k]], axis=0) for k in suffix}
+
+    # ---- rings (since; SoftMax windows) --------------------------------------------
+    def _claim_slot(self) -> int:
+        # Claimed before the children are evaluated: pre-order, as _temporal_nodes.
+        self.nodes.append(None)
+        return len(self.nodes) - 1
+
+    def _write(self, slot: int, length: int, values: tuple):
+        old = self.state.nodes[slot]
+        head = (old["head"] + 1) % length
+        rings = tuple(
+            jax.lax.dynamic_update_slice_in_dim(ring, v[None].astype(ring.dtype), head, axis=0)
+            for ring, v in zip(old["rings"], values))
+        self.nodes[slot] = {"head": head, "rings": rings}
+        ages = (head - jnp.arange(length)) % length
+        return rings, ages
+
     def _column(self, x: jax.Array) -> jax.Array:
         """``x`` with trailing unit axes, to broadcast against ``[..., *batch]``."""
         return x.reshape(x.shape + (1,) * len(self.batch_shape))
@@ -252,18 +350,6 @@ class _Step:
         """Which ring slots hold samples since the stream's last reset: ``[L, *batch]``."""
         return self._column(ages) < self.count[None]
 
-    def _claim_slot(self) -> int:
-        # Claimed before the children are evaluated: pre-order, as _temporal_nodes.
-        self.heads.append(None)
-        self.buffers.append(None)
-        return len(self.heads) - 1
 
-    def _write(self, slot: int, length: int, values: tuple):
-        head = (self.state.heads[slot] + 1) % length
-        rings = tuple(
-            jax.lax.dynamic_update_slice_in_dim(ring, v[None].astype(ring.dtype), head, axis=0)
-            for ring, v in zip(self.state.buffers[slot], values))
-        self.heads[slot] = head
-        self.buffers[slot] = rings
-        ages = (head - jnp.arange(length)) % length
-        return rings, ages
+def _tree_where(cond, x: dict, y: dict) -> dict:
+    return {k: jnp.where(cond, x[k], y[k]) for k in x}

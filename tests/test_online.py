@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 import jaxstl
 from jaxstl import Monitor, robustness, to_past
@@ -179,5 +179,50 @@ def test_monitor_describes_itself():
     state = mon.init((4,))
     leaves = jax.tree_util.tree_leaves(state)
     assert all(isinstance(leaf, jax.Array) for leaf in leaves)
-    # one ring per child per temporal node, each of length b + 1
-    assert sorted(buf[0].shape for buf in state.buffers) == [(16, 4), (21, 4)]
+    # SSS windows slide over blocks of W = b - a + 1 samples...
+    assert sorted(node["block"].shape for node in state.nodes) == [(16, 4), (21, 4)]
+    # ...SoftMax's are rings of the last b + 1 samples (its aggregate is not a monoid)
+    rings = Monitor(HOPPER, "softmax").init((4,)).nodes
+    assert sorted(node["rings"][0].shape for node in rings) == [(16, 4), (21, 4)]
+
+
+@pytest.mark.parametrize("name", list(jaxstl.SEMANTICS))
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_resets_anywhere_in_the_block_schedule(name, data):
+    # Windows slide over blocks of W samples shared by all streams (jaxstl/sliding.py);
+    # resets land at arbitrary positions of that schedule, per stream.
+    a = data.draw(st.integers(0, 3))
+    b = data.draw(st.integers(a, a + 6))
+    spec = f"always[{a},{b}](x > 0.2) or eventually[0,{b}](abs(x) < 0.5)"
+    n, T = 3, 30
+    odd_sixteenths = st.integers(-8, 7).map(lambda k: k / 8 + 1 / 16)  # clear of AGM's 0
+    x = np.asarray(data.draw(st.lists(odd_sixteenths, min_size=n * T, max_size=n * T)),
+                   np.float32).reshape(n, T)
+    done = np.asarray(data.draw(st.lists(st.booleans(), min_size=n * T, max_size=n * T)),
+                      bool).reshape(n, T) & (np.random.default_rng(0).random((n, T)) < 0.3)
+    mon = Monitor(spec, name)
+    step = jax.jit(mon.step)
+    state = mon.init((n,))
+    out = []
+    for t in range(T):
+        state = mon.reset(state, where=done[:, t])
+        state, r = step(state, {"x": x[:, t]})
+        out.append(r)
+    got = np.stack(out, -1)
+    past = to_past(jaxstl.parse(spec))
+    for i in range(n):
+        starts = [0] + [t for t in range(1, T) if done[i, t]] + [T]
+        for s, e in zip(starts[:-1], starts[1:]):
+            _close(got[i, s:e], ref_trace(past, {"x": x[i, s:e]}, name), rtol=1e-4, atol=1e-4)
+
+
+def test_online_gradient_equals_offline_gradient():
+    phi = jaxstl.parse("eventually[0,4](v > 0.5) and always[1,6](abs(v) < 1.2)")
+    rng = np.random.default_rng(4)
+    v = jnp.asarray(rng.normal(size=(2, 20)), jnp.float32)
+    for name in ("sss", "lse", "agm", "softmax"):
+        mon = Monitor(phi, name)
+        g_online = jax.grad(lambda u: mon.run({"v": u}).sum())(v)
+        g_offline = jax.grad(lambda u: robustness(to_past(phi), {"v": u}, name).sum())(v)
+        np.testing.assert_allclose(g_online, g_offline, rtol=1e-4, atol=1e-5)
