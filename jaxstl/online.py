@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Mapping, Sequence
+from typing import Mapping, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -61,6 +61,9 @@ class MonitorState:
 
 
 _PAST = (S.Once, S.Historically, S.Since)
+
+# From this many streams on, `init` keeps windows as sliding statistics (see `init`).
+SLIDING_MIN_STREAMS = 128
 
 
 def _temporal_nodes(phi: S.Formula) -> list:
@@ -151,19 +154,27 @@ class Monitor:
         return hash((Monitor, self.formula, self.semantics))
 
     # ---- the state machine --------------------------------------------------
-    def init(self, batch_shape: Sequence[int] = ()) -> MonitorState:
-        """A fresh state for streams of ``batch_shape`` (``()`` for one stream)."""
-        batch_shape = tuple(int(d) for d in np.atleast_1d(batch_shape)) if batch_shape != () \
-            else ()
+    def init(self, batch_shape: Sequence[int] = (), *, sliding: Optional[bool] = None
+             ) -> MonitorState:
+        """A fresh state for streams of ``batch_shape`` (``()`` for one stream).
+
+        ``sliding`` picks how windows are kept (the values are the same either way):
+        sliding statistics, O(1) amortised per step, pay off from about a hundred
+        streams; rings, O(W) per step but with less fixed cost, win below that and under
+        ``jax.vmap`` (whose per-stream block schedule turns the once-per-block update into
+        an every-step select). The default chooses by ``batch_shape``. SoftMax windows and
+        ``since`` always use rings."""
+        if isinstance(batch_shape, (int, np.integer)):
+            batch_shape = (batch_shape,)
+        batch_shape = tuple(int(d) for d in batch_shape)
+        if sliding is None:
+            sliding = int(np.prod(batch_shape, dtype=np.int64)) >= SLIDING_MIN_STREAMS
         dtype = float_dtype()
-        nodes = tuple(self._node_init(node, batch_shape, dtype) for node in self._nodes)
+        nodes = tuple(self._node_init(node, batch_shape, dtype, sliding) for node in self._nodes)
         return MonitorState(jnp.zeros(batch_shape, jnp.int32), nodes)
 
-    def _is_sliding(self, node) -> bool:
-        return self._monoid is not None and isinstance(node, (S.Once, S.Historically))
-
-    def _node_init(self, node, batch_shape, dtype) -> dict:
-        if not self._is_sliding(node):
+    def _node_init(self, node, batch_shape, dtype, sliding: bool) -> dict:
+        if not (sliding and self._monoid is not None and isinstance(node, (S.Once, S.Historically))):
             L = node.b + 1
             rings = tuple(jnp.zeros((L,) + batch_shape, dtype)
                           for _ in range(2 if isinstance(node, S.Since) else 1))
@@ -206,25 +217,22 @@ class Monitor:
         value = run.eval(self.past_formula)
         return MonitorState(count, tuple(run.nodes)), value
 
-    def run(self, signals: Mapping) -> jax.Array:
+    def run(self, signals: Mapping, *, sliding: Optional[bool] = None) -> jax.Array:
         """Online robustness of whole traces ``[..., T]`` from a fresh state (a scan of
-        ``step``); equals ``robustness(to_past(phi), signals)``."""
+        ``step``); equals ``robustness(to_past(phi), signals)``. ``sliding``: as in
+        :meth:`init`."""
         sig = prepare_signals(self.formula, signals)
         shape = next(iter(sig.values())).shape
         if len(shape) == 0 or shape[-1] == 0:
             raise ValueError(f"run() needs traces with a non-empty time axis, got shape {shape}")
-        return _run(self, sig)
+        return _run(self, sliding, sig)
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _run(monitor: Monitor, sig: dict) -> jax.Array:
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _run(monitor: Monitor, sliding: Optional[bool], sig: dict) -> jax.Array:
     batch_shape = next(iter(sig.values())).shape[:-1]
     xs = {k: jnp.moveaxis(v, -1, 0) for k, v in sig.items()}
-
-    def body(state, sample):
-        return monitor.step(state, sample)
-
-    _, values = jax.lax.scan(body, monitor.init(batch_shape), xs)
+    _, values = jax.lax.scan(monitor.step, monitor.init(batch_shape, sliding=sliding), xs)
     return jnp.moveaxis(values, 0, -1)
 
 
@@ -252,7 +260,7 @@ class _Step:
         if isinstance(phi, S.Implies):
             parts = jnp.stack([-self.eval(phi.lhs), self.eval(phi.rhs)])
             return sem.disj(parts, axis=0)
-        if isinstance(phi, (S.Once, S.Historically)) and self.monitor._is_sliding(phi):
+        if isinstance(phi, (S.Once, S.Historically)) and "block" in self._old(len(self.nodes)):
             slot = self._claim_slot()
             return self._sliding_window(phi, slot, self.eval(phi.child))
         if isinstance(phi, (S.Once, S.Historically)):
@@ -327,6 +335,9 @@ class _Step:
         return {k: jnp.concatenate([suffix[k], empty[k]], axis=0) for k in suffix}
 
     # ---- rings (since; SoftMax windows) --------------------------------------------
+    def _old(self, slot: int) -> dict:
+        return self.state.nodes[slot]
+
     def _claim_slot(self) -> int:
         # Claimed before the children are evaluated: pre-order, as _temporal_nodes.
         self.nodes.append(None)

@@ -24,11 +24,12 @@ def _close(got, want, rtol=1e-5, atol=1e-5):
                                atol=atol)
 
 
+@pytest.mark.parametrize("sliding", [False, True], ids=["rings", "sliding"])
 @pytest.mark.parametrize("name", list(jaxstl.SEMANTICS))
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(phi=formulas(max_leaves=5, constants=True, max_b=4), sig=traces(9))
-def test_run_equals_offline_robustness_of_the_past_form(name, phi, sig):
-    online = Monitor(phi, name).run(sig)
+def test_run_equals_offline_robustness_of_the_past_form(name, sliding, phi, sig):
+    online = Monitor(phi, name).run(sig, sliding=sliding)
     offline = robustness(to_past(phi), sig, name)
     _close(online, offline)
 
@@ -69,8 +70,8 @@ def test_per_stream_reset_and_batching_two_ways():
     done = np.zeros((n, T), bool)
     done[1, 4] = done[3, 7] = done[3, 8] = True      # reset these streams before step t
 
-    def rollout_batched():
-        state = mon.init(batch_shape=(n,))
+    def rollout_batched(sliding):
+        state = mon.init(batch_shape=(n,), sliding=sliding)
         out = []
         for t in range(T):
             state = mon.reset(state, where=done[:, t])
@@ -89,8 +90,9 @@ def test_per_stream_reset_and_batching_two_ways():
             out.append(r)
         return np.stack(out, -1)
 
-    batched, mapped = rollout_batched(), rollout_vmapped()
+    batched, mapped = rollout_batched(False), rollout_vmapped()
     np.testing.assert_allclose(batched, mapped, rtol=1e-6)
+    np.testing.assert_allclose(rollout_batched(True), batched, rtol=1e-5, atol=1e-6)
     # each stream equals a fresh run of its own episode segments
     for i in range(n):
         starts = [0] + [t for t in range(T) if done[i, t]] + [T]
@@ -179,17 +181,33 @@ def test_monitor_describes_itself():
     state = mon.init((4,))
     leaves = jax.tree_util.tree_leaves(state)
     assert all(isinstance(leaf, jax.Array) for leaf in leaves)
-    # SSS windows slide over blocks of W = b - a + 1 samples...
-    assert sorted(node["block"].shape for node in state.nodes) == [(16, 4), (21, 4)]
-    # ...SoftMax's are rings of the last b + 1 samples (its aggregate is not a monoid)
-    rings = Monitor(HOPPER, "softmax").init((4,)).nodes
-    assert sorted(node["rings"][0].shape for node in rings) == [(16, 4), (21, 4)]
+    # a few streams: rings of the last b + 1 samples per window
+    assert sorted(node["rings"][0].shape for node in state.nodes) == [(16, 4), (21, 4)]
+    # many streams: SSS windows slide over blocks of W = b - a + 1 samples...
+    many = mon.init((256,)).nodes
+    assert sorted(node["block"].shape for node in many) == [(16, 256), (21, 256)]
+    assert sorted(node["block"].shape for node in mon.init(4, sliding=True).nodes) == \
+        [(16, 4), (21, 4)]
+    # ...but SoftMax's stay rings (its aggregate is not a monoid)
+    rings = Monitor(HOPPER, "softmax").init((256,)).nodes
+    assert sorted(node["rings"][0].shape for node in rings) == [(16, 256), (21, 256)]
 
 
 @pytest.mark.parametrize("name", list(jaxstl.SEMANTICS))
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_resets_anywhere_in_the_block_schedule(name, data):
+    _resets_anywhere(name, data, sliding=True)
+
+
+@pytest.mark.parametrize("name", ["classical", "sss"])
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_resets_anywhere_with_rings(name, data):
+    _resets_anywhere(name, data, sliding=False)
+
+
+def _resets_anywhere(name, data, sliding):
     # Windows slide over blocks of W samples shared by all streams (jaxstl/sliding.py);
     # resets land at arbitrary positions of that schedule, per stream.
     a = data.draw(st.integers(0, 3))
@@ -203,7 +221,7 @@ def test_resets_anywhere_in_the_block_schedule(name, data):
                       bool).reshape(n, T) & (np.random.default_rng(0).random((n, T)) < 0.3)
     mon = Monitor(spec, name)
     step = jax.jit(mon.step)
-    state = mon.init((n,))
+    state = mon.init((n,), sliding=sliding)
     out = []
     for t in range(T):
         state = mon.reset(state, where=done[:, t])
@@ -223,6 +241,7 @@ def test_online_gradient_equals_offline_gradient():
     v = jnp.asarray(rng.normal(size=(2, 20)), jnp.float32)
     for name in ("sss", "lse", "agm", "softmax"):
         mon = Monitor(phi, name)
-        g_online = jax.grad(lambda u: mon.run({"v": u}).sum())(v)
         g_offline = jax.grad(lambda u: robustness(to_past(phi), {"v": u}, name).sum())(v)
-        np.testing.assert_allclose(g_online, g_offline, rtol=1e-4, atol=1e-5)
+        for sliding in (False, True):
+            g_online = jax.grad(lambda u: mon.run({"v": u}, sliding=sliding).sum())(v)
+            np.testing.assert_allclose(g_online, g_offline, rtol=1e-4, atol=1e-5)
