@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxstl
+from jaxstl.online import SLIDING_MIN_STREAMS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 HOPPER = "eventually[0,15](v > 0.5) and always[0,20]((z > 0.7) and (abs(a) < 1))"
@@ -231,7 +232,9 @@ def main() -> None:
         "",
         "**Online** (`Monitor.step` in a jitted `lax.scan`; the paper's Hopper spec; RTAMT's "
         f"classical online monitor on the same spec in past form; ours agrees with it to "
-        f"{diff:.0e}):",
+        f"{diff:.0e}). `init(batch_shape=(n,))` keeps windows as rings below "
+        f"{SLIDING_MIN_STREAMS} streams and as sliding statistics from there on (its default); "
+        "`jax.vmap` maps a single-stream state, which keeps rings:",
         "",
         online_table(online, rtamt_rate),
         "",

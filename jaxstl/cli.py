@@ -112,7 +112,7 @@ def write_csv_atomically(path: str, header: Sequence[str], rows) -> None:
 
 
 def cmd_monitor(args) -> int:
-    # Everything is validated before JAX is imported or anything is compiled.
+    # Everything is validated before anything is computed or compiled.
     from jaxstl.parser import ParseError, parse
     from jaxstl.semantics import SEMANTICS, semantics
 
