@@ -151,8 +151,8 @@ def offline(spec: str, T: int, repeats: int) -> dict:
 
 
 def online_table(results: dict, rtamt_rate: float) -> str:
-    lines = ["| semantics | streams | via `init(batch_shape)` (updates/s) | via `jax.vmap` (updates/s) "
-             "| batch_shape / RTAMT | compile (s) |",
+    lines = ["| semantics | streams | via `init(batch_shape)` (updates/s) "
+             "| via `jax.vmap` (updates/s) | batch_shape / RTAMT | compile (s) |",
              "|---|---:|---:|---:|---:|---:|"]
     for sem in ("classical", "sss"):
         for n in STREAMS:
@@ -166,7 +166,7 @@ def online_table(results: dict, rtamt_rate: float) -> str:
 
 
 def offline_table(results: dict) -> str:
-    lines = [f"| spec | T | ours (ms) | stljax (ms) | speed-up | max abs diff |",
+    lines = ["| spec | T | ours (ms) | stljax (ms) | speed-up | max abs diff |",
              "|---|---:|---:|---:|---:|---:|"]
     for spec in OFFLINE_SPECS:
         for T in OFFLINE_T:
@@ -194,7 +194,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
     parser.add_argument("--write-readme", action="store_true",
                         help="rewrite README.md's benchmark section with these figures")
-    parser.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "stl_throughput.json"),
+    parser.add_argument("--json",
+                        default=str(ROOT / "benchmarks" / "results" / "stl_throughput.json"),
                         help="where to write the raw figures")
     args = parser.parse_args()
     repeats = 2 if args.quick else 5

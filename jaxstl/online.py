@@ -174,7 +174,8 @@ class Monitor:
         return MonitorState(jnp.zeros(batch_shape, jnp.int32), nodes)
 
     def _node_init(self, node, batch_shape, dtype, sliding: bool) -> dict:
-        if not (sliding and self._monoid is not None and isinstance(node, (S.Once, S.Historically))):
+        slides = isinstance(node, (S.Once, S.Historically)) and self._monoid is not None
+        if not (sliding and slides):
             L = node.b + 1
             rings = tuple(jnp.zeros((L,) + batch_shape, dtype)
                           for _ in range(2 if isinstance(node, S.Since) else 1))
@@ -260,12 +261,11 @@ class _Step:
         if isinstance(phi, S.Implies):
             parts = jnp.stack([-self.eval(phi.lhs), self.eval(phi.rhs)])
             return sem.disj(parts, axis=0)
-        if isinstance(phi, (S.Once, S.Historically)) and "block" in self._old(len(self.nodes)):
-            slot = self._claim_slot()
-            return self._sliding_window(phi, slot, self.eval(phi.child))
         if isinstance(phi, (S.Once, S.Historically)):
             slot = self._claim_slot()
             child = self.eval(phi.child)
+            if "block" in self.state.nodes[slot]:  # init chose sliding statistics
+                return self._sliding_window(phi, slot, child)
             (ring,), ages = self._write(slot, phi.b + 1, (child,))
             in_window = self._column(ages >= phi.a) & self._seen(ages)  # [L, *batch]
             if isinstance(phi, S.Once):
@@ -335,9 +335,6 @@ class _Step:
         return {k: jnp.concatenate([suffix[k], empty[k]], axis=0) for k in suffix}
 
     # ---- rings (since; SoftMax windows) --------------------------------------------
-    def _old(self, slot: int) -> dict:
-        return self.state.nodes[slot]
-
     def _claim_slot(self) -> int:
         # Claimed before the children are evaluated: pre-order, as _temporal_nodes.
         self.nodes.append(None)

@@ -325,10 +325,10 @@ class Implies(Formula):
 
 def _check_bounds(word: str, a, b) -> tuple[int, int]:
     for name, v in (("lower", a), ("upper", b)):
-        if isinstance(v, bool) or not isinstance(v, int) and not (
-            hasattr(v, "__index__")
-        ):
-            raise ValueError(f"{word}: the {name} bound must be an integer sample offset, got {v!r}")
+        # ints and integer-like objects (numpy ints) only: never a float or a Boolean
+        if isinstance(v, bool) or not hasattr(v, "__index__"):
+            raise ValueError(f"{word}: the {name} bound must be an integer sample offset, "
+                             f"got {v!r}")
     a, b = int(a), int(b)
     if a < 0:
         raise ValueError(f"{word}[{a},{b}]: bounds must be non-negative")

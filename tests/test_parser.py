@@ -120,7 +120,8 @@ def test_printing_round_trips(phi):
 
 def test_to_past_replaces_future_operators():
     phi = parse("eventually[0,3](x > 0) and always[1,2](y > 0 until[0,4] z > 0)")
-    assert jaxstl.to_past(phi) == parse("once[0,3](x > 0) and historically[1,2](y > 0 since[0,4] z > 0)")
+    past = "once[0,3](x > 0) and historically[1,2](y > 0 since[0,4] z > 0)"
+    assert jaxstl.to_past(phi) == parse(past)
     assert jaxstl.to_past(phi).is_past and not phi.is_past
 
 

@@ -79,10 +79,12 @@ def test_conj_and_disj_match_exact_reference(name, r):
 def test_infinities_are_boolean_constants(name):
     sem = semantics(name)
     inf = jnp.inf
-    assert float(sem.conj(jnp.array([inf, 0.3]))) == pytest.approx(float(sem.conj(jnp.array([0.3]))))
+    alone = float(sem.conj(jnp.array([0.3])))
+    assert float(sem.conj(jnp.array([inf, 0.3]))) == pytest.approx(alone)
     assert float(sem.conj(jnp.array([-inf, 0.3, 5.0]))) == -inf
     assert float(sem.conj(jnp.array([inf, inf]))) == inf
-    assert float(sem.disj(jnp.array([-inf, 0.3]))) == pytest.approx(float(sem.disj(jnp.array([0.3]))))
+    alone = float(sem.disj(jnp.array([0.3])))
+    assert float(sem.disj(jnp.array([-inf, 0.3]))) == pytest.approx(alone)
     assert float(sem.disj(jnp.array([inf, -2.0]))) == inf
     # the empty set is the identity
     assert float(sem.conj(jnp.zeros((0,)))) == inf
