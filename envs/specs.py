@@ -1,0 +1,171 @@
+"""The paper's six benchmarks: their STL specs (Table 3) and their named signals.
+
+Signals are read from MuJoCo's generalised coordinates, so one table serves the
+gymnasium (C MuJoCo) form and the Brax/MJX form alike: each ``signals`` function takes
+``qpos``, ``qvel``, the action and, for Humanoid, the centre of mass and its velocity,
+and uses only indexing and arithmetic (it works on NumPy and JAX arrays).
+
+Specs are liveness ``and`` safety, a top-level conjunction (SPEC §2). Where the paper's
+table and its code differ, the issue's choice is used and said below; gym's healthy
+ranges stay the termination rule.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, Mapping, Optional
+
+from jaxstl import parse
+from jaxstl import syntax as S
+
+__all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm"]
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvSpec:
+    """One benchmark: its names, spec, signal table and AGM scales."""
+
+    name: str
+    gym_id: str
+    brax_name: str
+    liveness: str
+    safety: Optional[str]
+    signal_doc: Mapping[str, str]   # name -> meaning (the env's full signal table)
+    signals: Callable               # (qpos, qvel, action, com, com_vel) -> {name: value}
+    agm_scales: Mapping[str, float]  # per signal: predicate margins are divided by this
+    needs_com: bool = False
+
+    @property
+    def spec(self) -> str:
+        return self.liveness if self.safety is None else f"{self.liveness} and {self.safety}"
+
+    @property
+    def formula(self) -> S.Formula:
+        return parse(self.spec)
+
+
+def _rms(action):
+    """Action magnitude: sqrt(mean_i u_i^2), the paper's CC_t."""
+    return ((action * action).sum() / action.shape[-1]) ** 0.5
+
+
+def _planar(joints):
+    """Hopper / Walker2d / HalfCheetah: qpos = [rootx, rootz, rooty, *joints]."""
+
+    def signals(qpos, qvel, action, com=None, com_vel=None):
+        out = {"x": qpos[0], "z": qpos[1], "a": qpos[2], "v": qvel[0], "vx": qvel[0],
+               "vz": qvel[1], "omega": qvel[2], "u": _rms(action)}
+        out.update({name: qpos[3 + i] for i, name in enumerate(joints)})
+        return out
+
+    return signals
+
+
+_PLANAR_DOC = {"x": "torso x position (m)", "z": "torso height (m)",
+               "a": "torso pitch angle (rad)", "v": "torso forward velocity (m/s)",
+               "vx": "same as v", "vz": "torso vertical velocity (m/s)",
+               "omega": "torso pitch rate (rad/s)", "u": "action magnitude sqrt(mean u_i^2)"}
+
+
+def _ant(qpos, qvel, action, com=None, com_vel=None):
+    out = {"x": qpos[0], "y": qpos[1], "z": qpos[2], "vx": qvel[0], "vy": qvel[1],
+           "vz": qvel[2], "dist": (qpos[0] * qpos[0] + qpos[1] * qpos[1]) ** 0.5,
+           "u": _rms(action)}
+    for leg in range(4):
+        out[f"hip_{leg + 1}"] = qpos[7 + 2 * leg]
+        out[f"ankle_{leg + 1}"] = qpos[8 + 2 * leg]
+    return out
+
+
+def _swimmer(qpos, qvel, action, com=None, com_vel=None):
+    return {"x": qpos[0], "y": qpos[1], "vx": qvel[0], "vy": qvel[1], "a1": qpos[2],
+            "a2": qpos[3], "a3": qpos[4], "u": _rms(action)}
+
+
+def _humanoid(qpos, qvel, action, com=None, com_vel=None):
+    return {"x": com[0], "vx": com_vel[0], "y": com[1], "vy": com_vel[1], "z": qpos[2],
+            "torso_x": qpos[0], "torso_vx": qvel[0], "u": _rms(action)}
+
+
+ENV_SPECS: dict[str, EnvSpec] = {s.name: s for s in [
+    EnvSpec("halfcheetah", "HalfCheetah-v5", "halfcheetah",
+            "eventually[0,10](v > 0.1)", None,
+            {**_PLANAR_DOC, **{j: f"{j} joint angle (rad)" for j in
+                               ("bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")}},
+            _planar(("bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")),
+            {"v": 5.0, "vx": 5.0}),
+    EnvSpec("hopper", "Hopper-v5", "hopper",
+            "eventually[0,15](v > 0.5)", "always[0,20]((z > 0.7) and (abs(a) < 1))",
+            {**_PLANAR_DOC, **{j: f"{j} joint angle (rad)" for j in ("thigh", "leg", "foot")}},
+            _planar(("thigh", "leg", "foot")),
+            {"v": 2.0, "vx": 2.0, "z": 1.0, "a": 1.0}),
+    EnvSpec("ant", "Ant-v5", "ant",
+            "eventually[0,5](vx > 0.2)", "always[0,10]((z < 1) and (z > 0.2))",
+            {"x": "torso x (m)", "y": "torso y (m)", "z": "torso height (m)",
+             "vx": "torso x velocity (m/s)", "vy": "torso y velocity (m/s)",
+             "vz": "torso vertical velocity (m/s)", "dist": "xy distance from the origin (m)",
+             "u": "action magnitude sqrt(mean u_i^2)",
+             **{f"{j}_{k}": f"{j} {k} angle (rad)" for j in ("hip", "ankle") for k in range(1, 5)}},
+            _ant, {"vx": 2.0, "z": 1.0}),
+    EnvSpec("walker2d", "Walker2d-v5", "walker2d",
+            "eventually[0,15](vx > 0.5)", "always[0,20]((z > 0.8) and (z < 2) and (abs(a) < 1))",
+            {**_PLANAR_DOC, **{j: f"{j} joint angle (rad)" for j in
+                               ("thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left")}},
+            _planar(("thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left")),
+            {"v": 2.0, "vx": 2.0, "z": 1.0, "a": 1.0}),
+    EnvSpec("swimmer", "Swimmer-v5", "swimmer",
+            "eventually[0,15](vx > 0.1)",
+            "always[0,20]((abs(a1) < 1) and (abs(a2) < 1) and (abs(a3) < 1))",
+            {"x": "tip x (m)", "y": "tip y (m)", "vx": "tip x velocity (m/s)",
+             "vy": "tip y velocity (m/s)", "a1": "first tip angle (rad)",
+             "a2": "first rotor angle (rad)", "a3": "second rotor angle (rad)",
+             "u": "action magnitude sqrt(mean u_i^2)"},
+            _swimmer, {"vx": 0.5, "a1": 1.0, "a2": 1.0, "a3": 1.0}),
+    EnvSpec("humanoid", "Humanoid-v5", "humanoid",
+            "eventually[0,5](vx > 0.5)", "always[0,5]((z > 1) and (z < 2))",
+            {"x": "centre-of-mass x (m)", "vx": "centre-of-mass x velocity (m/s)",
+             "y": "centre-of-mass y (m)", "vy": "centre-of-mass y velocity (m/s)",
+             "z": "torso height (m)", "torso_x": "torso x (m)",
+             "torso_vx": "torso x velocity (m/s)", "u": "action magnitude sqrt(mean u_i^2)"},
+            _humanoid, {"vx": 2.0, "z": 1.0}, needs_com=True),
+]}
+
+
+def get_spec(name: str) -> EnvSpec:
+    key = name.lower().replace("-", "").replace("_", "")
+    aliases = {s.gym_id.lower().replace("-", "").replace("_", ""): s.name
+               for s in ENV_SPECS.values()}
+    key = aliases.get(key, key)
+    if key not in ENV_SPECS:
+        raise ValueError(f"unknown env {name!r}; choose one of {', '.join(ENV_SPECS)}")
+    return ENV_SPECS[key]
+
+
+def normalised_for_agm(phi: S.Formula, scales: Mapping[str, float]) -> S.Formula:
+    """``phi`` with every predicate's margin divided by a scale, so that robustness lies
+    roughly in [-1, 1] as AGM needs: ``lhs > rhs`` becomes ``(lhs - rhs) / s > 0``, with
+    ``s`` the largest scale of the signals the predicate reads (1 when none is given).
+    Signs, and so Boolean satisfaction, are unchanged."""
+
+    def visit(node):
+        if isinstance(node, S.Predicate):
+            names = sorted(set(node.lhs.signals) | set(node.rhs.signals))
+            scale = max((scales.get(n, 1.0) for n in names), default=1.0)
+            if not (math.isfinite(scale) and scale > 0):
+                raise ValueError(f"AGM scale for {names} must be positive, got {scale}")
+            margin = S.BinOp("-", node.lhs, node.rhs)
+            return S.Predicate(S.BinOp("/", margin, S.Const(scale)), node.op, S.Const(0.0))
+        if isinstance(node, S.Not):
+            return S.Not(visit(node.child))
+        if isinstance(node, (S.And, S.Or)):
+            return type(node)(tuple(visit(c) for c in node.children_))
+        if isinstance(node, S.Implies):
+            return S.Implies(visit(node.lhs), visit(node.rhs))
+        if isinstance(node, (S.Eventually, S.Always, S.Once, S.Historically)):
+            return type(node)(visit(node.child), node.a, node.b)
+        if isinstance(node, (S.Until, S.Since)):
+            return type(node)(visit(node.lhs), visit(node.rhs), node.a, node.b)
+        return node
+
+    return visit(phi)
