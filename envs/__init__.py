@@ -1,9 +1,13 @@
 """The paper's six STL-specified MuJoCo benchmarks.
 
-Done so far: the spec and signal tables (:mod:`envs.specs`) and the gymnasium wrapper
-(:mod:`envs.gym`). The batched Brax/MJX form (``envs.make``) is still to come.
+- :mod:`envs.specs`: the specs (the paper's Table 3) and each env's named signals;
+- :func:`envs.make` / :func:`envs.register` (:mod:`envs.brax_envs`): the Brax form,
+  functional and jit-able, single or batched and auto-resetting;
+- :mod:`envs.gym`: a gymnasium wrapper with the same reward for C-MuJoCo users.
 """
 
+from envs.brax_envs import BACKENDS, BatchedSTLEnv, STLEnv, make, register
 from envs.specs import ENV_SPECS, EnvSpec, get_spec, normalised_for_agm
 
-__all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "normalised_for_agm"]
+__all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "normalised_for_agm", "make", "register",
+           "STLEnv", "BatchedSTLEnv", "BACKENDS"]

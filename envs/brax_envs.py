@@ -1,0 +1,252 @@
+"""The Brax form: functional, jit-able environments whose reward is the online robustness.
+
+``make(name, ...)`` validates everything (name, spec, signals, finiteness after a
+reset, backend, sizes) before anything is built or compiled, then returns:
+
+- ``STLEnv`` (``num_envs=None``): one Brax env. ``reset`` feeds ``s_0`` to a fresh
+  :class:`jaxstl.Monitor` state kept in ``State.info["monitor"]``; ``step`` feeds
+  ``s_{t+1}`` and returns its online robustness as ``State.reward``.
+- ``BatchedSTLEnv`` (``num_envs=N``): ``N`` of them, vmapped, auto-resetting. A finished
+  episode re-samples its initial state with a fresh key (not Brax's cached first state),
+  starts a fresh monitor on the new ``s_0``, and keeps the true last observation in
+  ``info["terminal_obs"]`` and its signals in ``info["signals"]``; ``info["terminated"]``
+  and ``info["truncated"]`` are separate. Non-finite physics terminates its episode,
+  zeroes that step's reward, clears ``info["valid"]`` (a learner must drop the
+  transition) and is counted in ``metrics["nonfinite"]``.
+
+Each stream's monitor state is its own (the monitor is vmapped with the env), so that a
+reset can feed the new ``s_0`` to exactly the streams that restart.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+
+import jaxstl
+from envs.specs import EnvSpec, get_spec, normalised_for_agm
+
+__all__ = ["make", "register", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
+
+BACKENDS = ("mjx", "generalized", "positional", "spring")
+_REGISTERED: dict[str, tuple] = {}
+
+
+def _coordinates(pipeline_state):
+    """qpos, qvel of an MJX (``qpos``/``qvel``) or a Brax pipeline (``q``/``qd``) state."""
+    if hasattr(pipeline_state, "qpos"):
+        return pipeline_state.qpos, pipeline_state.qvel
+    return pipeline_state.q, pipeline_state.qd
+
+
+def benchmark_signals(spec: EnvSpec, env) -> Callable:
+    """``(previous pipeline state or None, pipeline state, action) -> signals`` for one of
+    the six benchmarks. Humanoid's centre of mass comes from the Brax env's own ``_com``;
+    its velocity is the displacement over one control step (0 at a reset)."""
+
+    def read(previous, current, action):
+        qpos, qvel = _coordinates(current)
+        com = com_vel = None
+        if spec.needs_com:
+            com = env._com(current)[0]
+            if previous is None:
+                com_vel = jnp.zeros_like(com)
+            else:
+                com_vel = (com - env._com(previous)[0]) / env.dt
+        values = spec.signals(qpos, qvel, action, com, com_vel)
+        return {k: jnp.asarray(v, jnp.float32) for k, v in values.items()}
+
+    return read
+
+
+class STLEnv:
+    """One Brax env with the online robustness of ``formula`` as its reward."""
+
+    def __init__(self, env, formula, semantics, signals: Callable, safety=None):
+        self.env = env
+        self.monitor = jaxstl.Monitor(formula, semantics)
+        self.safety_monitor = jaxstl.Monitor(safety, "classical") if safety is not None else None
+        self.read_signals = signals
+
+    observation_size = property(lambda self: self.env.observation_size)
+    action_size = property(lambda self: self.env.action_size)
+    dt = property(lambda self: self.env.dt)
+
+    def _feed(self, info: dict, metrics: dict, previous, current, action, fresh: bool):
+        sig = self.read_signals(previous, current, action)
+        mon = self.monitor.init(sliding=False) if fresh else info["monitor"]
+        mon, rho = self.monitor.step(mon, sig)
+        info = {**info, "monitor": mon, "signals": sig}
+        # gym-style position and speed for the paper's metrics (DC): from the signals
+        zero = jnp.zeros((), jnp.float32)
+        metrics = {**metrics, "x_position": sig.get("x", zero),
+                   "x_velocity": sig.get("vx", sig.get("v", zero))}
+        if self.safety_monitor is not None:
+            safe = self.safety_monitor.init(sliding=False) if fresh else info["safety_monitor"]
+            safe, safety = self.safety_monitor.step(safe, sig)
+            info["safety_monitor"] = safe
+            metrics = {**metrics, "safety": safety}
+        return info, metrics, rho
+
+    def reset(self, rng: jax.Array):
+        state = self.env.reset(rng)
+        zero = jnp.zeros((self.action_size,), jnp.float32)
+        metrics = {**state.metrics, "default_reward": jnp.zeros(())}
+        info, metrics, _ = self._feed(state.info, metrics, None, state.pipeline_state, zero,
+                                      fresh=True)
+        return state.replace(reward=jnp.zeros(()), info=info, metrics=metrics)
+
+    def step(self, state, action: jax.Array):
+        nxt = self.env.step(state, action)
+        metrics = {**nxt.metrics, "default_reward": nxt.reward}
+        info, metrics, rho = self._feed(nxt.info, metrics, state.pipeline_state,
+                                        nxt.pipeline_state, action, fresh=False)
+        return nxt.replace(reward=rho, info=info, metrics=metrics)
+
+
+class BatchedSTLEnv:
+    """``num_envs`` STLEnvs, vmapped and auto-resetting (see the module docstring)."""
+
+    def __init__(self, env: STLEnv, num_envs: int, episode_length: int):
+        self.env, self.num_envs, self.episode_length = env, num_envs, episode_length
+
+    observation_size = property(lambda self: self.env.observation_size)
+    action_size = property(lambda self: self.env.action_size)
+    dt = property(lambda self: self.env.dt)
+    monitor = property(lambda self: self.env.monitor)
+
+    def reset(self, rng: jax.Array):
+        keys = jax.random.split(rng, self.num_envs)
+        reset_keys, carry_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
+        state = jax.vmap(self.env.reset)(reset_keys)
+        n = self.num_envs
+        info = {**state.info, "key": carry_keys, "steps": jnp.zeros(n, jnp.int32),
+                "terminal_obs": state.obs, "terminated": jnp.zeros(n, bool),
+                "truncated": jnp.zeros(n, bool), "valid": jnp.ones(n, bool)}
+        metrics = {**state.metrics, "nonfinite": jnp.zeros(n, jnp.float32)}
+        return state.replace(info=info, metrics=metrics, done=jnp.zeros(n))
+
+    def step(self, state, action: jax.Array):
+        carried = {k: state.info[k] for k in ("key", "steps", "terminal_obs", "terminated",
+                                               "truncated", "valid")}
+        inner = state.replace(info={k: v for k, v in state.info.items() if k not in carried},
+                              metrics={k: v for k, v in state.metrics.items()
+                                       if k != "nonfinite"})
+        nxt = jax.vmap(self.env.step)(inner, action)
+        steps = carried["steps"] + 1
+        finite = jnp.all(jnp.isfinite(nxt.obs), axis=-1) & jnp.isfinite(nxt.reward)
+        terminated = (nxt.done > 0) | ~finite
+        truncated = (steps >= self.episode_length) & ~terminated
+        done = terminated | truncated
+        reset_keys, carry_keys = jax.vmap(jax.random.split, out_axes=1)(carried["key"])
+
+        def restart(_):
+            # The finished streams continue from a fresh initial state and monitor; the
+            # step's reward, metrics and signals stay those of the transition just made.
+            fresh = jax.vmap(self.env.reset)(reset_keys)
+            pick = lambda new, old: jnp.where(  # noqa: E731
+                done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
+            return (jax.tree.map(pick, fresh.pipeline_state, nxt.pipeline_state),
+                    pick(fresh.obs, nxt.obs), jax.tree.map(pick, fresh.info, nxt.info))
+
+        # Resets are computed only on steps where some stream finished.
+        pipeline_state, obs, info = jax.lax.cond(
+            jnp.any(done), restart, lambda _: (nxt.pipeline_state, nxt.obs, nxt.info), None)
+        info = {**info, "signals": nxt.info["signals"], "key": carry_keys,
+                "steps": jnp.where(done, 0, steps), "terminal_obs": nxt.obs,
+                "terminated": terminated, "truncated": truncated, "valid": finite}
+        metrics = {**nxt.metrics, "nonfinite": (~finite).astype(jnp.float32)}
+        return nxt.replace(pipeline_state=pipeline_state, obs=obs,
+                           reward=jnp.where(finite, nxt.reward, 0.0),
+                           done=done.astype(jnp.float32), info=info, metrics=metrics)
+
+
+def register(name: str, factory: Callable, spec: str, signals: Callable,
+             signal_names, safety: Optional[str] = None) -> None:
+    """Add an env to ``make``: ``factory(**options)`` builds the Brax env; ``signals``
+    maps ``(previous pipeline state or None, pipeline state, action)`` to
+    ``{name: value}`` for the names in ``signal_names``; ``spec`` is its default spec."""
+    key = name.lower()
+    if key in _REGISTERED:
+        raise ValueError(f"an env named {name!r} is already registered")
+    formula = jaxstl.parse(spec)
+    missing = sorted(set(formula.signals) - set(signal_names))
+    if missing:
+        raise KeyError(f"{name}'s spec reads {missing[0]!r}, which is not among its signals "
+                       f"({', '.join(sorted(signal_names))})")
+    _REGISTERED[key] = (factory, spec, signals, tuple(signal_names), safety)
+
+
+def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
+         num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
+         terminate_when_unhealthy: bool = True, **options):
+    """One of the six benchmarks (or a registered env) with the STL reward.
+
+    ``spec``: a formula over the env's signals (default: the paper's; under ``agm`` its
+    normalised form). ``safety``: the formula behind ``metrics["safety"]`` (default: the
+    spec's ``always`` part). ``options`` go to the Brax env's constructor."""
+    sem = jaxstl.semantics(semantics)
+    key = name.lower()
+    if key in _REGISTERED:
+        factory, default_spec, signals, names, default_safety = _REGISTERED[key]
+        bench = None
+    else:
+        try:
+            bench = get_spec(name)
+        except ValueError:
+            known = ", ".join(list(map(str, _available())))
+            raise ValueError(f"unknown env {name!r}; choose one of {known}") from None
+        factory = signals = None
+        names, default_spec, default_safety = tuple(bench.signal_doc), bench.spec, bench.safety
+    if spec is None:
+        formula = jaxstl.parse(default_spec)
+        if sem.name == "agm" and bench is not None:
+            formula = normalised_for_agm(formula, bench.agm_scales)
+        safety = default_safety if safety is None else safety
+    else:
+        formula = jaxstl.parse(spec)
+    for what, phi in (("spec", formula), ("safety", safety)):
+        if phi is None:
+            continue
+        phi = jaxstl.parse(phi)
+        missing = [n for n in phi.signals if n not in names]
+        if missing:
+            raise KeyError(f"the {what} reads {missing[0]!r}, which {name} does not have; its "
+                           f"signals are: {', '.join(names)}")
+    if not jaxstl.Monitor(formula, sem).finite_from_start:
+        raise ValueError(f"the reward of {formula} can be infinite right after a reset (a "
+                         "window with a > 0, or a bare true/false); start every window at 0")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if num_envs is not None and (isinstance(num_envs, bool) or not isinstance(num_envs, int)
+                                 or num_envs < 1):
+        raise ValueError(f"num_envs must be a positive integer or None, got {num_envs!r}")
+    if isinstance(episode_length, bool) or not isinstance(episode_length, int) \
+            or episode_length < 1:
+        raise ValueError(f"episode_length must be a positive integer, got {episode_length!r}")
+
+    if bench is None:
+        env = factory(**options)
+    else:
+        if bench.name == "swimmer" and backend != "generalized":
+            raise ValueError("Brax's swimmer supports only backend='generalized'")
+        from brax import envs as brax_envs
+
+        cls = brax_envs._envs[bench.brax_name]
+        accepted = inspect.signature(cls.__init__).parameters
+        if "terminate_when_unhealthy" in accepted:
+            options = {"terminate_when_unhealthy": terminate_when_unhealthy, **options}
+        env = brax_envs.get_environment(bench.brax_name, backend=backend, **options)
+        signals = benchmark_signals(bench, env)
+    stl = STLEnv(env, formula, sem, signals, safety)
+    return stl if num_envs is None else BatchedSTLEnv(stl, num_envs, episode_length)
+
+
+def _available():
+    from envs.specs import ENV_SPECS
+
+    return list(ENV_SPECS) + sorted(_REGISTERED)
+

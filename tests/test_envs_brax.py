@@ -1,0 +1,170 @@
+"""The Brax form: the STL reward, auto-reset, termination vs truncation, non-finite
+physics and configuration errors, on a tiny pure-JAX env (fast), plus one MJX Hopper
+run (slow: MJX compiles take tens of seconds on a CPU)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+import jaxstl
+from tests.toy_env import PointMass, point_signals
+
+POINT_SPEC = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
+if "point" not in envs.brax_envs._REGISTERED:
+    envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
+                  safety="always[0,5](abs(x) < 1.5)")
+
+
+def rollout(env, actions, key=0):
+    """Scan the batched env; returns per-step arrays [T, N]."""
+    state = jax.jit(env.reset)(jax.random.PRNGKey(key))
+    first_obs = state.obs
+
+    def body(s, a):
+        s = env.step(s, a)
+        return s, (s.obs, s.info["terminal_obs"], s.reward, s.info["terminated"],
+                   s.info["truncated"], s.info["valid"], s.metrics["safety"])
+
+    _, out = jax.jit(lambda s, a: jax.lax.scan(body, s, a))(state, actions)
+    return (np.asarray(first_obs),) + tuple(np.asarray(x) for x in out)
+
+
+def episodes(first_obs, obs, terminal_obs, done, actions):
+    """Per stream, the signal sequence of each episode: s0 from a reset, then the states
+    reached (terminal_obs); the next episode starts from the post-reset obs."""
+    T, N = done.shape
+    out = []
+    for i in range(N):
+        seq = [(first_obs[i], 0.0)]
+        steps = []
+        for t in range(T):
+            seq.append((terminal_obs[t, i], abs(float(actions[t, i, 0]))))
+            steps.append(t)
+            if done[t, i]:
+                out.append((i, steps, seq))
+                seq, steps = [(obs[t, i], 0.0)], []
+        if steps:
+            out.append((i, steps, seq))
+    return out
+
+
+def to_signals(seq):
+    return {"x": np.array([o[0] for o, _ in seq], np.float32),
+            "v": np.array([o[1] for o, _ in seq], np.float32),
+            "u": np.array([u for _, u in seq], np.float32)}
+
+
+@pytest.mark.parametrize("name", ["sss", "classical", "softmax"])
+def test_reward_auto_reset_and_truncation(name):
+    env = envs.make("point", semantics=name, num_envs=3, episode_length=6)
+    T = 20
+    actions = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (T, 3, 1)), jnp.float32)
+    first, obs, term_obs, reward, terminated, truncated, valid, safety = rollout(env, actions)
+    assert valid.all() and not terminated.any()
+    # truncation every 6 steps, reported apart from termination
+    assert truncated[5].all() and truncated[11].all() and truncated.sum() == 9
+    done = terminated | truncated
+    mon = jaxstl.Monitor(POINT_SPEC, name)
+    safe_mon = jaxstl.Monitor("always[0,5](abs(x) < 1.5)", "classical")
+    for i, steps, seq in episodes(first, obs, term_obs, done, np.asarray(actions)):
+        sig = to_signals(seq)
+        # the reward of the step into s_{t+1} is the online robustness over s_0..s_{t+1}
+        np.testing.assert_allclose(reward[steps, i], np.asarray(mon.run(sig))[1:], rtol=1e-5,
+                                   atol=1e-6)
+        np.testing.assert_allclose(safety[steps, i], np.asarray(safe_mon.run(sig))[1:],
+                                   atol=1e-6)
+    # each reset re-samples the initial state with a fresh key
+    starts = [seq[0][0][0] for _, _, seq in episodes(first, obs, term_obs, done,
+                                                     np.asarray(actions))]
+    assert len(set(np.round(starts, 6))) == len(starts)
+    # the terminal observation is the real last state, not the reset one
+    t_done = np.argwhere(done)
+    assert not np.allclose(term_obs[done], obs[done])
+    assert len(t_done) == 9
+
+
+def test_termination_is_not_truncation():
+    env = envs.make("point", semantics="classical", num_envs=2, episode_length=100,
+                    limit=0.6)
+    actions = jnp.ones((15, 2, 1))
+    first, obs, term_obs, reward, terminated, truncated, valid, _ = rollout(env, actions)
+    assert terminated.any() and not truncated.any()
+    t, i = np.argwhere(terminated)[0]
+    assert abs(term_obs[t, i, 0]) > 0.6 >= abs(obs[t, i, 0])
+
+
+def test_nonfinite_physics_terminates_and_never_reaches_a_learner():
+    env = envs.make("point", semantics="sss", num_envs=2, episode_length=50)
+    actions = np.zeros((6, 2, 1), np.float32)
+    actions[2, 1, 0] = np.nan
+    first, obs, term_obs, reward, terminated, truncated, valid, _ = rollout(
+        env, jnp.asarray(actions))
+    assert not valid[2, 1] and valid[2, 0] and valid.sum() == 11
+    assert terminated[2, 1] and reward[2, 1] == 0.0
+    assert np.isfinite(obs).all()             # the stream restarted from a finite state
+    assert np.isfinite(reward).all()
+
+
+def test_single_env_reset_feeds_s0():
+    env = envs.make("point", semantics="classical")
+    state = env.reset(jax.random.PRNGKey(1))
+    x0 = float(state.obs[0])
+    state = env.step(state, jnp.array([0.0]))
+    # always[0,5](abs(x) < 1.5) over {s0, s1}: both count (v = 0 so the liveness is -0.2)
+    expected = min(-0.2, 1.5 - abs(x0))
+    assert float(state.reward) == pytest.approx(expected, abs=1e-6)
+    assert float(state.metrics["default_reward"]) == 0.0
+
+
+def test_configuration_errors_come_before_any_compile():
+    with pytest.raises(ValueError, match="unknown env 'hoper'.*hopper"):
+        envs.make("hoper")
+    with pytest.raises(KeyError, match="'w', which hopper does not have.*thigh"):
+        envs.make("hopper", spec="eventually[0,5](w > 0)")
+    with pytest.raises(KeyError, match="safety reads 'q'"):
+        envs.make("hopper", safety="always[0,3](q > 0)")
+    with pytest.raises(ValueError, match="infinite right after a reset"):
+        envs.make("hopper", spec="always[1,5](z > 0.7)")
+    with pytest.raises(ValueError, match="unknown backend 'gpu'"):
+        envs.make("hopper", backend="gpu")
+    with pytest.raises(ValueError, match="num_envs"):
+        envs.make("hopper", num_envs=0)
+    with pytest.raises(ValueError, match="episode_length"):
+        envs.make("hopper", episode_length=-1)
+    with pytest.raises(ValueError, match="generalized"):
+        envs.make("swimmer", backend="mjx")
+    with pytest.raises(ValueError, match="unknown semantics"):
+        envs.make("hopper", semantics="fuzzy")
+    with pytest.raises(ValueError, match="already registered"):
+        envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"))
+    with pytest.raises(KeyError, match="not among its signals"):
+        envs.register("point2", PointMass, "always[0,2](y > 0)", point_signals, ("x", "v"))
+
+
+@pytest.mark.slow
+def test_mjx_hopper_reward_is_the_monitor_of_its_signals():
+    env = envs.make("hopper", semantics="sss", num_envs=2, episode_length=1000)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    s0 = {k: np.asarray(v) for k, v in state.info["signals"].items()}
+    T = 25
+    actions = jnp.zeros((T, 2, env.action_size))
+
+    def body(s, a):
+        s = env.step(s, a)
+        return s, (s.reward, s.done, s.info["signals"], s.metrics["default_reward"],
+                   s.pipeline_state.qvel[:, 0])
+
+    _, (reward, done, sig, default, qvel0) = jax.jit(
+        lambda s, a: jax.lax.scan(body, s, a))(state, actions)
+    reward, done = np.asarray(reward), np.asarray(done)
+    np.testing.assert_allclose(np.asarray(sig["v"]), np.asarray(qvel0), atol=1e-6)
+    assert np.isfinite(np.asarray(default)).all()
+    mon = jaxstl.Monitor(envs.get_spec("hopper").spec, "sss")
+    for i in range(2):
+        if done[:, i].any():
+            continue  # a zero action may fall over: only compare whole episodes
+        trace = {k: np.concatenate([s0[k][i:i + 1], np.asarray(v)[:, i]]) for k, v in sig.items()}
+        np.testing.assert_allclose(reward[:, i], np.asarray(mon.run(trace))[1:], rtol=1e-5,
+                                   atol=1e-5)
