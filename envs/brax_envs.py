@@ -62,6 +62,10 @@ def benchmark_signals(spec: EnvSpec, env) -> Callable:
     return read
 
 
+def _strongly_typed(tree):
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), tree)
+
+
 class STLEnv:
     """One Brax env with the online robustness of ``formula`` as its reward."""
 
@@ -92,7 +96,7 @@ class STLEnv:
         return info, metrics, rho
 
     def reset(self, rng: jax.Array):
-        state = self.env.reset(rng)
+        state = _strongly_typed(self.env.reset(rng))
         zero = jnp.zeros((self.action_size,), jnp.float32)
         metrics = {**state.metrics, "default_reward": jnp.zeros(())}
         info, metrics, _ = self._feed(state.info, metrics, None, state.pipeline_state, zero,
@@ -100,7 +104,10 @@ class STLEnv:
         return state.replace(reward=jnp.zeros(()), info=info, metrics=metrics)
 
     def step(self, state, action: jax.Array):
-        nxt = self.env.step(state, action)
+        # Brax envs return some metrics weakly typed after a step (walker2d's healthy
+        # reward, for one) though not after a reset: a jitted step called on its own output
+        # would then re-trace and re-compile every call. Every leaf is made strong here.
+        nxt = _strongly_typed(self.env.step(state, action))
         metrics = {**nxt.metrics, "default_reward": nxt.reward}
         info, metrics, rho = self._feed(nxt.info, metrics, state.pipeline_state,
                                         nxt.pipeline_state, action, fresh=False)
@@ -234,6 +241,11 @@ def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
         if bench.name == "swimmer" and backend != "generalized":
             raise ValueError("Brax's swimmer supports only backend='generalized'")
         from brax import envs as brax_envs
+
+        if bench.name == "swimmer":
+            from envs import brax_fluid
+
+            brax_fluid.install()  # Brax's fluid code predates current JAX
 
         cls = brax_envs._envs[bench.brax_name]
         accepted = inspect.signature(cls.__init__).parameters

@@ -168,3 +168,35 @@ def test_mjx_hopper_reward_is_the_monitor_of_its_signals():
         trace = {k: np.concatenate([s0[k][i:i + 1], np.asarray(v)[:, i]]) for k, v in sig.items()}
         np.testing.assert_allclose(reward[:, i], np.asarray(mon.run(trace))[1:], rtol=1e-5,
                                    atol=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["halfcheetah", "ant", "walker2d", "swimmer", "humanoid"])
+def test_every_benchmark_resets_and_steps_batched_under_jit(name):
+    backend = "generalized" if name == "swimmer" else "mjx"
+    env = envs.make(name, semantics="sss", num_envs=2, backend=backend)
+    spec = envs.get_spec(name)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    assert set(state.info["signals"]) == set(spec.signal_doc)
+
+    def body(s, _):
+        s = env.step(s, jnp.zeros((2, env.action_size)))
+        return s, (s.reward, s.metrics["default_reward"], s.info["valid"])
+
+    _, (reward, default, valid) = jax.jit(
+        lambda s: jax.lax.scan(body, s, None, length=3))(state)
+    assert np.isfinite(np.asarray(reward)).all() and np.asarray(valid).all()
+    assert np.isfinite(np.asarray(default)).all()
+    assert env.monitor.horizon == spec.formula.horizon
+
+
+@pytest.mark.parametrize("name", ["walker2d", "point"])
+def test_step_returns_the_types_reset_returns(name):
+    # A weakly typed leaf after a step (Brax's walker2d healthy reward) makes a jitted step
+    # re-compile on every call; traced only (jax.eval_shape), nothing is compiled.
+    env = envs.make(name, num_envs=2)
+    s = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+    s2 = jax.eval_shape(env.step, s, jax.ShapeDtypeStruct((2, env.action_size), jnp.float32))
+    kinds = lambda tree: [(jax.tree_util.keystr(p), x.shape, x.dtype, x.weak_type)  # noqa: E731
+                          for p, x in jax.tree_util.tree_flatten_with_path(tree)[0]]
+    assert kinds(s) == kinds(s2)
