@@ -16,7 +16,7 @@ in ``info["default_reward"]``.
 from __future__ import annotations
 
 import math
-from typing import Callable, Mapping, Optional
+from typing import Callable, Optional
 
 import gymnasium
 import jax
