@@ -59,8 +59,9 @@ def main() -> None:
     print(f"{args.env} ({backend}), {n} envs, {args.semantics} reward, {jax.devices()[0]}")
     print(f"  compile: reset {reset_compile:.1f}s, step {step_compile:.1f}s, "
           f"scan of {args.steps} steps {scan_compile:.1f}s")
-    print(f"  python loop over jitted step: {1e3 * loop:8.2f} ms/step  {n / loop:10,.0f} env-steps/s")
-    print(f"  jitted lax.scan over step:    {1e3 * scan:8.2f} ms/step  {n / scan:10,.0f} env-steps/s")
+    for label, seconds in (("python loop over jitted step:", loop),
+                           ("jitted lax.scan over step:   ", scan)):
+        print(f"  {label} {1e3 * seconds:8.2f} ms/step  {n / seconds:10,.0f} env-steps/s")
 
 
 if __name__ == "__main__":
