@@ -34,9 +34,12 @@ def timed_scan(step, state, action, steps: int):
     start = time.perf_counter()
     state = jax.block_until_ready(rollout(state))
     compile_s = time.perf_counter() - start
-    start = time.perf_counter()
-    jax.block_until_ready(rollout(state))
-    return compile_s, (time.perf_counter() - start) / steps
+    best = float("inf")
+    for _ in range(3):  # best of three: this machine's timings are noisy
+        start = time.perf_counter()
+        jax.block_until_ready(rollout(state))
+        best = min(best, time.perf_counter() - start)
+    return compile_s, best / steps
 
 
 def strong(tree):
@@ -90,8 +93,9 @@ def gym_rates(name: str, steps: int) -> dict:
 
 
 def table(results: dict, machine: str) -> str:
-    lines = [f"Measured by `python benchmarks/env_throughput.py` on {machine}; one jitted "
-             "`lax.scan` of 20 steps, zero actions; gymnasium stepped in a Python loop.", "",
+    lines = [f"Measured by `python benchmarks/env_throughput.py` on {machine}; best of three "
+             "jitted `lax.scan`s of 20 steps, zero actions; gymnasium stepped in a Python loop.",
+             "",
              "| env | backend | envs | Brax env alone | with STL reward | reward overhead "
              "| compile (s) |", "|---|---|---:|---:|---:|---:|---:|"]
     for key, r in results.items():
@@ -104,8 +108,8 @@ def table(results: dict, machine: str) -> str:
                          f"| {r['stl_steps_per_s']:,.0f} | {r['stl_overhead_pct']:+.1f}% "
                          f"| {r['plain_compile_s']:.0f} |")
     lines.append("")
-    lines.append("(env-steps/s; compile: the plain env's first scan, before the persistent cache "
-                 "held it.)")
+    lines.append("(env-steps/s. compile: seconds for the plain env's first scan in that run, "
+                 "small where `.jax_cache/` already held it.)")
     return "\n".join(lines)
 
 
