@@ -23,8 +23,8 @@ import jax
 import jax.numpy as jnp
 
 import envs
-
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from _common import ROOT, best_time, write_readme_section
+from envs.brax_envs import strongly_typed
 
 
 def timed_scan(step, state, action, steps: int):
@@ -34,16 +34,8 @@ def timed_scan(step, state, action, steps: int):
     start = time.perf_counter()
     state = jax.block_until_ready(rollout(state))
     compile_s = time.perf_counter() - start
-    best = float("inf")
-    for _ in range(3):  # best of three: this machine's timings are noisy
-        start = time.perf_counter()
-        jax.block_until_ready(rollout(state))
-        best = min(best, time.perf_counter() - start)
-    return compile_s, best / steps
-
-
-def strong(tree):
-    return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), tree)
+    # best of three: this machine's timings are noisy
+    return compile_s, best_time(lambda: rollout(state), 3) / steps
 
 
 def brax_rates(name: str, n: int, steps: int) -> dict:
@@ -55,8 +47,8 @@ def brax_rates(name: str, n: int, steps: int) -> dict:
     out = {"backend": backend}
     # Brax's own states change weak type after a step (see env_drivers.py); the plain env
     # gets the same strong typing as STLEnv, so that only the reward differs.
-    plain_reset = lambda key: strong(raw.reset(key))  # noqa: E731
-    plain_step = lambda s, a: strong(raw.step(s, a))  # noqa: E731
+    plain_reset = lambda key: strongly_typed(raw.reset(key))  # noqa: E731
+    plain_step = lambda s, a: strongly_typed(raw.step(s, a))  # noqa: E731
     for label, reset, step in (("plain", plain_reset, plain_step), ("stl", stl.reset, stl.step)):
         start = time.perf_counter()
         state = jax.block_until_ready(jax.jit(jax.vmap(reset))(keys))
@@ -113,19 +105,6 @@ def table(results: dict, machine: str) -> str:
     return "\n".join(lines)
 
 
-def write_readme(text: str) -> None:
-    readme = ROOT / "README.md"
-    content = readme.read_text()
-    begin, end = "<!-- env_throughput:begin -->", "<!-- env_throughput:end -->"
-    if begin not in content or end not in content:
-        raise SystemExit(f"README.md lacks the markers {begin} ... {end}")
-    head, rest = content.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    tmp = readme.with_suffix(".md.tmp")
-    tmp.write_text(head + begin + "\n" + text + "\n" + end + tail)
-    os.replace(tmp, readme)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--envs", default=",".join(envs.ENV_SPECS))
@@ -146,7 +125,7 @@ def main() -> None:
         text = table(raw.get("results", raw), raw.get("machine", machine))
         print(text)
         if args.write_readme:
-            write_readme(text)
+            write_readme_section("env_throughput", text)
         return
     names = [n.strip() for n in args.envs.split(",") if n.strip()]
     for n in names:
@@ -177,7 +156,7 @@ def main() -> None:
     text = table(results, machine)
     print(text)
     if args.write_readme:
-        write_readme(text)
+        write_readme_section("env_throughput", text)
 
 
 if __name__ == "__main__":

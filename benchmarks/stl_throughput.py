@@ -32,9 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxstl
+from _common import ROOT, best_time, write_readme_section
 from jaxstl.online import SLIDING_MIN_STREAMS
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
 HOPPER = "eventually[0,15](v > 0.5) and always[0,20]((z > 0.7) and (abs(a) < 1))"
 HOPPER_PAST_RTAMT = "(once[0:15](v > 0.5)) and (historically[0:20]((z > 0.7) and (abs(a) < 1)))"
 STREAMS = (1, 64, 1024, 8192)
@@ -53,15 +53,6 @@ def machine() -> str:
         pass
     return (f"{cpu}, {os.cpu_count()} cores, jax {jax.__version__} "
             f"({jax.devices()[0].platform})")
-
-
-def best_time(fn, repeats: int) -> float:
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def hopper_inputs(n: int, steps: int, seed: int = 0) -> dict:
@@ -93,7 +84,8 @@ def online_ours(sem: str, n: int, mode: str, steps: int, repeats: int) -> dict:
     return {"updates_per_s": n * steps / seconds, "compile_s": compile_s, "steps": steps}
 
 
-def online_rtamt(updates: int) -> float:
+def rtamt_hopper():
+    """RTAMT's online monitor of the Hopper spec in past form."""
     import rtamt
 
     spec = rtamt.StlDiscreteTimeSpecification()
@@ -101,6 +93,11 @@ def online_rtamt(updates: int) -> float:
         spec.declare_var(name, "float")
     spec.spec = HOPPER_PAST_RTAMT
     spec.parse()
+    return spec
+
+
+def online_rtamt(updates: int) -> float:
+    spec = rtamt_hopper()
     xs = {k: np.asarray(v[:, 0], np.float64) for k, v in hopper_inputs(1, updates).items()}
     rows = [[(k, float(xs[k][t])) for k in ("v", "z", "a")] for t in range(updates)]
     start = time.perf_counter()
@@ -111,13 +108,7 @@ def online_rtamt(updates: int) -> float:
 
 def check_online_against_rtamt(samples: int = 300) -> float:
     """Max |ours - RTAMT| on one stream of the benchmark's inputs (classical)."""
-    import rtamt
-
-    spec = rtamt.StlDiscreteTimeSpecification()
-    for name in ("v", "z", "a"):
-        spec.declare_var(name, "float")
-    spec.spec = HOPPER_PAST_RTAMT
-    spec.parse()
+    spec = rtamt_hopper()
     xs = {k: np.asarray(v[:, 0]) for k, v in hopper_inputs(1, samples).items()}
     theirs = [spec.update(t, [(k, float(xs[k][t])) for k in ("v", "z", "a")])
               for t in range(samples)]
@@ -174,19 +165,6 @@ def offline_table(results: dict) -> str:
             lines.append(f"| `{spec}` | {T} | {1e3 * r['ours_s']:.3f} | {1e3 * r['stljax_s']:.3f} "
                          f"| {r['stljax_s'] / r['ours_s']:.1f}x | {r['max_abs_diff']:.1e} |")
     return "\n".join(lines)
-
-
-def write_readme(text: str) -> None:
-    readme = ROOT / "README.md"
-    content = readme.read_text()
-    begin, end = "<!-- stl_throughput:begin -->", "<!-- stl_throughput:end -->"
-    if begin not in content or end not in content:
-        raise SystemExit(f"README.md lacks the markers {begin} ... {end}")
-    head, rest = content.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    tmp = readme.with_suffix(".md.tmp")
-    tmp.write_text(head + begin + "\n" + text + "\n" + end + tail)
-    os.replace(tmp, readme)
 
 
 def main() -> None:
@@ -256,7 +234,7 @@ def main() -> None:
     tmp.write_text(json.dumps(raw, indent=2))
     os.replace(tmp, path)
     if args.write_readme:
-        write_readme(text)
+        write_readme_section("stl_throughput", text)
         print("\nREADME.md updated.")
 
 

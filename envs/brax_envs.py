@@ -62,7 +62,8 @@ def benchmark_signals(spec: EnvSpec, env) -> Callable:
     return read
 
 
-def _strongly_typed(tree):
+def strongly_typed(tree):
+    """Every leaf as a strongly typed array (see STLEnv.step)."""
     return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.result_type(x)), tree)
 
 
@@ -96,7 +97,7 @@ class STLEnv:
         return info, metrics, rho
 
     def reset(self, rng: jax.Array):
-        state = _strongly_typed(self.env.reset(rng))
+        state = strongly_typed(self.env.reset(rng))
         zero = jnp.zeros((self.action_size,), jnp.float32)
         metrics = {**state.metrics, "default_reward": jnp.zeros(())}
         info, metrics, _ = self._feed(state.info, metrics, None, state.pipeline_state, zero,
@@ -107,7 +108,7 @@ class STLEnv:
         # Brax envs return some metrics weakly typed after a step (walker2d's healthy
         # reward, for one) though not after a reset: a jitted step called on its own output
         # would then re-trace and re-compile every call. Every leaf is made strong here.
-        nxt = _strongly_typed(self.env.step(state, action))
+        nxt = strongly_typed(self.env.step(state, action))
         metrics = {**nxt.metrics, "default_reward": nxt.reward}
         info, metrics, rho = self._feed(nxt.info, metrics, state.pipeline_state,
                                         nxt.pipeline_state, action, fresh=False)

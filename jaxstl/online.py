@@ -34,7 +34,7 @@ from jaxstl import syntax as S
 from jaxstl.parser import parse
 from jaxstl.semantics import Semantics, float_dtype, semantics as get_semantics
 from jaxstl.signals import predicate_margin, prepare_signals
-from jaxstl.sliding import window_monoid
+from jaxstl.sliding import tree_where, window_monoid
 
 __all__ = ["Monitor", "MonitorState"]
 
@@ -305,8 +305,8 @@ class _Step:
         block = jax.lax.dynamic_update_slice_in_dim(old["block"], child[None], pos, axis=0)
         lifted = monoid.lift(sign * child)
         restart = (pos == 0) | (valid <= 1)
-        opened = _tree_where(valid >= 1, lifted, monoid.identity(valid.shape, child.dtype))
-        back = _tree_where(restart, opened, monoid.combine(old["back"], lifted))
+        opened = tree_where(valid >= 1, lifted, monoid.identity(valid.shape, child.dtype))
+        back = tree_where(restart, opened, monoid.combine(old["back"], lifted))
         # When this sample completes the block, `front` becomes the block's suffixes. The
         # flip happens before the read below: that lets XLA update `front` in place (a
         # read of the old buffer after the conditional forced a copy of it every step),
@@ -357,7 +357,3 @@ class _Step:
     def _seen(self, ages: jax.Array) -> jax.Array:
         """Which ring slots hold samples since the stream's last reset: ``[L, *batch]``."""
         return self._column(ages) < self.count[None]
-
-
-def _tree_where(cond, x: dict, y: dict) -> dict:
-    return {k: jnp.where(cond, x[k], y[k]) for k in x}

@@ -31,7 +31,8 @@ from jaxstl.semantics import AGM, LSE, SSS, Classical, Semantics
 __all__ = ["window_monoid", "Monoid"]
 
 
-def _pick(cond, a: dict, b: dict) -> dict:
+def tree_where(cond, a: dict, b: dict) -> dict:
+    """``jnp.where`` over two dicts of statistics with the same keys."""
     return {k: jnp.where(cond, a[k], b[k]) for k in a}
 
 
@@ -96,8 +97,8 @@ class _Guarded(Monoid):
         nx, ny = x["n"], y["n"]
         merged = self._combine(x, y, nx, ny)
         # an empty side contributes nothing: take the other side as it is
-        out = _pick(nx == 0, {f: y[f] for f in self.fields},
-                    _pick(ny == 0, {f: x[f] for f in self.fields}, merged))
+        out = tree_where(nx == 0, {f: y[f] for f in self.fields},
+                    tree_where(ny == 0, {f: x[f] for f in self.fields}, merged))
         out.update(n=nx + ny, neg_inf=x["neg_inf"] | y["neg_inf"], nan=x["nan"] | y["nan"])
         return out
 
