@@ -194,7 +194,28 @@ def build_parser() -> argparse.ArgumentParser:
     mon.add_argument("--out", help="write a CSV (columns t and one per semantics) here "
                                    "instead of printing a table")
     mon.set_defaults(func=cmd_monitor)
+
+    from agents.run import add_train_arguments
+
+    trn = sub.add_parser(
+        "train", help="train SAC on an env's STL reward",
+        description="Train SAC controllers on the online STL robustness reward: every "
+                    "semantics and seed given in one compiled program. Each config field "
+                    "has a flag; --preset picks the base (quick: sized for a 2-core CPU; "
+                    "paper: the paper's 1M-step SAC).")
+    add_train_arguments(trn)
+    trn.set_defaults(func=cmd_train)
     return parser
+
+
+def cmd_train(args) -> int:
+    from agents.config import ConfigError
+    from agents.run import cmd_train as run_train
+
+    try:
+        return run_train(args)
+    except ConfigError as err:
+        raise CliError(str(err)) from None
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

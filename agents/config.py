@@ -1,0 +1,185 @@
+"""Every hyperparameter of the SAC trainer, in one typed, immutable config.
+
+``PRESETS`` names the configurations we ship:
+
+- ``paper``: the paper's SAC (NOTES.md: stable-baselines3 with rl-baselines3-zoo's MuJoCo
+  settings): lr 3e-4, batch 256, buffer 1e6, tau 0.005, gamma 0.99 (Swimmer 0.9999),
+  10k learning starts, [256, 256] nets, target entropy -|A|, 1e6 steps (Humanoid 2e6),
+  one env, one gradient update per env step.
+- ``quick``: the CLI default, sized so that ``jaxstl train --env hopper`` finishes in
+  about 15 minutes on a 2-core CPU: smaller nets and batch, 4 envs, 100k env steps.
+
+``config_from(preset, env, **overrides)`` applies a preset's per-env rules and then the
+overrides, and validates every field, naming the culprit, before anything compiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Optional
+
+__all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAMES"]
+
+SEMANTICS_NAMES = ("classical", "agm", "lse", "softmax", "sss")
+
+
+class ConfigError(ValueError):
+    """A bad hyperparameter; the message names the field."""
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    env: str = "hopper"
+    """Env name (one of envs.ENV_SPECS or a registered one)."""
+    semantics: tuple = ("sss",)
+    """STL semantics of the reward; several train side by side in one compiled program."""
+    seeds: int = 1
+    """Independent runs per semantics, vmapped in one program (seed0, seed0+1, ...)."""
+    seed: int = 0
+    """First seed."""
+    total_steps: int = 100_000
+    """Env steps per run (all of its parallel envs together)."""
+    num_envs: int = 4
+    """Parallel envs per run; each iteration steps all of them once."""
+    updates_per_step: int = 4
+    """Gradient updates per iteration (one step of all num_envs envs): UTD = this / num_envs."""
+    learning_starts: int = 5_000
+    """Env steps with uniform random actions (and no updates) before learning starts."""
+    buffer_size: int = 100_000
+    """Replay capacity in transitions, preallocated on the device."""
+    batch_size: int = 128
+    """Transitions per gradient update."""
+    hidden_sizes: tuple = (128, 128)
+    """Hidden layer widths of the actor and of each critic."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the twin critics."""
+    alpha_lr: float = 3e-4
+    """Adam learning rate of the log-temperature."""
+    gamma: float = 0.99
+    """Discount (the paper's Swimmer: 0.9999)."""
+    tau: float = 0.005
+    """Polyak averaging rate of the target critics (every update)."""
+    init_alpha: float = 1.0
+    """Initial temperature (SB3's 'auto' starts at 1)."""
+    target_entropy: Optional[float] = None
+    """Target policy entropy; None means -|A|."""
+    episode_length: int = 1000
+    """Steps before an episode is truncated (bootstrapped, not terminated)."""
+    backend: str = "mjx"
+    """Physics backend of the Brax env (Swimmer: generalized)."""
+    terminate_when_unhealthy: bool = True
+    """Gym's termination on unhealthy states (the paper keeps it on)."""
+    log_every: int = 5_000
+    """Env steps between host syncs (metrics, progress bar); a multiple of num_envs."""
+    checkpoint_every: int = 25_000
+    """Env steps between checkpoints (rounded to log points); 0 = only at the end."""
+    driver: str = "scan"
+    """Env driver between syncs: 'scan' (one jitted lax.scan) or 'loop' (Python loop)."""
+
+    @property
+    def iterations_per_log(self) -> int:
+        return self.log_every // self.num_envs
+
+    @property
+    def utd(self) -> float:
+        return self.updates_per_step / self.num_envs
+
+    def replace(self, **changes) -> "SACConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _paper(env: str) -> dict:
+    return dict(
+        total_steps=2_000_000 if env == "humanoid" else 1_000_000,
+        gamma=0.9999 if env == "swimmer" else 0.99,
+        num_envs=1, updates_per_step=1, learning_starts=10_000, buffer_size=1_000_000,
+        batch_size=256, hidden_sizes=(256, 256), log_every=10_000, checkpoint_every=100_000)
+
+
+def _quick(env: str) -> dict:
+    return dict(gamma=0.9999 if env == "swimmer" else 0.99)
+
+
+PRESETS = {"paper": _paper, "quick": _quick}
+"""Preset name -> (env name -> field values)."""
+
+
+def _fail(name: str, value, why: str):
+    raise ConfigError(f"config field {name!r} = {value!r}: {why}")
+
+
+def validate(config: SACConfig) -> SACConfig:
+    """Check every field; raise ConfigError naming the first bad one."""
+    ints = ("seeds", "total_steps", "num_envs", "updates_per_step", "buffer_size",
+            "batch_size", "episode_length", "log_every")
+    for name in ints:
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            _fail(name, value, "must be a positive integer")
+    for name in ("learning_starts", "checkpoint_every", "seed"):
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            _fail(name, value, "must be a non-negative integer")
+    for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha"):
+        value = getattr(config, name)
+        if not isinstance(value, (int, float)) or not value > 0 or value != value:
+            _fail(name, value, "must be a positive number")
+    if not 0 < config.gamma <= 1:
+        _fail("gamma", config.gamma, "must lie in (0, 1]")
+    if not 0 < config.tau <= 1:
+        _fail("tau", config.tau, "must lie in (0, 1]")
+    if not config.hidden_sizes or any(
+            isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in config.hidden_sizes):
+        _fail("hidden_sizes", config.hidden_sizes, "must be positive integers, e.g. 256,256")
+    if not config.semantics:
+        _fail("semantics", config.semantics, "name at least one semantics")
+    for name in config.semantics:
+        if name not in SEMANTICS_NAMES:
+            _fail("semantics", name, f"unknown; choose from {', '.join(SEMANTICS_NAMES)}")
+    if len(set(config.semantics)) != len(config.semantics):
+        _fail("semantics", config.semantics, "names a semantics twice")
+    if config.log_every % config.num_envs:
+        _fail("log_every", config.log_every, f"must be a multiple of num_envs "
+              f"({config.num_envs})")
+    if config.total_steps % config.log_every:
+        _fail("total_steps", config.total_steps, f"must be a multiple of log_every "
+              f"({config.log_every})")
+    if config.learning_starts % config.log_every:
+        _fail("learning_starts", config.learning_starts,
+              f"must be a multiple of log_every ({config.log_every})")
+    if config.learning_starts >= config.total_steps:
+        _fail("learning_starts", config.learning_starts,
+              f"leaves no training steps (total_steps is {config.total_steps})")
+    if config.batch_size > config.buffer_size:
+        _fail("batch_size", config.batch_size, f"exceeds buffer_size ({config.buffer_size})")
+    if max(config.learning_starts, config.num_envs) < config.batch_size:
+        _fail("learning_starts", config.learning_starts,
+              f"the buffer must hold a batch ({config.batch_size}) when updates start")
+    if config.driver not in ("scan", "loop"):
+        _fail("driver", config.driver, "choose 'scan' or 'loop'")
+    return config
+
+
+def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACConfig:
+    """The preset's config for ``env`` with ``overrides`` on top, validated."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    fields = {f.name for f in dataclasses.fields(SACConfig)}
+    for name in overrides:
+        if name not in fields:
+            raise ConfigError(f"unknown config field {name!r}; fields are: "
+                              f"{', '.join(sorted(fields))}")
+    values = {**PRESETS[preset](env), **overrides, "env": env}
+    if isinstance(values.get("semantics"), str):
+        values["semantics"] = tuple(s.strip() for s in values["semantics"].split(","))
+    values["semantics"] = tuple(values.get("semantics", SACConfig.semantics))
+    if "hidden_sizes" in values:
+        values["hidden_sizes"] = tuple(values["hidden_sizes"])
+    return validate(SACConfig(**values))
+

@@ -1,0 +1,199 @@
+"""Evaluation: roll out a trained policy and compute the paper's metrics.
+
+For each episode of ``T`` steps (up to and including the terminal one), with actions
+``u_t`` of dimension ``m``:
+
+- ``CC`` = (1/T) sum_t CC_t^2 with CC_t = sqrt(mean_i u_{t,i}^2) (the paper's definition:
+  the mean over steps of mean_i u^2; at most 1 for actions in [-1, 1]);
+- ``cc_code`` = sum_t (sum_i u_{t,i}^2)^2, what the paper's code reported as CC in Table 4;
+- ``DC`` = the final x position (torso; Humanoid: centre of mass; Ant: the xy distance from
+  the origin), read from the env's signals;
+- ``MoS`` = mean over steps of the spec's online robustness under classical semantics;
+- ``SAT`` = 1 when the safety part's classical online robustness is strictly positive at
+  every step (HalfCheetah has no safety part: NaN); the table reports the count;
+- ``DR`` = the env's own (Brax) return, summed over the episode's steps.
+
+The rollout env is the run's env with the *classical* semantics and the paper's spec as
+written (for AGM runs too: they trained on its normalised form), so that MoS and SAT are
+comparable across semantics. The STL return under the run's own semantics is reported too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Optional
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+import jaxstl
+from agents import sac
+from agents.config import SACConfig
+
+__all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
+           "summarise_metrics"]
+
+METRICS = ("CC", "cc_code", "DC", "MoS", "SAT", "DR", "length", "stl_return")
+
+
+def episode_metrics(actions: chex.Array, robustness: chex.Array, safety: chex.Array,
+                    distance: chex.Array, default_reward: chex.Array, own_reward: chex.Array,
+                    alive: chex.Array, has_safety: bool = True) -> dict:
+    """The metrics of one episode from per-step arrays of a fixed-length rollout.
+
+    ``actions`` [S, m]; the others [S]; ``alive[t]`` marks the steps of the episode (the
+    first ``T`` steps, the terminal one included). ``distance[t]`` is the DC signal after
+    step t."""
+    chex.assert_rank(actions, 2)
+    chex.assert_equal_shape([robustness, safety, distance, default_reward, alive])
+    mask = alive.astype(jnp.float32)
+    length = jnp.sum(mask)
+    per_step_sq = jnp.mean(actions ** 2, axis=-1)          # CC_t^2 = mean_i u_i^2
+    last = jnp.maximum(length.astype(jnp.int32) - 1, 0)
+    safe_everywhere = jnp.all(jnp.where(alive, safety > 0, True))
+    return {
+        "CC": jnp.sum(mask * per_step_sq) / length,
+        "cc_code": jnp.sum(mask * jnp.sum(actions ** 2, axis=-1) ** 2),
+        "DC": distance[last],
+        "MoS": jnp.sum(mask * robustness) / length,
+        "SAT": safe_everywhere.astype(jnp.float32) if has_safety else jnp.nan,
+        "DR": jnp.sum(mask * default_reward),
+        "length": length,
+        "stl_return": jnp.sum(mask * own_reward),
+    }
+
+
+def _distance(env_name: str, signals: dict) -> jax.Array:
+    if env_name == "ant":
+        return jnp.hypot(signals["x"], signals["y"])
+    return signals.get("x", jnp.zeros(()))
+
+
+def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
+            deterministic: bool = False, steps: Optional[int] = None, policy=None):
+    """Per-episode metrics of ``episodes`` vmapped episodes (a dict of [episodes] arrays)
+    plus the per-step traces (``robustness``, ``actions``, ``alive``) of each.
+
+    ``policy(obs, key) -> action`` overrides the trained actor (e.g. a random policy)."""
+    steps = config.episode_length if steps is None else steps
+    env = envs.make(config.env, semantics="classical", backend=config.backend,
+                    terminate_when_unhealthy=config.terminate_when_unhealthy)
+    own = jaxstl.Monitor(envs.make(config.env, semantics=semantics,
+                                   backend=config.backend).monitor.formula, semantics)
+    has_safety = env.safety_monitor is not None
+    nets = sac.make_networks(config, env.action_size)
+    if policy is None:
+        def policy(obs, k):
+            return sac.policy_action(nets, actor_params, obs, None if deterministic else k)
+
+    def one_episode(k):
+        reset_key, k = jax.random.split(k)
+        state = env.reset(reset_key)
+        own_state, _ = own.step(own.init(sliding=False), state.info["signals"])
+
+        def body(carry, k):
+            state, own_state, alive = carry
+            action = policy(state.obs, k)
+            nxt = env.step(state, action)
+            own_state, own_reward = own.step(own_state, nxt.info["signals"])
+            finite = jnp.all(jnp.isfinite(nxt.obs))
+            record = {"action": action, "robustness": nxt.reward,
+                      "safety": nxt.metrics.get("safety", jnp.ones(())),
+                      "distance": _distance(config.env, nxt.info["signals"]),
+                      "default_reward": nxt.metrics["default_reward"],
+                      "own_reward": own_reward, "alive": alive}
+            still = alive & (nxt.done == 0) & finite
+            return (nxt, own_state, still), record
+
+        _, trace = jax.lax.scan(body, (state, own_state, jnp.array(True)),
+                                jax.random.split(k, steps))
+        metrics = episode_metrics(trace["action"], trace["robustness"], trace["safety"],
+                                  trace["distance"], trace["default_reward"],
+                                  trace["own_reward"], trace["alive"], has_safety)
+        return metrics, {"robustness": trace["robustness"], "alive": trace["alive"]}
+
+    keys = jax.random.split(key, episodes)
+    return jax.jit(jax.vmap(one_episode))(keys)
+
+
+def summarise_metrics(per_episode: dict) -> dict:
+    """Mean and std of each metric; SAT also as a count."""
+    out = {}
+    for name, values in per_episode.items():
+        values = np.asarray(values, np.float64)
+        if np.all(np.isnan(values)):
+            out[name] = {"mean": None, "std": None}
+            continue
+        out[name] = {"mean": float(np.mean(values)), "std": float(np.std(values))}
+        if name == "SAT":
+            out[name]["count"] = int(np.sum(values))
+    return out
+
+
+# ---- saved policies --------------------------------------------------------------------------
+def load_policy(run_dir: str):
+    """``(config, meta, params)``: params[semantics][seed index] is an actor's parameters."""
+    from agents.run import load_config
+
+    config = load_config(run_dir)
+    path = os.path.join(run_dir, "policy")
+    if not os.path.isfile(os.path.join(path, "policy.json")):
+        raise FileNotFoundError(f"{run_dir} has no saved policy (policy/policy.json); "
+                                "has its training finished?")
+    with open(os.path.join(path, "policy.json")) as fh:
+        meta = json.load(fh)
+    nets = sac.make_networks(config, meta["action_size"])
+    template = nets.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, meta["obs_size"])))
+    flat, treedef = jax.tree_util.tree_flatten_with_path(template)
+    stored = np.load(os.path.join(path, "params.npz"))
+    params = {}
+    for name in meta["semantics"]:
+        leaves = [stored[name + "/" + jax.tree_util.keystr(p)] for p, _ in flat]
+        stacked = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves])
+        params[name] = [jax.tree.map(lambda x, i=i: x[i], stacked)
+                        for i in range(meta["seeds"])]
+    return config, meta, params
+
+
+def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
+             out: Optional[str] = None, random_baseline: bool = True) -> dict:
+    """Evaluate every (semantics, seed) policy of a run; write ``evaluation.json`` and
+    ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory)."""
+    from jaxstl.cli import write_csv_atomically
+
+    config, meta, params = load_policy(run_dir)
+    out = run_dir if out is None else out
+    os.makedirs(out, exist_ok=True)
+    key = jax.random.PRNGKey(seed)
+    results, rows = {}, []
+    for name, seeds in params.items():
+        for index, actor in enumerate(seeds):
+            metrics, _ = rollout(config, name, actor, episodes, key, deterministic)
+            metrics = jax.device_get(metrics)
+            label = f"{name}/seed{meta['seed'] + index}"
+            results[label] = summarise_metrics(metrics)
+            for e in range(episodes):
+                rows.append([name, meta["seed"] + index, e]
+                            + [float(metrics[m][e]) for m in METRICS])
+    if random_baseline:
+        def uniform(obs, k):
+            return jax.random.uniform(k, (meta["action_size"],), minval=-1.0, maxval=1.0)
+
+        metrics, _ = rollout(config, config.semantics[0], None, episodes, key, policy=uniform)
+        metrics = jax.device_get(metrics)
+        results["random"] = summarise_metrics(metrics)
+        for e in range(episodes):
+            rows.append(["random", "", e] + [float(metrics[m][e]) for m in METRICS])
+    summary = {"env": config.env, "episodes": episodes, "deterministic": deterministic,
+               "env_steps_trained": meta["env_steps"], "results": results}
+    tmp = os.path.join(out, "evaluation.json.tmp")
+    with open(tmp, "w") as fh:
+        json.dump(summary, fh, indent=2)
+    os.replace(tmp, os.path.join(out, "evaluation.json"))
+    write_csv_atomically(os.path.join(out, "evaluation.csv"),
+                         ["semantics", "seed", "episode", *METRICS], rows)
+    return summary

@@ -1,0 +1,315 @@
+"""SAC pieces against hand-computed numbers, the replay buffer, and the trainer on the
+tiny point-mass env: determinism, vmapped seeds == separate runs, resume == uninterrupted,
+sharding, learning, config errors before any compile."""
+
+import math
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import envs
+from agents import buffer as replay
+from agents import losses, sac
+from agents.config import ConfigError, config_from
+from agents.networks import squashed_sample
+from tests.toy_env import PointMass, point_signals
+
+POINT_SPEC = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
+if "point" not in envs.brax_envs._REGISTERED:
+    envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
+                  safety="always[0,5](abs(x) < 1.5)")
+
+SMALL = dict(total_steps=1600, learning_starts=400, log_every=400, num_envs=4,
+             hidden_sizes=(32, 32), batch_size=64, episode_length=50, buffer_size=5000,
+             updates_per_step=2, checkpoint_every=800)
+
+
+# ---- losses --------------------------------------------------------------------------------
+def test_soft_target_by_hand():
+    reward = jnp.array([1.0, 2.0])
+    discount = jnp.array([1.0, 0.0])          # second: terminated, no bootstrap
+    next_q = jnp.array([[3.0, 5.0], [4.0, 1.0]])
+    next_log_prob = jnp.array([-1.0, 0.5])
+    y = losses.soft_target(reward, discount, 0.9, next_q, next_log_prob, jnp.array(0.2))
+    # 1 + 0.9 * (min(3,4) - 0.2 * -1) = 1 + 0.9 * 3.2 = 3.88 ; 2 + 0 = 2
+    np.testing.assert_allclose(y, [3.88, 2.0], rtol=1e-6)
+
+
+def test_truncation_bootstraps_termination_does_not():
+    args = (jnp.array([0.5]), 0.99, jnp.array([[2.0], [3.0]]), jnp.array([0.0]),
+            jnp.array(1.0))
+    truncated = losses.soft_target(jnp.array([1.0]), jnp.array([1.0]), *args[1:])
+    terminated = losses.soft_target(jnp.array([1.0]), jnp.array([0.0]), *args[1:])
+    np.testing.assert_allclose(truncated, [1.0 + 0.99 * 2.0], rtol=1e-6)
+    np.testing.assert_allclose(terminated, [1.0], rtol=1e-6)
+
+
+def test_critic_actor_alpha_losses_by_hand():
+    q = jnp.array([[1.0, 2.0], [0.0, 4.0]])
+    target = jnp.array([2.0, 2.0])
+    # 0.5 * (mean(1, 0) + mean(4, 4)) = 0.5 * (0.5 + 4)
+    np.testing.assert_allclose(losses.critic_loss(q, target), 2.25, rtol=1e-6)
+    log_prob = jnp.array([-1.0, 1.0])
+    # mean(0.5 * -1 - 0, 0.5 * 1 - 2) = mean(-0.5, -1.5)
+    np.testing.assert_allclose(losses.actor_loss(q, log_prob, jnp.array(0.5)), -1.0,
+                               rtol=1e-6)
+    # -mean(log_alpha * (log_prob - 3)) with log_alpha = 0.5: -0.5 * mean(-4, -2) = 1.5
+    np.testing.assert_allclose(losses.alpha_loss(jnp.array(0.5), log_prob, -3.0), 1.5,
+                               rtol=1e-6)
+    # the temperature's gradient has the sign that raises alpha under low entropy
+    grad = jax.grad(losses.alpha_loss)(jnp.array(0.0), jnp.array([5.0]), -1.0)
+    assert grad < 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-3, 3), min_size=2, max_size=2),
+       st.lists(st.floats(-4, 1.5), min_size=2, max_size=2), st.integers(0, 2**16))
+def test_squashed_log_prob_matches_change_of_variables(mean, log_std, seed):
+    mean, log_std = jnp.array(mean, jnp.float32), jnp.array(log_std, jnp.float32)
+    action, log_prob = squashed_sample(jax.random.PRNGKey(seed), mean, log_std)
+    eps = jax.random.normal(jax.random.PRNGKey(seed), mean.shape)
+    u = np.float64(mean) + np.exp(np.float64(log_std)) * np.float64(eps)
+    std = np.exp(np.float64(log_std))
+    normal = -0.5 * ((u - np.float64(mean)) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)
+    ref = np.sum(normal - np.log1p(-np.tanh(u) ** 2 + 1e-300))
+    np.testing.assert_allclose(action, np.tanh(u), atol=1e-5)
+    if np.all(np.abs(u) < 8):  # beyond, float64's 1 - tanh^2 itself loses digits
+        np.testing.assert_allclose(log_prob, ref, rtol=1e-4, atol=1e-3)
+    assert np.isfinite(log_prob)
+
+
+def test_squashed_log_prob_finite_far_in_the_tails():
+    _, log_prob = squashed_sample(jax.random.PRNGKey(0), jnp.array([40.0, -60.0]),
+                                  jnp.array([-20.0, 2.0]))
+    grads = jax.grad(lambda m: squashed_sample(jax.random.PRNGKey(0), m,
+                                               jnp.zeros(2))[1])(jnp.array([40.0, -60.0]))
+    assert np.isfinite(log_prob) and np.all(np.isfinite(grads))
+
+
+# ---- replay buffer ------------------------------------------------------------------------
+def _transitions(values):
+    v = jnp.asarray(values, jnp.float32)
+    return replay.Transition(obs=v[:, None], action=v[:, None], reward=v, discount=v,
+                             next_obs=v[:, None])
+
+
+def test_buffer_wraps_around_and_skips_invalid():
+    buf = replay.init(5, 1, 1)
+    buf = replay.add(buf, _transitions([1, 2, 3]), jnp.array([True, True, True]))
+    assert int(buf.position) == 3 and int(buf.size) == 3
+    buf = replay.add(buf, _transitions([4, 5, 6]), jnp.array([True, False, True]))
+    # 4 goes to slot 3, the invalid 5 is never written, 6 goes to slot 4
+    np.testing.assert_array_equal(buf.data.reward, [1, 2, 3, 4, 6])
+    buf = replay.add(buf, _transitions([7, 8]), jnp.array([True, True]))
+    np.testing.assert_array_equal(buf.data.reward, [7, 8, 3, 4, 6])
+    assert int(buf.position) == 2 and int(buf.size) == 5
+
+
+def test_buffer_samples_only_the_filled_part_uniformly():
+    buf = replay.init(100, 1, 1)
+    buf = replay.add(buf, _transitions(np.arange(1, 11)), jnp.ones(10, bool))
+    batch = replay.sample(buf, jax.random.PRNGKey(0), 20000)
+    values = np.asarray(batch.reward)
+    assert set(np.unique(values)) == set(range(1, 11))   # never an empty slot (0)
+    counts = np.bincount(values.astype(int), minlength=11)[1:]
+    assert counts.min() > 1700 and counts.max() < 2300    # ~2000 each
+    np.testing.assert_array_equal(batch.obs[:, 0], values)  # rows stay together
+
+
+def test_buffer_nbytes():
+    buf = replay.init(1000, 11, 3)
+    real = sum(x.nbytes for x in jax.tree.leaves(buf.data))
+    assert replay.nbytes(1000, 11, 3) == real
+
+
+# ---- the update ------------------------------------------------------------------------------
+def _batch(n=64, obs=2, act=1, seed=0):
+    rng = np.random.default_rng(seed)
+    f = lambda *s: jnp.asarray(rng.normal(size=s), jnp.float32)  # noqa: E731
+    return replay.Transition(obs=f(n, obs), action=jnp.tanh(f(n, act)), reward=f(n),
+                             discount=jnp.ones(n), next_obs=f(n, obs))
+
+
+def test_update_is_deterministic_finite_and_fits_the_critic():
+    cfg = config_from("quick", "point", hidden_sizes=(32, 32))
+    nets = sac.make_networks(cfg, 1)
+    state = sac.init(jax.random.PRNGKey(0), nets, 2, 1)
+    batch = _batch()
+    update = jax.jit(lambda s, k: sac.update(nets, s, batch, k))
+    a, ma = update(state, jax.random.PRNGKey(1))
+    b, mb = update(state, jax.random.PRNGKey(1))
+    assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    assert all(np.isfinite(v) for v in jax.tree.leaves(ma))
+    first = float(ma["critic_loss"])
+    for i in range(200):
+        a, m = update(a, jax.random.PRNGKey(i))
+    assert float(m["critic_loss"]) < 0.5 * first
+    assert int(a.updates) == 201
+    # the target critics trail the critics by Polyak averaging
+    delta = jax.tree.map(lambda t, c: float(jnp.max(jnp.abs(t - c))), a.target_critic_params,
+                         a.critic_params)
+    assert max(jax.tree.leaves(delta)) > 0
+
+
+# ---- config ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("field, value, words", [
+    ("batch_size", 0, "batch_size"), ("gamma", 1.5, "gamma"), ("semantics", "sss,foo", "foo"),
+    ("semantics", "sss,sss", "twice"), ("log_every", 401, "multiple of num_envs"),
+    ("learning_starts", 1600, "no training steps"), ("hidden_sizes", (0,), "hidden_sizes"),
+    ("driver", "thread", "driver"), ("nonsense", 1, "unknown config field 'nonsense'")])
+def test_config_errors_name_the_field(field, value, words):
+    with pytest.raises(ConfigError, match=words):
+        config_from("quick", "point", **{**SMALL, field: value})
+
+
+def test_presets():
+    paper = config_from("paper", "swimmer")
+    assert (paper.gamma, paper.batch_size, paper.buffer_size, paper.hidden_sizes) == \
+        (0.9999, 256, 1_000_000, (256, 256))
+    assert (paper.learning_starts, paper.total_steps, paper.tau, paper.utd) == \
+        (10_000, 1_000_000, 0.005, 1.0)
+    assert config_from("paper", "humanoid").total_steps == 2_000_000
+    with pytest.raises(ConfigError, match="preset"):
+        config_from("fast", "hopper")
+
+
+def test_memory_check_refuses_before_building(monkeypatch):
+    from agents import run
+
+    monkeypatch.setattr(run, "_available_memory", lambda: 1 << 30)
+    cfg = config_from("quick", "point", **{**SMALL, "buffer_size": 50_000_000})
+    with pytest.raises(ConfigError, match="buffer_size.*GiB"):
+        run.prepare(cfg)
+
+
+# ---- the trainer on the point mass --------------------------------------------------------------
+@pytest.fixture(scope="module")
+def trainer2():
+    """One compiled trainer (sss and classical, 2 seeds) shared by the tests below."""
+    from agents.run import prepare
+
+    return prepare(config_from("quick", "point", semantics="sss,classical", seeds=2, **SMALL))
+
+
+def _run_to_end(trainer, runs=None, chunks=None):
+    cfg = trainer.config
+    runs = trainer.init() if runs is None else runs
+    total = cfg.total_steps // cfg.log_every if chunks is None else chunks
+    history = []
+    for i in range(total):
+        runs, acc = trainer.chunk(runs, i * cfg.log_every >= cfg.learning_starts)
+        history.append(jax.device_get(acc))
+    return runs, history
+
+
+def _leaves_equal(a, b):
+    return all(np.array_equal(np.asarray(x), np.asarray(y))
+               for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def test_trainer_is_deterministic(trainer2):
+    a, _ = _run_to_end(trainer2, chunks=2)
+    b, _ = _run_to_end(trainer2, chunks=2)
+    assert _leaves_equal(a, b)
+
+
+def test_vmapped_seeds_equal_separate_runs(trainer2):
+    from agents.run import prepare
+
+    both, _ = _run_to_end(trainer2)
+    for index, seed in enumerate((0, 1)):
+        alone = prepare(config_from("quick", "point", semantics="classical", seeds=1,
+                                    seed=seed, **SMALL))
+        runs, _ = _run_to_end(alone)
+        got = jax.tree.map(lambda x: np.asarray(x)[index], both[1].learner.actor_params)
+        want = jax.tree.map(lambda x: np.asarray(x)[0], runs[0].learner.actor_params)
+        for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+            np.testing.assert_allclose(g, w, rtol=1e-5, atol=1e-6)
+
+
+def test_resume_equals_uninterrupted(trainer2, tmp_path):
+    from agents.run import train
+
+    cfg = trainer2.config
+    _, full = train(cfg, str(tmp_path / "full"), progress=False, trainer=trainer2)
+    train(cfg.replace(total_steps=800), str(tmp_path / "cut"), progress=False,
+          trainer=trainer2)
+    # a killed save leaves only orbax's temporary directory, which a resume ignores
+    os.makedirs(tmp_path / "cut" / "checkpoints" / "1200.orbax-checkpoint-tmp-1")
+    _, resumed = train(cfg, str(tmp_path / "cut"), resume=True, progress=False,
+                       trainer=trainer2)
+    assert _leaves_equal(full, resumed)
+    rows = (tmp_path / "cut" / "metrics.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 4 * 4   # header + 4 log points x 2 semantics x 2 seeds, no repeats
+    assert (tmp_path / "cut" / "policy" / "policy.json").is_file()
+
+
+def test_loop_driver_equals_scan(trainer2):
+    from agents.run import prepare
+
+    loop = prepare(trainer2.config.replace(driver="loop"))
+    a, ha = _run_to_end(trainer2, chunks=2)
+    b, hb = _run_to_end(loop, chunks=2)
+    for x, y in zip(jax.tree.leaves((a, ha)), jax.tree.leaves((b, hb))):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-5)
+
+
+def test_sharded_over_two_devices_equals_unsharded(tmp_path):
+    """The seed axis sharded over two (forced host) devices gives the one-device result."""
+    script = tmp_path / "shard.py"
+    script.write_text(f"""
+import sys, numpy as np, jax
+sys.path.insert(0, {os.getcwd()!r})
+import envs
+from tests.toy_env import PointMass, point_signals
+envs.register("point", PointMass, {POINT_SPEC!r}, point_signals, ("x", "v", "u"))
+from agents.config import config_from
+from agents.run import prepare
+devices = int(sys.argv[2])
+trainer = prepare(config_from("quick", "point", semantics="sss", seeds=2, **{SMALL!r}))
+assert len(jax.devices()) == devices and (trainer.seed_sharding is not None) == (devices > 1)
+runs = trainer.init()
+for i in range(3):
+    runs, _ = trainer.chunk(runs, i >= 1)
+assert len(runs[0].learner.log_alpha.sharding.device_set) == devices
+np.save(sys.argv[1], np.concatenate([np.ravel(x) for x in
+        jax.tree.leaves(jax.device_get(runs[0].learner.actor_params))]))
+""")
+    outs = []
+    for devices in (2, 1):
+        flags = f"--xla_force_host_platform_device_count={devices}"
+        env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
+        path = tmp_path / f"out{devices}.npy"
+        proc = subprocess.run([sys.executable, str(script), str(path), str(devices)], env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs.append(np.load(path))
+    np.testing.assert_allclose(outs[0], outs[1], rtol=1e-5, atol=1e-6)
+
+
+def test_agent_learns_the_point_mass_spec(trainer2):
+    """Trained for 1600 steps the classical policy's spec robustness beats random's."""
+    from agents.evaluate import rollout
+
+    runs, history = _run_to_end(trainer2)
+    cfg = trainer2.config
+    actor = jax.tree.map(lambda x: x[0], runs[1].learner.actor_params)
+    trained, _ = rollout(cfg, "classical", actor, 32, jax.random.PRNGKey(5),
+                         deterministic=True)
+
+    def uniform(obs, k):
+        return jax.random.uniform(k, (1,), minval=-1.0, maxval=1.0)
+
+    random, _ = rollout(cfg, "classical", None, 32, jax.random.PRNGKey(5), policy=uniform)
+    assert float(np.mean(trained["MoS"])) > float(np.mean(random["MoS"])) + 0.1
+    # the training-time episode returns improved too
+    first = history[0][1]["stl_return"][0] / history[0][1]["episodes"][0]
+    last = history[-1][1]["stl_return"][0] / history[-1][1]["episodes"][0]
+    assert last > first
