@@ -7,7 +7,8 @@
   10k learning starts, [256, 256] nets, target entropy -|A|, 1e6 steps (Humanoid 2e6),
   one env, one gradient update per env step.
 - ``quick``: the CLI default, sized so that ``jaxstl train --env hopper`` finishes in
-  about 15 minutes on a 2-core CPU: smaller nets and batch, 4 envs, 100k env steps.
+  about 15 minutes on a 2-core CPU: [128, 128] nets, batch 128, 100k buffer, 4 envs
+  with 4 updates per batched step (UTD 1), 5k learning starts, 200k env steps.
 
 ``config_from(preset, env, **overrides)`` applies a preset's per-env rules and then the
 overrides, and validates every field, naming the culprit, before anything compiles.
@@ -38,7 +39,7 @@ class SACConfig:
     """Independent runs per semantics, vmapped in one program (seed0, seed0+1, ...)."""
     seed: int = 0
     """First seed."""
-    total_steps: int = 100_000
+    total_steps: int = 200_000
     """Env steps per run (all of its parallel envs together)."""
     num_envs: int = 4
     """Parallel envs per run; each iteration steps all of them once."""

@@ -169,13 +169,16 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     out = run_dir if out is None else out
     os.makedirs(out, exist_ok=True)
     key = jax.random.PRNGKey(seed)
-    results, rows = {}, []
+    results, rows, traces = {}, [], {}
     for name, seeds in params.items():
         for index, actor in enumerate(seeds):
-            metrics, _ = rollout(config, name, actor, episodes, key, deterministic)
-            metrics = jax.device_get(metrics)
+            metrics, trace = rollout(config, name, actor, episodes, key, deterministic)
+            metrics, trace = jax.device_get((metrics, trace))
             label = f"{name}/seed{meta['seed'] + index}"
             results[label] = summarise_metrics(metrics)
+            # the classical robustness over the first evaluation episode, for plots
+            alive = np.asarray(trace["alive"][0], bool)
+            traces[label] = [float(x) for x in np.asarray(trace["robustness"][0])[alive]]
             for e in range(episodes):
                 rows.append([name, meta["seed"] + index, e]
                             + [float(metrics[m][e]) for m in METRICS])
@@ -189,7 +192,8 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
         for e in range(episodes):
             rows.append(["random", "", e] + [float(metrics[m][e]) for m in METRICS])
     summary = {"env": config.env, "episodes": episodes, "deterministic": deterministic,
-               "env_steps_trained": meta["env_steps"], "results": results}
+               "env_steps_trained": meta["env_steps"], "results": results,
+               "traces": traces}
     tmp = os.path.join(out, "evaluation.json.tmp")
     with open(tmp, "w") as fh:
         json.dump(summary, fh, indent=2)

@@ -104,11 +104,34 @@ def _checkpointer(run_dir: str):
                                  options=options)
 
 
+def nonempty_leaves(tree) -> dict:
+    """The tree's leaves with at least one element, keyed by their flat index. Orbax
+    refuses zero-size arrays, and MJX states have some (``act`` of a model without
+    actuator state); they are rebuilt from the abstract tree on restore."""
+    return {str(i): x for i, x in enumerate(jax.tree.leaves(tree)) if np.size(x)}
+
+
+def rebuild(abstract, kept: dict, sharding=None):
+    """Inverse of :func:`nonempty_leaves` given the tree's abstract shapes."""
+    import jax.numpy as jnp
+
+    leaves, treedef = jax.tree.flatten(abstract)
+    out = []
+    for i, leaf in enumerate(leaves):
+        if str(i) in kept:
+            out.append(kept[str(i)])
+        else:
+            zeros = jnp.zeros(leaf.shape, leaf.dtype)
+            out.append(zeros if sharding is None else jax.device_put(zeros, sharding))
+    return jax.tree.unflatten(treedef, out)
+
+
 def _save(manager, step: int, runs, host: dict) -> None:
     import orbax.checkpoint as ocp
 
-    manager.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(runs),
-                                               host=ocp.args.JsonSave(host)), force=True)
+    manager.save(step, args=ocp.args.Composite(
+        state=ocp.args.StandardSave(nonempty_leaves(runs)), host=ocp.args.JsonSave(host)),
+        force=True)
     manager.wait_until_finished()
 
 
@@ -119,13 +142,14 @@ def _restore(manager, trainer):
     if step is None:
         return None
     abstract = trainer.abstract_runs()
-    if trainer.seed_sharding is not None:
+    sharding = trainer.seed_sharding
+    if sharding is not None:
         abstract = jax.tree.map(
-            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=trainer.seed_sharding),
-            abstract)
+            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), abstract)
     restored = manager.restore(step, args=ocp.args.Composite(
-        state=ocp.args.StandardRestore(abstract), host=ocp.args.JsonRestore()))
-    return restored["state"], restored["host"]
+        state=ocp.args.StandardRestore(nonempty_leaves(abstract)),
+        host=ocp.args.JsonRestore()))
+    return rebuild(abstract, restored["state"], sharding), restored["host"]
 
 
 def save_policy(run_dir: str, trainer, runs) -> None:
@@ -357,15 +381,20 @@ def _parse_field(field: dataclasses.Field, text: str):
         raise ConfigError(f"config field {name!r}: cannot read {text!r}") from None
 
 
-def add_train_arguments(parser: argparse.ArgumentParser) -> None:
+def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) -> None:
     docs = _field_docs()
     parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
                         help="base configuration (default: quick, sized for a 2-core CPU)")
-    parser.add_argument("--run-dir", help="where the run writes (default: runs/ENV-SEMANTICS-"
-                                          "TIME); with --resume, the run to continue")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue the run in --run-dir from its latest checkpoint "
-                             "(its config.json; --steps may extend it)")
+    if compare:
+        parser.add_argument("--run-dir", help="where the experiment writes (default: "
+                                              "results/ENV); an existing one is resumed")
+    else:
+        parser.add_argument("--run-dir", help="where the run writes (default: runs/ENV-"
+                                              "SEMANTICS-TIME); with --resume, the run to "
+                                              "continue")
+        parser.add_argument("--resume", action="store_true",
+                            help="continue the run in --run-dir from its latest checkpoint "
+                                 "(its config.json; --steps may extend it)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--steps", dest="total_steps", metavar="N",
                         help="alias of --total-steps")

@@ -205,7 +205,96 @@ def build_parser() -> argparse.ArgumentParser:
                     "paper: the paper's 1M-step SAC).")
     add_train_arguments(trn)
     trn.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser(
+        "evaluate", help="roll out a trained policy and compute the paper's metrics",
+        description="Roll out every policy of a training run (each semantics and seed) on "
+                    "N vmapped episodes and report CC, cc_code, DC, MoS, SAT and DR (see "
+                    "agents/evaluate.py), beside a uniformly random policy; writes "
+                    "evaluation.json and evaluation.csv (per episode).")
+    ev.add_argument("run_dir", help="a run directory written by `jaxstl train`")
+    ev.add_argument("--episodes", type=int, default=100, help="episodes per policy (100)")
+    ev.add_argument("--deterministic", action="store_true",
+                    help="the actor's mean action (default: sampled, as the paper)")
+    ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    ev.add_argument("--out", help="output directory (default: the run directory)")
+    ev.set_defaults(func=cmd_evaluate)
+
+    cmp_ = sub.add_parser(
+        "compare", help="the paper's experiment: train every semantics, evaluate, tabulate",
+        description="Train SAC under each semantics (one compiled program; resumes from the "
+                    "run directory's checkpoints), evaluate every policy, and write the "
+                    "paper's Table 4 layout (table.md, table.csv) beside the paper's "
+                    "numbers, plus learning curves, robustness traces and metric bars "
+                    "(PNG and SVG). Every `jaxstl train` flag applies.")
+    add_train_arguments(cmp_, compare=True)
+    cmp_.add_argument("--episodes", type=int, default=100,
+                      help="evaluation episodes per policy (100)")
+    cmp_.add_argument("--deterministic", action="store_true",
+                      help="evaluate the actors' mean actions (default: sampled)")
+    cmp_.set_defaults(func=cmd_compare)
     return parser
+
+
+def cmd_compare(args) -> int:
+    if args.episodes < 1:
+        raise CliError(f"--episodes must be positive, got {args.episodes}")
+    import dataclasses
+
+    from agents.compare import compare
+    from agents.config import SACConfig, ConfigError
+    from agents.run import _parse_field
+
+    fields = {f.name: f for f in dataclasses.fields(SACConfig)}
+    try:
+        given = {name: _parse_field(fields[name], getattr(args, name)) for name in fields
+                 if getattr(args, name, None) is not None}
+        env = given.pop("env", "hopper")
+        semantics = given.pop("semantics", ("classical", "agm", "lse", "softmax", "sss"))
+        steps = given.pop("total_steps", None)
+        seeds = given.pop("seeds", 1)
+        run_dir = args.run_dir or os.path.join("results", env)
+        result = compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
+                         preset=args.preset, deterministic=args.deterministic,
+                         progress=not args.no_progress, **given)
+    except KeyError as err:
+        raise CliError(err.args[0] if err.args else str(err)) from None
+    except (ConfigError, ValueError) as err:
+        raise CliError(str(err)) from None
+    with open(os.path.join(run_dir, "table.md")) as fh:
+        print(fh.read())
+    print(f"table, plots and per-episode metrics in {run_dir}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    if args.episodes < 1:
+        raise CliError(f"--episodes must be positive, got {args.episodes}")
+    from agents.config import ConfigError
+    from agents.evaluate import METRICS, evaluate
+
+    try:
+        summary = evaluate(args.run_dir, episodes=args.episodes,
+                           deterministic=args.deterministic, seed=args.seed, out=args.out)
+    except (ConfigError, FileNotFoundError) as err:
+        raise CliError(str(err)) from None
+    shown = ("DC", "DR", "MoS", "SAT", "CC", "cc_code", "length")
+    print(f"{summary['env']}: {summary['episodes']} episodes per policy, "
+          f"{'deterministic' if args.deterministic else 'stochastic'} actions")
+    print("policy".ljust(18) + "".join(m.rjust(18) for m in shown))
+    for label, result in summary["results"].items():
+        cells = []
+        for m in shown:
+            r = result[m]
+            if r["mean"] is None:
+                cells.append("n/a")
+            elif m == "SAT":
+                cells.append(f"{r['count']}/{summary['episodes']}")
+            else:
+                cells.append(f"{r['mean']:.3g} ± {r['std']:.2g}")
+        print(label.ljust(18) + "".join(c.rjust(18) for c in cells))
+    assert set(shown) <= set(METRICS)
+    return 0
 
 
 def cmd_train(args) -> int:

@@ -313,3 +313,21 @@ def test_agent_learns_the_point_mass_spec(trainer2):
     first = history[0][1]["stl_return"][0] / history[0][1]["episodes"][0]
     last = history[-1][1]["stl_return"][0] / history[-1][1]["episodes"][0]
     assert last > first
+
+
+def test_checkpoint_tree_with_zero_size_leaves(tmp_path):
+    """MJX states hold zero-size arrays, which orbax refuses: they are left out and rebuilt."""
+    from agents.run import _checkpointer, nonempty_leaves, rebuild
+
+    tree = {"a": jnp.arange(3.0), "empty": jnp.zeros((2, 0)), "b": (jnp.ones(2, jnp.int32),)}
+    manager = _checkpointer(str(tmp_path))
+    import orbax.checkpoint as ocp
+
+    manager.save(1, args=ocp.args.Composite(state=ocp.args.StandardSave(nonempty_leaves(tree))))
+    manager.wait_until_finished()
+    abstract = jax.eval_shape(lambda: tree)
+    got = manager.restore(1, args=ocp.args.Composite(
+        state=ocp.args.StandardRestore(nonempty_leaves(abstract))))["state"]
+    back = rebuild(abstract, got)
+    assert jax.tree.structure(back) == jax.tree.structure(tree)
+    assert _leaves_equal(back, tree) and back["empty"].shape == (2, 0)

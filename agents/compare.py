@@ -1,0 +1,284 @@
+"""The paper's experiment: train under several semantics, evaluate, tabulate and plot.
+
+``compare(env, semantics, steps, seeds, run_dir)`` trains every semantics (and seed) in
+one compiled program (resuming from the run's checkpoints when it has them, so a budget
+can be spread over several sittings), evaluates each policy with :mod:`agents.evaluate`,
+and writes into ``run_dir``:
+
+- ``table.md`` / ``table.csv``: Table 4's layout (CC, DC, MoS, SAT, DR per semantics,
+  mean ± std over all evaluation episodes of all seeds), with the paper's numbers beside;
+- ``learning_curves.{png,svg}``: episode STL return and default return against env steps,
+  one line per semantics (mean over seeds, min-max band);
+- ``robustness_traces.{png,svg}``: the classical robustness of the spec over one
+  evaluation episode per semantics;
+- ``metrics.{png,svg}``: the metrics as bars.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from typing import Optional, Sequence
+
+import numpy as np
+
+from agents.config import config_from
+
+__all__ = ["PAPER_TABLE4", "compare", "table_rows", "write_table", "plot_all"]
+
+# The paper's Table 4 (Singh & Saha, AAAI 2023; means over 100 episodes of one trained
+# controller each): env -> semantics -> (CC as its code computed it, DC, MoS, SAT out of
+# 100 or None for HalfCheetah, DR = gym v3 return).
+PAPER_TABLE4 = {
+    "halfcheetah": {"classical": (16127.17, 307.66, 7.30, None, 5755.00),
+                    "agm": (16599.73, 406.29, 10.03, None, 7716.32),
+                    "lse": (15311.38, 111.86, 4.25, None, 1850.36),
+                    "softmax": (14154.17, 471.29, 10.76, None, 9047.92),
+                    "sss": (14647.78, 541.90, 12.04, None, 10453.96)},
+    "hopper": {"classical": (1698.20, 12.08, 0.68, 99, 2505.08),
+               "agm": (928.52, 12.72, 0.58, 0, 2196.76),
+               "lse": (42.81, 0.02, -0.26, 0, 31.91),
+               "softmax": (1571.84, 13.99, 0.69, 100, 2745.39),
+               "sss": (1231.04, 17.25, 0.69, 100, 3153.21)},
+    "ant": {"classical": (12055.73, 34.97, 0.32, 99, 13.95),
+            "agm": (9089.84, 40.04, 0.31, 100, 366.71),
+            "lse": (220.42, 0.32, 0.21, 100, -11.70),
+            "softmax": (10938.52, 38.61, 0.32, 100, 150.44),
+            "sss": (12678.64, 85.03, 0.30, 100, 967.26)},
+    "walker2d": {"classical": (5614.93, 8.56, 0.71, 99, 2056.56),
+                 "agm": (76.63, -0.07, -0.37, 0, -1.54),
+                 "lse": (368.15, -0.08, -0.14, 0, 44.25),
+                 "softmax": (10359.56, -4.53, 0.33, 94, 413.97),
+                 "sss": (10743.50, 18.71, 0.59, 100, 3333.06)},
+    "swimmer": {"classical": (626.38, -1.59, 0.37, 100, -40.05),
+                "agm": (87.48, 0.78, 0.00, 100, 19.46),
+                "lse": (56.31, 0.25, -0.06, 100, 6.35),
+                "softmax": (573.94, 0.05, 0.07, 3, 0.98),
+                "sss": (1256.99, 7.18, 0.37, 99, 179.09)},
+    "humanoid": {"classical": (2072.98, 6.66, 0.28, 99, 5396.01),
+                 "agm": (3143.56, 18.43, 0.24, 100, 6352.30),
+                 "lse": (1531.31, 2.25, 0.09, 100, 5060.10),
+                 "softmax": (2313.87, 7.94, 0.28, 100, 5505.03),
+                 "sss": (2901.91, 26.79, 0.27, 100, 7054.92)},
+}
+
+_PRETTY = {"classical": "Classical", "agm": "AGM", "lse": "LSE", "softmax": "SoftMax",
+           "sss": "SSS"}
+TABLE_COLUMNS = ("semantics", "CC", "cc_code", "DC", "MoS", "SAT", "DR", "length",
+                 "paper_cc_code", "paper_DC", "paper_MoS", "paper_SAT", "paper_DR")
+
+
+def _pooled(per_episode: Sequence[dict], name: str) -> np.ndarray:
+    return np.concatenate([np.asarray(m[name], np.float64) for m in per_episode])
+
+
+def table_rows(env: str, per_semantics: dict) -> list[dict]:
+    """One row per semantics from ``{semantics: [per-episode metric dicts, one per
+    seed]}``: mean and std over all episodes pooled; SAT as a count out of the total."""
+    rows = []
+    paper = PAPER_TABLE4.get(env, {})
+    for name, seeds in per_semantics.items():
+        row = {"semantics": name}
+        for metric in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
+            values = _pooled(seeds, metric)
+            row[metric] = (float(np.mean(values)), float(np.std(values)))
+        sat = _pooled(seeds, "SAT")
+        row["SAT"] = None if np.all(np.isnan(sat)) else (int(np.sum(sat)), int(sat.size))
+        ref = paper.get(name)
+        for i, metric in enumerate(("cc_code", "DC", "MoS", "SAT", "DR")):
+            row["paper_" + metric] = None if ref is None else ref[i]
+        rows.append(row)
+    return rows
+
+
+def _fmt_stat(value) -> str:
+    if value is None:
+        return "-"
+    mean, std = value
+    return f"{mean:.3g} ± {std:.2g}"
+
+
+def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tuple[str, str]:
+    """``table.md`` (the paper's layout, ours beside the paper's) and ``table.csv``;
+    written to temporary files and renamed into place."""
+    md = [f"### {env}", ""]
+    if note:
+        md += [note, ""]
+    md += ["| Semantics | CC | cc_code | DC | MoS | SAT | DR | length | paper cc_code | "
+           "paper DC | paper MoS | paper SAT | paper DR |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        sat = "-" if r["SAT"] is None else f"{r['SAT'][0]}/{r['SAT'][1]}"
+        paper = [("-" if r[f"paper_{m}"] is None else
+                  (f"{r[f'paper_{m}']}/100" if m == "SAT" else f"{r[f'paper_{m}']:g}"))
+                 for m in ("cc_code", "DC", "MoS", "SAT", "DR")]
+        md.append("| " + " | ".join([_PRETTY.get(r["semantics"], r["semantics"]),
+                                     _fmt_stat(r["CC"]), _fmt_stat(r["cc_code"]),
+                                     _fmt_stat(r["DC"]), _fmt_stat(r["MoS"]), sat,
+                                     _fmt_stat(r["DR"]), _fmt_stat(r["length"])] + paper)
+                  + " |")
+    md_path, csv_path = os.path.join(out_dir, "table.md"), os.path.join(out_dir, "table.csv")
+    tmp = md_path + ".tmp"
+    with open(tmp, "w") as fh:
+        fh.write("\n".join(md) + "\n")
+    os.replace(tmp, md_path)
+    tmp = csv_path + ".tmp"
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        header = ["semantics"]
+        for m in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
+            header += [m, m + "_std"]
+        header += ["SAT", "episodes", "paper_cc_code", "paper_DC", "paper_MoS", "paper_SAT",
+                   "paper_DR"]
+        writer.writerow(header)
+        for r in rows:
+            line = [r["semantics"]]
+            for m in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
+                line += list(r[m])
+            line += (["", ""] if r["SAT"] is None else list(r["SAT"]))
+            line += ["" if r[f"paper_{m}"] is None else r[f"paper_{m}"]
+                     for m in ("cc_code", "DC", "MoS", "SAT", "DR")]
+            writer.writerow(line)
+    os.replace(tmp, csv_path)
+    return md_path, csv_path
+
+
+# ---- plots -----------------------------------------------------------------------------
+def _save(fig, out_dir: str, stem: str) -> list[str]:
+    paths = []
+    for ext in ("png", "svg"):
+        path = os.path.join(out_dir, f"{stem}.{ext}")
+        tmp = os.path.join(out_dir, f".{stem}.tmp.{ext}")
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        os.replace(tmp, path)
+        paths.append(path)
+    return paths
+
+
+def read_metrics(run_dir: str) -> dict:
+    """metrics.csv as {semantics: {seed: {column: np.array}}}."""
+    out: dict = {}
+    with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
+        for row in csv.DictReader(fh):
+            runs = out.setdefault(row["semantics"], {}).setdefault(int(row["seed"]), {})
+            for key, value in row.items():
+                if key in ("semantics", "seed"):
+                    continue
+                runs.setdefault(key, []).append(float(value) if value not in ("", None)
+                                                else math.nan)
+    return {s: {k: {c: np.asarray(v) for c, v in cols.items()} for k, cols in seeds.items()}
+            for s, seeds in out.items()}
+
+
+def plot_all(run_dir: str, rows: list[dict], traces: dict, env: str,
+             out_dir: Optional[str] = None) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = run_dir if out_dir is None else out_dir
+    paths = []
+    metrics = read_metrics(run_dir)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name, seeds in metrics.items():
+        steps = next(iter(seeds.values()))["env_steps"]
+        for ax, column, title in ((axes[0], "stl_return", "episode STL return (own semantics)"),
+                                  (axes[1], "default_return", "episode default return")):
+            values = np.stack([s[column] for s in seeds.values()])
+            with np.errstate(all="ignore"):
+                mean = np.nanmean(values, axis=0)
+            line, = ax.plot(steps, mean, label=_PRETTY.get(name, name))
+            if values.shape[0] > 1:
+                ax.fill_between(steps, np.nanmin(values, axis=0), np.nanmax(values, axis=0),
+                                color=line.get_color(), alpha=0.2)
+            ax.set_title(title)
+            ax.set_xlabel("env steps")
+    axes[0].legend()
+    fig.suptitle(f"{env}: training curves (mean over seeds, min-max band)")
+    paths += _save(fig, out_dir, "learning_curves")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, trace in traces.items():
+        ax.plot(np.arange(1, len(trace) + 1), trace, label=_PRETTY.get(name, name))
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("step")
+    ax.set_ylabel("online robustness (classical)")
+    ax.set_title(f"{env}: one evaluation episode per semantics")
+    ax.legend()
+    paths += _save(fig, out_dir, "robustness_traces")
+    plt.close(fig)
+
+    shown = [("CC", "CC (paper's definition)"), ("DC", "DC"), ("MoS", "MoS"),
+             ("DR", "DR"), ("SAT", "SAT (fraction)")]
+    fig, axes = plt.subplots(1, len(shown), figsize=(3.2 * len(shown), 3.4))
+    labels = [_PRETTY.get(r["semantics"], r["semantics"]) for r in rows]
+    for ax, (metric, title) in zip(axes, shown):
+        if metric == "SAT":
+            values = [np.nan if r["SAT"] is None else r["SAT"][0] / r["SAT"][1] for r in rows]
+            errors = None
+        else:
+            values = [r[metric][0] for r in rows]
+            errors = [r[metric][1] for r in rows]
+        ax.bar(labels, values, yerr=errors, color=[f"C{i}" for i in range(len(rows))])
+        ax.set_title(title)
+        ax.tick_params(axis="x", rotation=45)
+    fig.suptitle(f"{env}: evaluation metrics (mean ± std over episodes)")
+    fig.tight_layout()
+    paths += _save(fig, out_dir, "metrics")
+    plt.close(fig)
+    return paths
+
+
+# ---- the experiment ----------------------------------------------------------------------
+def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int, run_dir: str,
+            episodes: int = 100, preset: str = "quick", deterministic: bool = False,
+            progress: bool = True, **overrides) -> dict:
+    """Train (or resume), evaluate and write the table and plots; returns the rows."""
+    from agents.evaluate import evaluate
+    from agents.run import load_config, prepare, train
+
+    if steps is not None:
+        overrides["total_steps"] = steps
+    config = config_from(preset, env, semantics=tuple(semantics), seeds=seeds, **overrides)
+    resume = os.path.isfile(os.path.join(run_dir, "config.json"))
+    if resume:
+        saved = load_config(run_dir)
+        if saved.replace(total_steps=config.total_steps) != config:
+            diff = [k for k, v in config.to_dict().items()
+                    if k != "total_steps" and saved.to_dict()[k] != v]
+            raise ValueError(f"{run_dir} holds a run with a different config (field "
+                             f"{diff[0]!r}); choose another --run-dir or the same settings")
+    trainer = prepare(config)
+    train(config, run_dir, resume=resume, progress=progress, trainer=trainer)
+    summary = evaluate(run_dir, episodes=episodes, deterministic=deterministic)
+    per_semantics: dict = {}
+    import json
+
+    with open(os.path.join(run_dir, "evaluation.csv"), newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row["semantics"] == "random":
+                continue
+            seeds_of = per_semantics.setdefault(row["semantics"], {})
+            metrics = seeds_of.setdefault(row["seed"], {})
+            for key, value in row.items():
+                if key not in ("semantics", "seed", "episode"):
+                    metrics.setdefault(key, []).append(float(value))
+    per_semantics = {k: list(v.values()) for k, v in per_semantics.items()}
+    rows = table_rows(env, per_semantics)
+    note = (f"Ours: {config.total_steps:,} env steps per run, {seeds} seed(s), "
+            f"{list(config.hidden_sizes)} nets, batch {config.batch_size}, {config.num_envs} "
+            f"envs, UTD {config.utd:g}; {episodes} {'deterministic' if deterministic else 'stochastic'}"
+            f" evaluation episodes per seed on Brax/MJX ({config.backend}). Paper: 1M steps "
+            "(SB3 SAC, gym v3 mujoco-py), 100 episodes; its CC column is our cc_code; Brax's "
+            "default rewards differ from gym v3's in details, so DR compares loosely.")
+    write_table(rows, env, run_dir, note)
+    traces = {label.split("/")[0]: trace for label, trace in summary["traces"].items()
+              if label.endswith(f"seed{config.seed}")}
+    plot_all(run_dir, rows, traces, env)
+    with open(os.path.join(run_dir, "table.json"), "w") as fh:
+        json.dump({"note": note, "rows": rows}, fh, indent=2)
+    return {"rows": rows, "config": config, "summary": summary}
+

@@ -1,0 +1,139 @@
+"""The paper's metrics on hand-built traces, the table writer, and the train / evaluate /
+compare commands end to end on the tiny point-mass env (errors before any compile)."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from agents.compare import PAPER_TABLE4, table_rows, write_table
+from agents.evaluate import episode_metrics
+from jaxstl.cli import main
+from tests.toy_env import PointMass, point_signals
+
+POINT_SPEC = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
+if "point" not in envs.brax_envs._REGISTERED:
+    envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
+                  safety="always[0,5](abs(x) < 1.5)")
+
+
+def _metrics(**changes):
+    base = dict(actions=jnp.array([[1.0, 0.0], [0.5, 0.5], [0.2, 0.2]]),
+                robustness=jnp.array([0.5, -0.1, 9.0]), safety=jnp.array([0.3, 0.1, -5.0]),
+                distance=jnp.array([0.2, 0.7, 3.0]), default_reward=jnp.array([1.0, 2.0, 50.0]),
+                own_reward=jnp.array([0.4, 0.6, 7.0]), alive=jnp.array([True, True, False]))
+    base.update(changes)
+    return {k: float(v) for k, v in episode_metrics(**base).items()}
+
+
+def test_metrics_by_hand():
+    m = _metrics()
+    # two steps alive (the third is after the episode ended and must not count)
+    assert m["length"] == 2
+    # CC_t^2 = mean_i u^2: 0.5 and 0.25 -> CC = 0.375
+    assert m["CC"] == pytest.approx(0.375)
+    # cc_code = sum_t (sum_i u^2)^2 = 1^2 + 0.5^2
+    assert m["cc_code"] == pytest.approx(1.25)
+    assert m["DC"] == pytest.approx(0.7)         # position after the terminal step
+    assert m["MoS"] == pytest.approx(0.2)        # (0.5 - 0.1) / 2
+    assert m["SAT"] == 1.0                       # safety > 0 on both live steps
+    assert m["DR"] == pytest.approx(3.0)
+    assert m["stl_return"] == pytest.approx(1.0)
+
+
+def test_sat_is_strict_and_optional():
+    assert _metrics(safety=jnp.array([0.3, 0.0, 1.0]))["SAT"] == 0.0   # 0 is not > 0
+    assert _metrics(safety=jnp.array([0.3, -0.2, 1.0]))["SAT"] == 0.0
+    assert np.isnan(float(episode_metrics(
+        jnp.ones((2, 1)), jnp.ones(2), jnp.ones(2), jnp.ones(2), jnp.ones(2), jnp.ones(2),
+        jnp.ones(2, bool), has_safety=False)["SAT"]))
+
+
+def test_full_episode_counts_every_step():
+    m = _metrics(alive=jnp.array([True, True, True]))
+    assert m["length"] == 3 and m["DC"] == pytest.approx(3.0)
+    assert m["CC"] == pytest.approx((0.5 + 0.25 + 0.04) / 3)
+    assert m["SAT"] == 0.0
+
+
+def test_table_rows_and_writer(tmp_path):
+    seed0 = {"CC": [0.1, 0.3], "cc_code": [1.0, 3.0], "DC": [1.0, 2.0], "MoS": [0.5, 0.5],
+             "DR": [10.0, 20.0], "length": [5, 7], "SAT": [1.0, 0.0]}
+    seed1 = {**seed0, "DC": [3.0, 4.0], "SAT": [1.0, 1.0]}
+    rows = table_rows("hopper", {"sss": [seed0, seed1], "lse": [seed0]})
+    sss = rows[0]
+    assert sss["DC"][0] == pytest.approx(2.5)                 # pooled over both seeds
+    assert sss["DC"][1] == pytest.approx(np.std([1, 2, 3, 4]))
+    assert sss["SAT"] == (3, 4)
+    assert sss["paper_DC"] == 17.25 and sss["paper_SAT"] == 100
+    md_path, csv_path = write_table(rows, "hopper", str(tmp_path), note="budget")
+    text = open(md_path).read()
+    assert "| SSS |" in text and "3/4" in text and "17.25" in text and "100/100" in text
+    assert "| LSE |" in text and "0.02" in text
+    with open(csv_path) as fh:
+        table = list(csv.DictReader(fh))
+    assert [r["semantics"] for r in table] == ["sss", "lse"]
+    assert float(table[0]["DC"]) == pytest.approx(2.5) and table[0]["SAT"] == "3"
+    assert not list(tmp_path.glob("*.tmp"))
+    # HalfCheetah has no safety part: SAT shows as '-'
+    rows = table_rows("halfcheetah", {"sss": [{**seed0, "SAT": [np.nan, np.nan]}]})
+    assert rows[0]["SAT"] is None and PAPER_TABLE4["halfcheetah"]["sss"][3] is None
+
+
+# ---- commands ---------------------------------------------------------------------------
+SMALL = ["--steps", "800", "--learning-starts", "400", "--log-every", "400", "--num-envs", "4",
+         "--hidden-sizes", "16,16", "--batch-size", "32", "--episode-length", "30",
+         "--buffer-size", "2000", "--no-progress"]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["train", "--env", "nope"], "unknown env 'nope'"),
+    (["train", "--env", "point", "--batch-size", "0"], "'batch_size'"),
+    (["train", "--env", "point", "--semantics", "sss,fuzzy"], "fuzzy"),
+    (["train", "--env", "point", "--gamma", "high"], "'gamma': cannot read 'high'"),
+    (["train", "--resume"], "--resume needs --run-dir"),
+    (["evaluate", "/nonexistent/run"], "not a run directory"),
+    (["compare", "--env", "point", "--seeds", "0"], "'seeds'"),
+])
+def test_command_errors_name_the_culprit(argv, words, capsys):
+    assert main(argv) == 2
+    assert words in capsys.readouterr().err
+
+
+def test_compare_end_to_end_and_resume(tmp_path, capsys):
+    run = str(tmp_path / "cmp")
+    argv = ["compare", "--env", "point", "--semantics", "sss,classical", "--episodes", "4",
+            "--run-dir", run] + SMALL
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "| SSS |" in out and "| Classical |" in out
+    for name in ("table.md", "table.csv", "learning_curves.png", "learning_curves.svg",
+                 "robustness_traces.png", "metrics.svg", "evaluation.json", "evaluation.csv",
+                 "policy/policy.json", "metrics.csv"):
+        assert (tmp_path / "cmp" / name).is_file(), name
+    summary = json.loads((tmp_path / "cmp" / "evaluation.json").read_text())
+    assert set(summary["results"]) == {"sss/seed0", "classical/seed0", "random"}
+    rows_before = (tmp_path / "cmp" / "metrics.csv").read_text()
+    # a second call resumes: training is already complete, nothing is re-run
+    assert main(argv) == 0
+    assert (tmp_path / "cmp" / "metrics.csv").read_text() == rows_before
+    # a different config on the same directory is refused, naming the field
+    assert main(argv[:-len(SMALL)] + SMALL[:-1] + ["--batch-size", "16", "--no-progress"]) == 2
+    assert "batch_size" in capsys.readouterr().err
+    # evaluate on its own, deterministic, into another directory
+    assert main(["evaluate", run, "--episodes", "3", "--deterministic", "--out",
+                 str(tmp_path / "ev")]) == 0
+    assert "random" in capsys.readouterr().out
+    assert (tmp_path / "ev" / "evaluation.csv").is_file()
+
+
+def test_python_m_agents_train_help():
+    proc = subprocess.run([sys.executable, "-m", "agents.train", "--help"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0 and "--updates-per-step" in proc.stdout
+    assert "UTD" in proc.stdout   # field docstrings become the flags' help
