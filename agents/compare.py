@@ -25,7 +25,8 @@ import numpy as np
 
 from agents.config import config_from
 
-__all__ = ["PAPER_TABLE4", "compare", "table_rows", "write_table", "plot_all"]
+__all__ = ["PAPER_TABLE4", "compare", "table_rows", "write_table", "plot_all",
+           "plot_learning_curves", "read_metrics"]
 
 # The paper's Table 4 (Singh & Saha, AAAI 2023; means over 100 episodes of one trained
 # controller each): env -> semantics -> (CC as its code computed it, DC, MoS, SAT out of
@@ -171,15 +172,19 @@ def read_metrics(run_dir: str) -> dict:
             for s, seeds in out.items()}
 
 
-def plot_all(run_dir: str, rows: list[dict], traces: dict, env: str,
-             out_dir: Optional[str] = None) -> list[str]:
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def plot_learning_curves(run_dir: str, env: str, out_dir: Optional[str] = None) -> list[str]:
+    """``learning_curves.{png,svg}`` of a run directory's metrics.csv."""
+    plt = _pyplot()
     out_dir = run_dir if out_dir is None else out_dir
-    paths = []
     metrics = read_metrics(run_dir)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for name, seeds in metrics.items():
@@ -197,8 +202,17 @@ def plot_all(run_dir: str, rows: list[dict], traces: dict, env: str,
             ax.set_xlabel("env steps")
     axes[0].legend()
     fig.suptitle(f"{env}: training curves (mean over seeds, min-max band)")
-    paths += _save(fig, out_dir, "learning_curves")
+    paths = _save(fig, out_dir, "learning_curves")
     plt.close(fig)
+    return paths
+
+
+def plot_all(run_dir: str, rows: list[dict], traces: dict, env: str,
+             out_dir: Optional[str] = None) -> list[str]:
+    """Learning curves, one robustness trace per semantics, and the metrics as bars."""
+    plt = _pyplot()
+    out_dir = run_dir if out_dir is None else out_dir
+    paths = plot_learning_curves(run_dir, env, out_dir)
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, trace in traces.items():

@@ -8,7 +8,8 @@
   one env, one gradient update per env step.
 - ``quick``: the CLI default, sized so that ``jaxstl train --env hopper`` finishes in
   about 15 minutes on a 2-core CPU: [128, 128] nets, batch 128, 100k buffer, 4 envs
-  with 4 updates per batched step (UTD 1), 5k learning starts, 200k env steps.
+  with 4 updates per batched step (UTD 1), 5k learning starts, 200k env steps, and gym's
+  unhealthy termination off (see ``_quick``).
 
 ``config_from(preset, env, **overrides)`` applies a preset's per-env rules and then the
 overrides, and validates every field, naming the culprit, before anything compiles.
@@ -104,7 +105,10 @@ def _paper(env: str) -> dict:
 
 
 def _quick(env: str) -> dict:
-    return dict(gamma=0.9999 if env == "swimmer" else 0.99)
+    # Unhealthy termination off: under a reward that is negative until the robot moves
+    # forward, ending the episode early is optimal, and at this budget SSS on Hopper learned
+    # exactly that with it on (episode length 116 -> 10 steps between 20k and 35k steps).
+    return dict(gamma=0.9999 if env == "swimmer" else 0.99, terminate_when_unhealthy=False)
 
 
 PRESETS = {"paper": _paper, "quick": _quick}

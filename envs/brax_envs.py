@@ -190,12 +190,15 @@ def register(name: str, factory: Callable, spec: str, signals: Callable,
 
 def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
          num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
-         terminate_when_unhealthy: bool = True, **options):
+         terminate_when_unhealthy: bool = True, solver: Optional[dict] = None, **options):
     """One of the six benchmarks (or a registered env) with the STL reward.
 
     ``spec``: a formula over the env's signals (default: the paper's; under ``agm`` its
     normalised form). ``safety``: the formula behind ``metrics["safety"]`` (default: the
-    spec's ``always`` part). ``options`` go to the Brax env's constructor."""
+    spec's ``always`` part). ``solver``: MJX solver options set on the model, e.g.
+    ``{"iterations": 1, "ls_iterations": 4}`` (what Brax itself uses for Ant and Humanoid;
+    ``benchmarks/mjx_solver.py`` measures speed and drift). ``options`` go to the Brax env's
+    constructor."""
     sem = jaxstl.semantics(semantics)
     key = name.lower()
     if key in _REGISTERED:
@@ -236,6 +239,18 @@ def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
             or episode_length < 1:
         raise ValueError(f"episode_length must be a positive integer, got {episode_length!r}")
 
+    solver = dict(solver or {})
+    unknown = sorted(set(solver) - {"iterations", "ls_iterations"})
+    if unknown:
+        raise ValueError(f"unknown solver option {unknown[0]!r}; choose iterations, "
+                         "ls_iterations")
+    for key, value in solver.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"solver option {key!r} must be a positive integer, got {value!r}")
+    if solver and (backend != "mjx" or bench is None):
+        raise ValueError("solver options apply to the six benchmarks on backend='mjx' only "
+                         f"(got {name!r} on {backend!r}); set a registered env's own model")
+
     if bench is None:
         env = factory(**options)
     else:
@@ -254,6 +269,8 @@ def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
             options = {"terminate_when_unhealthy": terminate_when_unhealthy, **options}
         env = brax_envs.get_environment(bench.brax_name, backend=backend, **options)
         signals = benchmark_signals(bench, env)
+    if solver:
+        env.sys = env.sys.tree_replace({f"opt.{k}": v for k, v in solver.items()})
     stl = STLEnv(env, formula, sem, signals, safety)
     return stl if num_envs is None else BatchedSTLEnv(stl, num_envs, episode_length)
 

@@ -233,7 +233,42 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--deterministic", action="store_true",
                       help="evaluate the actors' mean actions (default: sampled)")
     cmp_.set_defaults(func=cmd_compare)
+
+    ren = sub.add_parser(
+        "render", help="a GIF of one episode of a trained policy, robustness beside it",
+        description="Roll out one episode of a run's policy and write a GIF of it with the "
+                    "spec's online robustness drawn beside it. Needs MuJoCo offscreen "
+                    "rendering (EGL, or OSMesa: apt-get install libosmesa6).")
+    ren.add_argument("run_dir", help="a run directory written by `jaxstl train`")
+    ren.add_argument("--semantics", help="which policy of the run (default: its first)")
+    ren.add_argument("--seed-index", type=int, default=0, help="which seed's policy (0)")
+    ren.add_argument("--steps", type=int, help="at most this many steps (default: the "
+                                               "episode length)")
+    ren.add_argument("--stochastic", action="store_true", help="sample actions")
+    ren.add_argument("--out", help="the GIF's path (default: RUN_DIR/episode-SEM.gif)")
+    ren.set_defaults(func=cmd_render)
     return parser
+
+
+def cmd_render(args) -> int:
+    from agents.render import RenderUnavailable, choose_gl_platform
+
+    if args.steps is not None and args.steps < 1:
+        raise CliError(f"--steps must be positive, got {args.steps}")
+    if not os.path.isfile(os.path.join(args.run_dir, "policy", "policy.json")):
+        raise CliError(f"{args.run_dir} has no saved policy (policy/policy.json)")
+    if "mujoco" not in sys.modules:
+        choose_gl_platform()
+    from agents.render import render_run
+
+    try:
+        path = render_run(args.run_dir, out=args.out, semantics=args.semantics,
+                          seed_index=args.seed_index, steps=args.steps,
+                          deterministic=not args.stochastic)
+    except (RenderUnavailable, ValueError, IndexError) as err:
+        raise CliError(str(err)) from None
+    print(f"wrote {path}")
+    return 0
 
 
 def cmd_compare(args) -> int:

@@ -141,6 +141,19 @@ def test_configuration_errors_come_before_any_compile():
         envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"))
     with pytest.raises(KeyError, match="not among its signals"):
         envs.register("point2", PointMass, "always[0,2](y > 0)", point_signals, ("x", "v"))
+    with pytest.raises(ValueError, match="unknown solver option 'tolerance'"):
+        envs.make("hopper", solver={"tolerance": 1e-3})
+    with pytest.raises(ValueError, match="'iterations' must be a positive integer"):
+        envs.make("hopper", solver={"iterations": 0})
+    with pytest.raises(ValueError, match="backend='mjx' only"):
+        envs.make("swimmer", backend="generalized", solver={"iterations": 1})
+
+
+def test_solver_options_reach_the_mjx_model():
+    env = envs.make("hopper", solver={"iterations": 1, "ls_iterations": 4})
+    assert (int(env.env.sys.opt.iterations), int(env.env.sys.opt.ls_iterations)) == (1, 4)
+    default = envs.make("hopper")
+    assert int(default.env.sys.opt.iterations) > 1
 
 
 @pytest.mark.slow

@@ -99,6 +99,8 @@ SMALL = ["--steps", "800", "--learning-starts", "400", "--log-every", "400", "--
     (["train", "--resume"], "--resume needs --run-dir"),
     (["evaluate", "/nonexistent/run"], "not a run directory"),
     (["compare", "--env", "point", "--seeds", "0"], "'seeds'"),
+    (["render", "/nonexistent/run"], "no saved policy"),
+    (["evaluate", "/nonexistent/run", "--episodes", "0"], "--episodes must be positive"),
 ])
 def test_command_errors_name_the_culprit(argv, words, capsys):
     assert main(argv) == 2
@@ -130,6 +132,9 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
                  str(tmp_path / "ev")]) == 0
     assert "random" in capsys.readouterr().out
     assert (tmp_path / "ev" / "evaluation.csv").is_file()
+    # render: the point mass has no MuJoCo model, which it says instead of failing oddly
+    assert main(["render", run]) == 2
+    assert "no MuJoCo model" in capsys.readouterr().err
 
 
 def test_python_m_agents_train_help():

@@ -1,0 +1,149 @@
+"""``jaxstl render RUN_DIR``: a GIF of one episode of a trained policy, with the online
+robustness drawn beside it.
+
+Frames come from MuJoCo's offscreen renderer, which needs an OpenGL platform: EGL (a GPU
+driver) or OSMesa (software; on Debian ``apt-get install libosmesa6``), picked with the
+``MUJOCO_GL`` environment variable (``jaxstl render`` probes ``egl`` then ``osmesa`` when
+it is unset).
+Without one, :class:`RenderUnavailable` says so, before any rollout.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Optional
+
+import jax
+import numpy as np
+
+__all__ = ["RenderUnavailable", "choose_gl_platform", "renderer_for", "render_run"]
+
+
+class RenderUnavailable(RuntimeError):
+    """No OpenGL platform for MuJoCo's offscreen renderer."""
+
+
+_PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom "
+          "size=\\'1\\'/></worldbody></mujoco>'); mujoco.Renderer(m, 8, 8)")
+
+
+def choose_gl_platform() -> Optional[str]:
+    """Set ``MUJOCO_GL`` to the first of egl / osmesa that can render (probed in a
+    subprocess: MuJoCo binds its GL platform when first imported). Call it before
+    anything imports mujoco; a ``MUJOCO_GL`` already set is kept."""
+    import subprocess
+    import sys
+
+    if os.environ.get("MUJOCO_GL"):
+        return os.environ["MUJOCO_GL"]
+    for platform in ("egl", "osmesa"):
+        env = {**os.environ, "MUJOCO_GL": platform, "PYOPENGL_PLATFORM": platform}
+        try:
+            ok = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True,
+                                timeout=120).returncode == 0
+        except (OSError, subprocess.TimeoutExpired):
+            ok = False
+        if ok:
+            os.environ["MUJOCO_GL"] = os.environ["PYOPENGL_PLATFORM"] = platform
+            return platform
+    return None
+
+
+def renderer_for(mj_model, width: int, height: int):
+    """A ``mujoco.Renderer``, or RenderUnavailable with what to install."""
+    import mujoco
+
+    try:
+        return mujoco.Renderer(mj_model, height=height, width=width)
+    except Exception as err:  # noqa: BLE001 - any GL failure means "not available"
+        raise RenderUnavailable(
+            f"MuJoCo rendering is not available here (MUJOCO_GL="
+            f"{os.environ.get('MUJOCO_GL', 'unset')}: {type(err).__name__}); it needs EGL "
+            "(a GPU driver) or OSMesa (Debian: apt-get install libosmesa6), chosen with "
+            "MUJOCO_GL=egl|osmesa") from None
+
+
+def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str] = None,
+               seed_index: int = 0, steps: Optional[int] = None, deterministic: bool = True,
+               width: int = 320, height: int = 240, fps: int = 30) -> str:
+    """Render one episode of the run's policy; returns the GIF's path."""
+    import jax.numpy as jnp
+
+    import envs
+    from agents import sac
+    from agents.evaluate import load_policy
+
+    config, meta, params = load_policy(run_dir)
+    semantics = semantics or meta["semantics"][0]
+    if semantics not in params:
+        raise ValueError(f"the run has no {semantics!r} policy; it has "
+                         f"{', '.join(params)}")
+    env = envs.make(config.env, semantics="classical", backend=config.backend,
+                    terminate_when_unhealthy=config.terminate_when_unhealthy)
+    mj_model = getattr(getattr(env.env, "sys", None), "mj_model", None)
+    if mj_model is None:
+        raise RenderUnavailable(f"{config.env} has no MuJoCo model to render")
+    renderer = renderer_for(mj_model, width, height)
+
+    actor = params[semantics][seed_index]
+    nets = sac.make_networks(config, env.action_size)
+    steps = config.episode_length if steps is None else steps
+
+    @jax.jit
+    def episode(key):
+        reset_key, key = jax.random.split(key)
+        state = env.reset(reset_key)
+
+        def body(carry, k):
+            state, alive = carry
+            action = sac.policy_action(nets, actor, state.obs, None if deterministic else k)
+            nxt = env.step(state, action)
+            qpos = getattr(nxt.pipeline_state, "qpos", None)
+            qpos = nxt.pipeline_state.q if qpos is None else qpos
+            return (nxt, alive & (nxt.done == 0)), (qpos, nxt.reward, alive)
+
+        _, (qpos, reward, alive) = jax.lax.scan(body, (state, jnp.array(True)),
+                                                jax.random.split(key, steps))
+        return qpos, reward, alive
+
+    qpos, reward, alive = jax.device_get(episode(jax.random.PRNGKey(0)))
+    length = int(np.sum(alive))
+    qpos, reward = qpos[:length], reward[:length]
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import mujoco
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    data = mujoco.MjData(mj_model)
+    frames = []
+    camera = 0 if mj_model.ncam > 0 else -1
+    for q in qpos:
+        data.qpos[:] = q
+        mujoco.mj_forward(mj_model, data)
+        renderer.update_scene(data, camera=camera)
+        frames.append(renderer.render().copy())
+    fig, (left, right) = plt.subplots(1, 2, figsize=(8, 3.2))
+    image = left.imshow(frames[0])
+    left.axis("off")
+    right.plot(np.arange(1, length + 1), reward, lw=1)
+    right.axhline(0.0, color="k", lw=0.5)
+    marker, = right.plot([1], [reward[0]], "ro")
+    right.set_xlabel("step")
+    right.set_ylabel("online robustness (classical)")
+    fig.suptitle(f"{config.env}, policy trained with {semantics}")
+    fig.tight_layout()
+
+    def draw(i):
+        image.set_data(frames[i])
+        marker.set_data([i + 1], [reward[i]])
+        return image, marker
+
+    out = out or os.path.join(run_dir, f"episode-{semantics}.gif")
+    tmp = out + ".tmp.gif"
+    FuncAnimation(fig, draw, frames=length, blit=True).save(tmp, writer=PillowWriter(fps=fps))
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
