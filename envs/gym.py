@@ -20,6 +20,7 @@ from typing import Callable, Optional
 
 import gymnasium
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jaxstl
@@ -105,24 +106,40 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         self.safety_monitor = (jaxstl.Monitor(safety, "classical") if safety is not None
                                else None)
         self.read_signals = signals
-        self._step = jax.jit(self.monitor.step)
-        self._safety_step = jax.jit(self.safety_monitor.step) if self.safety_monitor else None
-        self._state = self._safety_state = None
+        # Per env step, one jitted call updates both monitors from one packed vector of the
+        # signals they read, and one transfer brings both values back: on a CPU the
+        # per-call and per-array overheads, not the monitor's arithmetic, dominate here.
+        self._names = tuple(sorted(set(self.monitor.signals) | set(
+            self.safety_monitor.signals if self.safety_monitor is not None else ())))
+        self._step = jax.jit(self._step_monitors)
+        self._state = None
+
+    def _step_monitors(self, states, values):
+        sig = {name: values[i] for i, name in enumerate(self._names)}
+        state, rho = self.monitor.step(states[0], sig)
+        if self.safety_monitor is None:
+            return (state, None), jnp.stack([rho, rho])
+        safe_state, safe = self.safety_monitor.step(states[1], sig)
+        return (state, safe_state), jnp.stack([rho, safe])
 
     def _feed(self, obs, action, info: dict) -> float:
         sig = self.read_signals(self.env, obs, action)
-        self._state, rho = self._step(self._state, sig)
+        missing = [name for name in self._names if name not in sig]
+        if missing:
+            raise KeyError(f"the signals callable returned no {missing[0]!r}, which the spec "
+                           f"reads (it returned: {', '.join(sorted(sig))})")
+        values = np.array([sig[name] for name in self._names], np.float32)
+        self._state, out = self._step(self._state, values)
+        rho, safe = np.asarray(out).tolist()
         info["signals"] = sig
         if self.safety_monitor is not None:
-            self._safety_state, safe = self._safety_step(self._safety_state, sig)
-            info["stl_safety"] = float(safe)
-        return float(rho)
+            info["stl_safety"] = safe
+        return rho
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self._state = self.monitor.init()
-        if self.safety_monitor is not None:
-            self._safety_state = self.safety_monitor.init()
+        self._state = (self.monitor.init(), self.safety_monitor.init()
+                       if self.safety_monitor is not None else None)
         zero = np.zeros(self.action_space.shape, np.float64)
         info = dict(info)
         info["stl_robustness"] = self._feed(obs, zero, info)
