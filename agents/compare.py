@@ -184,6 +184,9 @@ def _pyplot():
 def plot_learning_curves(run_dir: str, env: str, out_dir: Optional[str] = None) -> list[str]:
     """``learning_curves.{png,svg}`` of a run directory's metrics.csv."""
     plt = _pyplot()
+    import matplotlib.ticker  # noqa: F401  (matplotlib.ticker below)
+
+    matplotlib = plt.matplotlib
     out_dir = run_dir if out_dir is None else out_dir
     metrics = read_metrics(run_dir)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
@@ -200,6 +203,8 @@ def plot_learning_curves(run_dir: str, env: str, out_dir: Optional[str] = None) 
                                 color=line.get_color(), alpha=0.2)
             ax.set_title(title)
             ax.set_xlabel("env steps")
+            ax.xaxis.set_major_formatter(
+                matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
     axes[0].legend()
     fig.suptitle(f"{env}: training curves (mean over seeds, min-max band)")
     paths = _save(fig, out_dir, "learning_curves")

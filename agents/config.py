@@ -74,6 +74,10 @@ class SACConfig:
     """Physics backend of the Brax env (Swimmer: generalized)."""
     terminate_when_unhealthy: bool = True
     """Gym's termination on unhealthy states (the paper keeps it on)."""
+    solver_iterations: int = 0
+    """MJX solver iterations (0: the env's own; benchmarks/mjx_solver.py measures 1)."""
+    ls_iterations: int = 0
+    """MJX solver line-search iterations (0: the env's own)."""
     log_every: int = 5_000
     """Env steps between host syncs (metrics, progress bar); a multiple of num_envs."""
     checkpoint_every: int = 25_000
@@ -84,6 +88,12 @@ class SACConfig:
     @property
     def iterations_per_log(self) -> int:
         return self.log_every // self.num_envs
+
+    @property
+    def solver(self) -> dict:
+        """The MJX solver options for envs.make (empty: the env's own)."""
+        return {k: v for k, v in (("iterations", self.solver_iterations),
+                                  ("ls_iterations", self.ls_iterations)) if v}
 
     @property
     def utd(self) -> float:
@@ -127,7 +137,8 @@ def validate(config: SACConfig) -> SACConfig:
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             _fail(name, value, "must be a positive integer")
-    for name in ("learning_starts", "checkpoint_every", "seed"):
+    for name in ("learning_starts", "checkpoint_every", "seed", "solver_iterations",
+                 "ls_iterations"):
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             _fail(name, value, "must be a non-negative integer")

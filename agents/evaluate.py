@@ -81,7 +81,8 @@ def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
     ``policy(obs, key) -> action`` overrides the trained actor (e.g. a random policy)."""
     steps = config.episode_length if steps is None else steps
     env = envs.make(config.env, semantics="classical", backend=config.backend,
-                    terminate_when_unhealthy=config.terminate_when_unhealthy)
+                    terminate_when_unhealthy=config.terminate_when_unhealthy,
+                    solver=config.solver or None)
     own = jaxstl.Monitor(envs.make(config.env, semantics=semantics,
                                    backend=config.backend).monitor.formula, semantics)
     has_safety = env.safety_monitor is not None

@@ -79,7 +79,8 @@ def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str]
         raise ValueError(f"the run has no {semantics!r} policy; it has "
                          f"{', '.join(params)}")
     env = envs.make(config.env, semantics="classical", backend=config.backend,
-                    terminate_when_unhealthy=config.terminate_when_unhealthy)
+                    terminate_when_unhealthy=config.terminate_when_unhealthy,
+                    solver=config.solver or None)
     mj_model = getattr(getattr(env.env, "sys", None), "mj_model", None)
     if mj_model is None:
         raise RenderUnavailable(f"{config.env} has no MuJoCo model to render")

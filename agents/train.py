@@ -56,7 +56,8 @@ class Trainer:
         self.envs = tuple(
             envs.make(config.env, semantics=name, num_envs=config.num_envs,
                       episode_length=config.episode_length, backend=config.backend,
-                      terminate_when_unhealthy=config.terminate_when_unhealthy)
+                      terminate_when_unhealthy=config.terminate_when_unhealthy,
+                      solver=config.solver or None)
             for name in config.semantics)
         env = self.envs[0]
         self.obs_size, self.action_size = env.observation_size, env.action_size

@@ -1,7 +1,7 @@
 """Two ways to drive a batched STL env on this machine, in one run: a Python loop over a
 jitted ``step`` and one jitted ``lax.scan`` over ``step``; with compile times.
 
-    python benchmarks/env_drivers.py --env hopper --num-envs 16 --steps 50
+    python benchmarks/env_drivers.py --env hopper --num-envs 16,128 --steps 50 [--write-readme]
 
 A first step towards ``benchmarks/env_throughput.py`` (issue 3). What it showed first: a
 Brax state whose leaves change weak type between ``reset`` and ``step`` makes the loop
@@ -13,25 +13,20 @@ then run at about the same speed.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import jax
 import jax.numpy as jnp
 
 import envs
+from _common import ROOT, best_time, write_readme_section
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--env", default="hopper", help="one of: " + ", ".join(envs.ENV_SPECS))
-    parser.add_argument("--num-envs", type=int, default=16)
-    parser.add_argument("--steps", type=int, default=50)
-    parser.add_argument("--semantics", default="sss")
-    args = parser.parse_args()
-    backend = "generalized" if args.env == "swimmer" else "mjx"
-    env = envs.make(args.env, semantics=args.semantics, num_envs=args.num_envs,
-                    backend=backend)
-    action = jnp.zeros((args.num_envs, env.action_size))
+def measure(name: str, num_envs: int, steps: int, semantics: str) -> dict:
+    backend = "generalized" if name == "swimmer" else "mjx"
+    env = envs.make(name, semantics=semantics, num_envs=num_envs, backend=backend)
+    action = jnp.zeros((num_envs, env.action_size))
     reset, step = jax.jit(env.reset), jax.jit(env.step)
 
     start = time.perf_counter()
@@ -40,28 +35,53 @@ def main() -> None:
     start = time.perf_counter()
     state = jax.block_until_ready(step(state, action))
     step_compile = time.perf_counter() - start
-    start = time.perf_counter()
-    for _ in range(args.steps):
-        state = step(state, action)
-    jax.block_until_ready(state)
-    loop = (time.perf_counter() - start) / args.steps
+
+    def loop():
+        s = state
+        for _ in range(steps):
+            s = step(s, action)
+        return s
 
     rollout = jax.jit(lambda s: jax.lax.scan(lambda c, _: (env.step(c, action), None), s, None,
-                                             length=args.steps)[0])
+                                             length=steps)[0])
     start = time.perf_counter()
-    state = jax.block_until_ready(rollout(state))
+    jax.block_until_ready(rollout(state))
     scan_compile = time.perf_counter() - start
-    start = time.perf_counter()
-    state = jax.block_until_ready(rollout(state))
-    scan = (time.perf_counter() - start) / args.steps
+    return {"env": name, "backend": backend, "num_envs": num_envs,
+            "reset_compile_s": reset_compile, "step_compile_s": step_compile,
+            "scan_compile_s": scan_compile,
+            "loop_ms_per_step": 1e3 * best_time(loop, 3) / steps,
+            "scan_ms_per_step": 1e3 * best_time(lambda: rollout(state), 3) / steps}
 
-    n = args.num_envs
-    print(f"{args.env} ({backend}), {n} envs, {args.semantics} reward, {jax.devices()[0]}")
-    print(f"  compile: reset {reset_compile:.1f}s, step {step_compile:.1f}s, "
-          f"scan of {args.steps} steps {scan_compile:.1f}s")
-    for label, seconds in (("python loop over jitted step:", loop),
-                           ("jitted lax.scan over step:   ", scan)):
-        print(f"  {label} {1e3 * seconds:8.2f} ms/step  {n / seconds:10,.0f} env-steps/s")
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="hopper", help="one of: " + ", ".join(envs.ENV_SPECS))
+    parser.add_argument("--num-envs", default="16,128", help="comma-separated batch sizes")
+    parser.add_argument("--steps", type=int, default=50)
+    parser.add_argument("--semantics", default="sss")
+    parser.add_argument("--write-readme", action="store_true")
+    args = parser.parse_args()
+    jax.config.update("jax_compilation_cache_dir", str(ROOT / ".jax_cache"))
+    rows = [measure(args.env, int(n), args.steps, args.semantics)
+            for n in args.num_envs.split(",")]
+    with open(ROOT / "benchmarks/results/env_drivers.json", "w") as fh:
+        json.dump(rows, fh, indent=2)
+    device = jax.devices()[0]
+    lines = [f"Measured by `python benchmarks/env_drivers.py --write-readme` ({device.platform}, "
+             f"jax {jax.__version__}, one run; {args.semantics} reward, zero actions, best of "
+             f"three {args.steps}-step runs):", "",
+             "| env | envs | Python loop over jitted step (ms/step) | one jitted lax.scan "
+             "(ms/step) | loop / scan | compile: step, scan (s) |", "|---|---:|---:|---:|---:|---|"]
+    for r in rows:
+        lines.append(f"| {r['env']} ({r['backend']}) | {r['num_envs']} | "
+                     f"{r['loop_ms_per_step']:.2f} | {r['scan_ms_per_step']:.2f} | "
+                     f"{r['loop_ms_per_step'] / r['scan_ms_per_step']:.2f} | "
+                     f"{r['step_compile_s']:.0f}, {r['scan_compile_s']:.0f} |")
+    text = "\n".join(lines)
+    print(text)
+    if args.write_readme:
+        write_readme_section("env_drivers", text)
 
 
 if __name__ == "__main__":

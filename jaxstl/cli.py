@@ -104,6 +104,10 @@ def write_csv_atomically(path: str, header: Sequence[str], rows) -> None:
             writer = csv.writer(fh)
             writer.writerow(header)
             writer.writerows(rows)
+        # mkstemp creates the file private (0600); give it the usual permissions
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
