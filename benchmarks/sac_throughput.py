@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 import warnings
 
@@ -139,7 +140,8 @@ def main() -> None:
     warnings.filterwarnings("ignore")
     jax.config.update("jax_compilation_cache_dir", str(ROOT / ".jax_cache"))
     device = jax.devices()[0]
-    out = {"device": f"{device.platform} ({device.device_kind})", "steps": args.steps}
+    out = {"device": f"{device.platform}, {os.cpu_count()} cores, jax {jax.__version__}",
+           "steps": args.steps}
 
     base = dict(log_every=args.steps, learning_starts=args.steps, total_steps=4 * args.steps)
     for driver in ("scan", "loop"):

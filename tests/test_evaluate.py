@@ -142,3 +142,29 @@ def test_python_m_agents_train_help():
                           text=True, timeout=120)
     assert proc.returncode == 0 and "--updates-per-step" in proc.stdout
     assert "UTD" in proc.stdout   # field docstrings become the flags' help
+
+
+@pytest.mark.slow
+def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
+    """An (untrained) Hopper policy saved as a run, rendered for a few steps: a GIF where
+    MuJoCo can render offscreen (EGL/OSMesa), otherwise exit 2 saying what to install."""
+    import json as _json
+    import os as _os
+
+    from agents.config import config_from
+    from agents.run import _write_json_atomically, prepare, save_policy
+
+    config = config_from("quick", "hopper", total_steps=10_000, hidden_sizes=(16, 16))
+    trainer = prepare(config)
+    run = str(tmp_path / "run")
+    _os.makedirs(run)
+    _write_json_atomically(_os.path.join(run, "config.json"), config.to_dict())
+    save_policy(run, trainer, trainer.init())
+    assert _json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())["obs_size"] == 11
+    code = main(["render", run, "--steps", "5", "--out", str(tmp_path / "ep.gif")])
+    if code == 0:
+        from PIL import Image
+
+        assert Image.open(tmp_path / "ep.gif").n_frames == 5
+    else:
+        assert code == 2 and "libosmesa6" in capsys.readouterr().err
