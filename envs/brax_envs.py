@@ -140,9 +140,13 @@ class BatchedSTLEnv:
     def step(self, state, action: jax.Array):
         carried = {k: state.info[k] for k in ("key", "steps", "terminal_obs", "terminated",
                                                "truncated", "valid")}
+        # The inner env sees done = 0: this wrapper's done marks the episode that just ended
+        # (those streams were reset), and envs that never set ``done`` themselves (Brax's
+        # HalfCheetah, Swimmer) would otherwise carry it into every later step.
         inner = state.replace(info={k: v for k, v in state.info.items() if k not in carried},
                               metrics={k: v for k, v in state.metrics.items()
-                                       if k != "nonfinite"})
+                                       if k != "nonfinite"},
+                              done=jnp.zeros_like(state.done))
         nxt = jax.vmap(self.env.step)(inner, action)
         steps = carried["steps"] + 1
         finite = jnp.all(jnp.isfinite(nxt.obs), axis=-1) & jnp.isfinite(nxt.reward)

@@ -118,6 +118,23 @@ def test_single_env_reset_feeds_s0():
     assert float(state.metrics["default_reward"]) == 0.0
 
 
+def test_an_env_that_never_sets_done_runs_whole_episodes():
+    """The wrapper's done flag of a truncated episode must not leak into the next one."""
+    from tests.toy_env import Drifter
+
+    if "drifter" not in envs.brax_envs._REGISTERED:
+        envs.register("drifter", Drifter, POINT_SPEC, point_signals, ("x", "v", "u"))
+    env = envs.make("drifter", semantics="classical", num_envs=2, episode_length=4)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    flags = []
+    for _ in range(13):
+        state = step(state, jnp.zeros((2, 1)))
+        flags.append((bool(state.info["terminated"].any()), bool(state.info["truncated"][0])))
+    assert not any(term for term, _ in flags)
+    assert [t for t, (_, trunc) in enumerate(flags) if trunc] == [3, 7, 11]
+
+
 def test_configuration_errors_come_before_any_compile():
     with pytest.raises(ValueError, match="unknown env 'hoper'.*hopper"):
         envs.make("hoper")

@@ -45,3 +45,12 @@ class PointMass(Env):
 
 def point_signals(previous, current, action):
     return {"x": current.qpos[0], "v": current.qvel[0], "u": jnp.abs(action[0])}
+
+
+class Drifter(PointMass):
+    """A point mass that never sets ``done`` (like Brax's HalfCheetah): its episodes end
+    only by truncation."""
+
+    def step(self, state, action):
+        nxt = super().step(state, action)
+        return nxt.replace(done=state.done)
