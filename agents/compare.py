@@ -17,8 +17,10 @@ and writes into ``run_dir``:
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
+import warnings
 from typing import Optional, Sequence
 
 import numpy as np
@@ -195,12 +197,16 @@ def plot_learning_curves(run_dir: str, env: str, out_dir: Optional[str] = None) 
         for ax, column, title in ((axes[0], "stl_return", "episode STL return (own semantics)"),
                                   (axes[1], "default_return", "episode default return")):
             values = np.stack([s[column] for s in seeds.values()])
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)   # all-NaN columns
                 mean = np.nanmean(values, axis=0)
-            line, = ax.plot(steps, mean, label=_PRETTY.get(name, name))
+                low, high = np.nanmin(values, axis=0), np.nanmax(values, axis=0)
+            # a log interval in which no episode ended has no return: join the others
+            ok = np.isfinite(mean)
+            line, = ax.plot(steps[ok], mean[ok], label=_PRETTY.get(name, name))
             if values.shape[0] > 1:
-                ax.fill_between(steps, np.nanmin(values, axis=0), np.nanmax(values, axis=0),
-                                color=line.get_color(), alpha=0.2)
+                ax.fill_between(steps[ok], low[ok], high[ok], color=line.get_color(),
+                                alpha=0.2)
             ax.set_title(title)
             ax.set_xlabel("env steps")
             ax.xaxis.set_major_formatter(
@@ -274,8 +280,6 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
     train(config, run_dir, resume=resume, progress=progress, trainer=trainer)
     summary = evaluate(run_dir, episodes=episodes, deterministic=deterministic)
     per_semantics: dict = {}
-    import json
-
     with open(os.path.join(run_dir, "evaluation.csv"), newline="") as fh:
         for row in csv.DictReader(fh):
             if row["semantics"] == "random":
