@@ -86,6 +86,8 @@ def table_rows(env: str, per_semantics: dict) -> list[dict]:
         for metric in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
             values = _pooled(seeds, metric)
             row[metric] = (float(np.mean(values)), float(np.std(values)))
+        row["nonfinite"] = (int(np.sum(_pooled(seeds, "nonfinite")))
+                            if all("nonfinite" in m for m in seeds) else None)
         sat = _pooled(seeds, "SAT")
         row["SAT"] = None if np.all(np.isnan(sat)) else (int(np.sum(sat)), int(sat.size))
         ref = paper.get(name)
@@ -108,9 +110,9 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
     md = [f"### {env}", ""]
     if note:
         md += [note, ""]
-    md += ["| Semantics | CC | cc_code | DC | MoS | SAT | DR | length | paper cc_code | "
-           "paper DC | paper MoS | paper SAT | paper DR |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    md += ["| Semantics | CC | cc_code | DC | MoS | SAT | DR | length | non-finite | "
+           "paper cc_code | paper DC | paper MoS | paper SAT | paper DR |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         sat = "-" if r["SAT"] is None else f"{r['SAT'][0]}/{r['SAT'][1]}"
         paper = [("-" if r[f"paper_{m}"] is None else
@@ -119,7 +121,9 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
         md.append("| " + " | ".join([_PRETTY.get(r["semantics"], r["semantics"]),
                                      _fmt_stat(r["CC"]), _fmt_stat(r["cc_code"]),
                                      _fmt_stat(r["DC"]), _fmt_stat(r["MoS"]), sat,
-                                     _fmt_stat(r["DR"]), _fmt_stat(r["length"])] + paper)
+                                     _fmt_stat(r["DR"]), _fmt_stat(r["length"]),
+                                     "-" if r["nonfinite"] is None else str(r["nonfinite"])]
+                                    + paper)
                   + " |")
     md_path, csv_path = os.path.join(out_dir, "table.md"), os.path.join(out_dir, "table.csv")
     tmp = md_path + ".tmp"
@@ -132,7 +136,7 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
         header = ["semantics"]
         for m in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
             header += [m, m + "_std"]
-        header += ["SAT", "episodes", "paper_cc_code", "paper_DC", "paper_MoS", "paper_SAT",
+        header += ["SAT", "episodes", "nonfinite", "paper_cc_code", "paper_DC", "paper_MoS", "paper_SAT",
                    "paper_DR"]
         writer.writerow(header)
         for r in rows:
@@ -140,6 +144,7 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
             for m in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
                 line += list(r[m])
             line += (["", ""] if r["SAT"] is None else list(r["SAT"]))
+            line += ["" if r["nonfinite"] is None else r["nonfinite"]]
             line += ["" if r[f"paper_{m}"] is None else r[f"paper_{m}"]
                      for m in ("cc_code", "DC", "MoS", "SAT", "DR")]
             writer.writerow(line)

@@ -13,6 +13,9 @@ For each episode of ``T`` steps (up to and including the terminal one), with act
   every step (HalfCheetah has no safety part: NaN); the table reports the count;
 - ``DR`` = the env's own (Brax) return, summed over the episode's steps.
 
+A step into non-finite physics (NaN/inf state) ends its episode uncounted, as in training;
+``nonfinite`` flags such episodes.
+
 The rollout env is the run's env with the *classical* semantics and the paper's spec as
 written (for AGM runs too: they trained on its normalised form), so that MoS and SAT are
 comparable across semantics. The STL return under the run's own semantics is reported too.
@@ -37,7 +40,7 @@ from agents.config import SACConfig
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
            "summarise_metrics"]
 
-METRICS = ("CC", "cc_code", "DC", "MoS", "SAT", "DR", "length", "stl_return")
+METRICS = ("CC", "cc_code", "DC", "MoS", "SAT", "DR", "length", "stl_return", "nonfinite")
 
 
 def episode_metrics(actions: chex.Array, robustness: chex.Array, safety: chex.Array,
@@ -52,18 +55,20 @@ def episode_metrics(actions: chex.Array, robustness: chex.Array, safety: chex.Ar
     chex.assert_equal_shape([robustness, safety, distance, default_reward, alive])
     mask = alive.astype(jnp.float32)
     length = jnp.sum(mask)
+    # jnp.where, not a product with the mask: steps after the episode may hold NaN
+    live = lambda x: jnp.where(alive, x, 0.0)  # noqa: E731
     per_step_sq = jnp.mean(actions ** 2, axis=-1)          # CC_t^2 = mean_i u_i^2
     last = jnp.maximum(length.astype(jnp.int32) - 1, 0)
     safe_everywhere = jnp.all(jnp.where(alive, safety > 0, True))
     return {
-        "CC": jnp.sum(mask * per_step_sq) / length,
-        "cc_code": jnp.sum(mask * jnp.sum(actions ** 2, axis=-1) ** 2),
+        "CC": jnp.sum(live(per_step_sq)) / length,
+        "cc_code": jnp.sum(live(jnp.sum(actions ** 2, axis=-1) ** 2)),
         "DC": distance[last],
-        "MoS": jnp.sum(mask * robustness) / length,
+        "MoS": jnp.sum(live(robustness)) / length,
         "SAT": safe_everywhere.astype(jnp.float32) if has_safety else jnp.nan,
-        "DR": jnp.sum(mask * default_reward),
+        "DR": jnp.sum(live(default_reward)),
         "length": length,
-        "stl_return": jnp.sum(mask * own_reward),
+        "stl_return": jnp.sum(live(own_reward)),
     }
 
 
@@ -101,13 +106,17 @@ def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
             action = policy(state.obs, k)
             nxt = env.step(state, action)
             own_state, own_reward = own.step(own_state, nxt.info["signals"])
-            finite = jnp.all(jnp.isfinite(nxt.obs))
+            # a step into non-finite physics ends the episode and is not counted (the
+            # trainer drops such transitions too); the episode is flagged
+            finite = jnp.all(jnp.isfinite(nxt.obs)) & jnp.isfinite(nxt.reward)
+            counted = alive & finite
             record = {"action": action, "robustness": nxt.reward,
                       "safety": nxt.metrics.get("safety", jnp.ones(())),
                       "distance": _distance(config.env, nxt.info["signals"]),
                       "default_reward": nxt.metrics["default_reward"],
-                      "own_reward": own_reward, "alive": alive}
-            still = alive & (nxt.done == 0) & finite
+                      "own_reward": own_reward, "alive": counted,
+                      "broke": alive & ~finite}
+            still = counted & (nxt.done == 0)
             return (nxt, own_state, still), record
 
         _, trace = jax.lax.scan(body, (state, own_state, jnp.array(True)),
@@ -115,6 +124,7 @@ def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
         metrics = episode_metrics(trace["action"], trace["robustness"], trace["safety"],
                                   trace["distance"], trace["default_reward"],
                                   trace["own_reward"], trace["alive"], has_safety)
+        metrics["nonfinite"] = jnp.any(trace["broke"]).astype(jnp.float32)
         return metrics, {"robustness": trace["robustness"], "alive": trace["alive"]}
 
     keys = jax.random.split(key, episodes)

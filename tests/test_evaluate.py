@@ -54,6 +54,12 @@ def test_sat_is_strict_and_optional():
         jnp.ones(2, bool), has_safety=False)["SAT"]))
 
 
+def test_steps_after_the_episode_may_be_nan():
+    m = _metrics(robustness=jnp.array([0.5, -0.1, jnp.nan]),
+                 default_reward=jnp.array([1.0, 2.0, jnp.inf]))
+    assert m["MoS"] == pytest.approx(0.2) and m["DR"] == pytest.approx(3.0)
+
+
 def test_full_episode_counts_every_step():
     m = _metrics(alive=jnp.array([True, True, True]))
     assert m["length"] == 3 and m["DC"] == pytest.approx(3.0)
