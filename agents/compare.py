@@ -27,7 +27,7 @@ import numpy as np
 
 from agents.config import config_from
 
-__all__ = ["PAPER_TABLE4", "compare", "table_rows", "write_table", "plot_all",
+__all__ = ["PAPER_TABLE4", "compare", "tabulate", "table_rows", "write_table", "plot_all",
            "plot_learning_curves", "read_metrics"]
 
 # The paper's Table 4 (Singh & Saha, AAAI 2023; means over 100 episodes of one trained
@@ -83,12 +83,17 @@ def table_rows(env: str, per_semantics: dict) -> list[dict]:
     paper = PAPER_TABLE4.get(env, {})
     for name, seeds in per_semantics.items():
         row = {"semantics": name}
+        # episodes whose physics went non-finite are counted, not averaged: their last
+        # finite states can hold values of 1e10 that would swamp every mean
+        finite = (_pooled(seeds, "nonfinite") == 0 if all("nonfinite" in m for m in seeds)
+                  else np.ones(_pooled(seeds, "DC").shape, bool))
         for metric in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
-            values = _pooled(seeds, metric)
-            row[metric] = (float(np.mean(values)), float(np.std(values)))
+            values = _pooled(seeds, metric)[finite]
+            row[metric] = ((float(np.mean(values)), float(np.std(values))) if values.size
+                           else (math.nan, math.nan))
         row["nonfinite"] = (int(np.sum(_pooled(seeds, "nonfinite")))
                             if all("nonfinite" in m for m in seeds) else None)
-        sat = _pooled(seeds, "SAT")
+        sat = _pooled(seeds, "SAT")[finite]
         row["SAT"] = None if np.all(np.isnan(sat)) else (int(np.sum(sat)), int(sat.size))
         ref = paper.get(name)
         for i, metric in enumerate(("cc_code", "DC", "MoS", "SAT", "DR")):
@@ -284,6 +289,12 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
     trainer = prepare(config)
     train(config, run_dir, resume=resume, progress=progress, trainer=trainer)
     summary = evaluate(run_dir, episodes=episodes, deterministic=deterministic)
+    rows, note = tabulate(run_dir, config, summary)
+    return {"rows": rows, "config": config, "summary": summary, "note": note}
+
+
+def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
+    """Table 4 and the plots from a run directory's evaluation (evaluation.csv/json)."""
     per_semantics: dict = {}
     with open(os.path.join(run_dir, "evaluation.csv"), newline="") as fh:
         for row in csv.DictReader(fh):
@@ -295,18 +306,21 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
                 if key not in ("semantics", "seed", "episode"):
                     metrics.setdefault(key, []).append(float(value))
     per_semantics = {k: list(v.values()) for k, v in per_semantics.items()}
-    rows = table_rows(env, per_semantics)
-    note = (f"Ours: {config.total_steps:,} env steps per run, {seeds} seed(s), "
+    rows = table_rows(config.env, per_semantics)
+    episodes, deterministic = summary["episodes"], summary["deterministic"]
+    note = (f"Ours: {config.total_steps:,} env steps per run, {config.seeds} seed(s), "
             f"{list(config.hidden_sizes)} nets, batch {config.batch_size}, {config.num_envs} "
-            f"envs, UTD {config.utd:g}; {episodes} {'deterministic' if deterministic else 'stochastic'}"
-            f" evaluation episodes per seed on Brax/MJX ({config.backend}). Paper: 1M steps "
-            "(SB3 SAC, gym v3 mujoco-py), 100 episodes; its CC column is our cc_code; Brax's "
-            "default rewards differ from gym v3's in details, so DR compares loosely.")
-    write_table(rows, env, run_dir, note)
+            f"envs, UTD {config.utd:g}; {episodes} "
+            f"{'deterministic' if deterministic else 'stochastic'} evaluation episodes per "
+            f"seed on Brax ({config.backend}"
+            + (f", solver {config.solver}" if config.solver else "") + "); episodes whose "
+            "physics went non-finite are counted apart and left out of the means. Paper: 1M "
+            "steps (SB3 SAC, gym v3 mujoco-py), 100 episodes; its CC column is our cc_code; "
+            "Brax's default rewards differ from gym v3's in details, so DR compares loosely.")
+    write_table(rows, config.env, run_dir, note)
     traces = {label.split("/")[0]: trace for label, trace in summary["traces"].items()
               if label.endswith(f"seed{config.seed}")}
-    plot_all(run_dir, rows, traces, env)
+    plot_all(run_dir, rows, traces, config.env)
     with open(os.path.join(run_dir, "table.json"), "w") as fh:
         json.dump({"note": note, "rows": rows}, fh, indent=2)
-    return {"rows": rows, "config": config, "summary": summary}
-
+    return rows, note
