@@ -5,7 +5,8 @@ For each env, at 1 and 128 parallel envs: the Brax env alone (``jax.vmap`` of it
 online monitor), both driven by one jitted ``lax.scan``; the reward's overhead in %;
 compile times; and gymnasium's C-MuJoCo env stepped in a Python loop, with and without
 ``envs.gym.STLReward``. Compiles go to JAX's persistent cache (``.jax_cache/``), so a
-second run skips them. The driver comparison is ``benchmarks/env_drivers.py``.
+second run skips them. At the end it runs the driver comparison of
+``benchmarks/env_drivers.py`` on Hopper (16 and 128 envs) in the same run.
 
     python benchmarks/env_throughput.py [--envs hopper,ant] [--steps 20] [--out FILE]
 """
@@ -115,6 +116,9 @@ def main() -> None:
                                              "env_throughput.json"))
     parser.add_argument("--write-readme", action="store_true",
                         help="rewrite README.md's env throughput table with the figures")
+    parser.add_argument("--drivers", default="16,128",
+                        help="Hopper batch sizes for the loop-vs-scan driver comparison "
+                             "(benchmarks/env_drivers.py), '' to skip")
     parser.add_argument("--render", metavar="JSON",
                         help="only render a results file (from an earlier run) as the table")
     args = parser.parse_args()
@@ -157,6 +161,15 @@ def main() -> None:
     print(text)
     if args.write_readme:
         write_readme_section("env_throughput", text)
+    if args.drivers:
+        # the two drivers on Hopper, in the same run (the issue's "understand why" part)
+        from env_drivers import measure
+
+        for n in (int(x) for x in args.drivers.split(",")):
+            r = measure("hopper", n, 50, "sss")
+            print(f"hopper n={n}: Python loop over jitted step {r['loop_ms_per_step']:.2f} "
+                  f"ms/step, one jitted lax.scan {r['scan_ms_per_step']:.2f} ms/step",
+                  flush=True)
 
 
 if __name__ == "__main__":
