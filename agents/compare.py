@@ -17,7 +17,6 @@ and writes into ``run_dir``:
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import warnings
@@ -295,6 +294,8 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
 
 def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
     """Table 4 and the plots from a run directory's evaluation (evaluation.csv/json)."""
+    from agents.run import write_json_atomically
+
     per_semantics: dict = {}
     with open(os.path.join(run_dir, "evaluation.csv"), newline="") as fh:
         for row in csv.DictReader(fh):
@@ -321,6 +322,5 @@ def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
     traces = {label.split("/")[0]: trace for label, trace in summary["traces"].items()
               if label.endswith(f"seed{config.seed}")}
     plot_all(run_dir, rows, traces, config.env)
-    with open(os.path.join(run_dir, "table.json"), "w") as fh:
-        json.dump({"note": note, "rows": rows}, fh, indent=2)
+    write_json_atomically(os.path.join(run_dir, "table.json"), {"note": note, "rows": rows})
     return rows, note

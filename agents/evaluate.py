@@ -174,6 +174,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
              out: Optional[str] = None, random_baseline: bool = True) -> dict:
     """Evaluate every (semantics, seed) policy of a run; write ``evaluation.json`` and
     ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory)."""
+    from agents.run import write_json_atomically
     from jaxstl.cli import write_csv_atomically
 
     config, meta, params = load_policy(run_dir)
@@ -205,10 +206,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     summary = {"env": config.env, "episodes": episodes, "deterministic": deterministic,
                "env_steps_trained": meta["env_steps"], "results": results,
                "traces": traces}
-    tmp = os.path.join(out, "evaluation.json.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(summary, fh, indent=2)
-    os.replace(tmp, os.path.join(out, "evaluation.json"))
+    write_json_atomically(os.path.join(out, "evaluation.json"), summary)
     write_csv_atomically(os.path.join(out, "evaluation.csv"),
                          ["semantics", "seed", "episode", *METRICS], rows)
     return summary

@@ -87,7 +87,8 @@ def load_config(run_dir: str) -> SACConfig:
     return validate(SACConfig(**values))
 
 
-def _write_json_atomically(path: str, obj) -> None:
+def write_json_atomically(path: str, obj) -> None:
+    """Write JSON to a temporary file beside ``path`` and rename it into place."""
     tmp = path + ".tmp"
     with open(tmp, "w") as fh:
         json.dump(obj, fh, indent=2)
@@ -172,7 +173,7 @@ def save_policy(run_dir: str, trainer, runs) -> None:
             "backend": cfg.backend, "episode_length": cfg.episode_length,
             "terminate_when_unhealthy": cfg.terminate_when_unhealthy,
             "env_steps": cfg.total_steps}
-    _write_json_atomically(os.path.join(tmp, "policy.json"), meta)
+    write_json_atomically(os.path.join(tmp, "policy.json"), meta)
     shutil.rmtree(final, ignore_errors=True)
     os.replace(tmp, final)
 
@@ -247,7 +248,7 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
     runs = None
     if run_dir is not None:
         os.makedirs(run_dir, exist_ok=True)
-        _write_json_atomically(os.path.join(run_dir, "config.json"), config.to_dict())
+        write_json_atomically(os.path.join(run_dir, "config.json"), config.to_dict())
         manager = _checkpointer(run_dir)
         if resume:
             restored = _restore(manager, trainer)
@@ -407,10 +408,14 @@ def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) 
                             help=docs.get(field.name))
 
 
+def fields_given(args) -> dict:
+    """The config fields set on the command line, parsed (ConfigError names a bad one)."""
+    return {f.name: _parse_field(f, getattr(args, f.name)) for f in dataclasses.fields(SACConfig)
+            if getattr(args, f.name, None) is not None}
+
+
 def config_from_args(args) -> tuple[SACConfig, str, bool]:
-    fields = {f.name: f for f in dataclasses.fields(SACConfig)}
-    given = {name: _parse_field(fields[name], getattr(args, name)) for name in fields
-             if getattr(args, name, None) is not None}
+    given = fields_given(args)
     if args.resume:
         if not args.run_dir:
             raise ConfigError("--resume needs --run-dir (the run to continue)")

@@ -124,11 +124,11 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
 
     def _feed(self, obs, action, info: dict) -> float:
         sig = self.read_signals(self.env, obs, action)
-        missing = [name for name in self._names if name not in sig]
-        if missing:
-            raise KeyError(f"the signals callable returned no {missing[0]!r}, which the spec "
-                           f"reads (it returned: {', '.join(sorted(sig))})")
-        values = np.array([sig[name] for name in self._names], np.float32)
+        try:
+            values = np.array([sig[name] for name in self._names], np.float32)
+        except KeyError as err:  # checked only on failure: this runs every env step
+            raise KeyError(f"the signals callable returned no {err.args[0]!r}, which the "
+                           f"spec reads (it returned: {', '.join(sorted(sig))})") from None
         self._state, out = self._step(self._state, values)
         rho, safe = np.asarray(out).tolist()
         info["signals"] = sig

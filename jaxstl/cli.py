@@ -278,18 +278,14 @@ def cmd_render(args) -> int:
 def cmd_compare(args) -> int:
     if args.episodes < 1:
         raise CliError(f"--episodes must be positive, got {args.episodes}")
-    import dataclasses
-
     from agents.compare import compare
-    from agents.config import SACConfig, ConfigError
-    from agents.run import _parse_field
+    from agents.config import SEMANTICS_NAMES, ConfigError
+    from agents.run import fields_given
 
-    fields = {f.name: f for f in dataclasses.fields(SACConfig)}
     try:
-        given = {name: _parse_field(fields[name], getattr(args, name)) for name in fields
-                 if getattr(args, name, None) is not None}
+        given = fields_given(args)
         env = given.pop("env", "hopper")
-        semantics = given.pop("semantics", ("classical", "agm", "lse", "softmax", "sss"))
+        semantics = given.pop("semantics", SEMANTICS_NAMES)
         steps = given.pop("total_steps", None)
         seeds = given.pop("seeds", 1)
         run_dir = args.run_dir or os.path.join("results", env)

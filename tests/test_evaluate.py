@@ -158,13 +158,13 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     import os as _os
 
     from agents.config import config_from
-    from agents.run import _write_json_atomically, prepare, save_policy
+    from agents.run import write_json_atomically, prepare, save_policy
 
     config = config_from("quick", "hopper", total_steps=10_000, hidden_sizes=(16, 16))
     trainer = prepare(config)
     run = str(tmp_path / "run")
     _os.makedirs(run)
-    _write_json_atomically(_os.path.join(run, "config.json"), config.to_dict())
+    write_json_atomically(_os.path.join(run, "config.json"), config.to_dict())
     save_policy(run, trainer, trainer.init())
     assert _json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())["obs_size"] == 11
     code = main(["render", run, "--steps", "5", "--out", str(tmp_path / "ep.gif")])
