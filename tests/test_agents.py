@@ -14,17 +14,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import envs
 from agents import buffer as replay
 from agents import losses, sac
 from agents.config import ConfigError, config_from
 from agents.networks import squashed_sample
-from tests.toy_env import PointMass, point_signals
+from tests.toy_env import register_point
 
-POINT_SPEC = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
-if "point" not in envs.brax_envs._REGISTERED:
-    envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
-                  safety="always[0,5](abs(x) < 1.5)")
+register_point()
 
 SMALL = dict(total_steps=1600, learning_starts=400, log_every=400, num_envs=4,
              hidden_sizes=(32, 32), batch_size=64, episode_length=50, buffer_size=5000,
@@ -267,9 +263,8 @@ def test_sharded_over_two_devices_equals_unsharded(tmp_path):
     script.write_text(f"""
 import sys, numpy as np, jax
 sys.path.insert(0, {os.getcwd()!r})
-import envs
-from tests.toy_env import PointMass, point_signals
-envs.register("point", PointMass, {POINT_SPEC!r}, point_signals, ("x", "v", "u"))
+from tests.toy_env import register_point
+register_point()
 from agents.config import config_from
 from agents.run import prepare
 devices = int(sys.argv[2])

@@ -9,12 +9,9 @@ import pytest
 
 import envs
 import jaxstl
-from tests.toy_env import PointMass, point_signals
+from tests.toy_env import POINT_SPEC, PointMass, point_signals, register_point
 
-POINT_SPEC = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
-if "point" not in envs.brax_envs._REGISTERED:
-    envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
-                  safety="always[0,5](abs(x) < 1.5)")
+register_point()
 
 
 def rollout(env, actions, key=0):

@@ -10,16 +10,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import envs
 from agents.compare import PAPER_TABLE4, table_rows, write_table
 from agents.evaluate import episode_metrics
 from jaxstl.cli import main
-from tests.toy_env import PointMass, point_signals
+from tests.toy_env import register_point
 
-POINT_SPEC = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
-if "point" not in envs.brax_envs._REGISTERED:
-    envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
-                  safety="always[0,5](abs(x) < 1.5)")
+register_point()
 
 
 def _metrics(**changes):

@@ -47,6 +47,19 @@ def point_signals(previous, current, action):
     return {"x": current.qpos[0], "v": current.qvel[0], "u": jnp.abs(action[0])}
 
 
+POINT_SPEC = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
+POINT_SAFETY = "always[0,5](abs(x) < 1.5)"
+
+
+def register_point() -> None:
+    """Register the point mass as env "point" with POINT_SPEC (once per process)."""
+    import envs
+
+    if "point" not in envs.brax_envs._REGISTERED:
+        envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
+                      safety=POINT_SAFETY)
+
+
 class Drifter(PointMass):
     """A point mass that never sets ``done`` (like Brax's HalfCheetah): its episodes end
     only by truncation."""
