@@ -25,6 +25,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from agents.config import config_from
+from jaxstl.atomic import atomic_write, write_json, write_text
 
 __all__ = ["PAPER_TABLE4", "compare", "tabulate", "table_rows", "write_table", "plot_all",
            "plot_learning_curves", "read_metrics"]
@@ -130,12 +131,8 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
                                     + paper)
                   + " |")
     md_path, csv_path = os.path.join(out_dir, "table.md"), os.path.join(out_dir, "table.csv")
-    tmp = md_path + ".tmp"
-    with open(tmp, "w") as fh:
-        fh.write("\n".join(md) + "\n")
-    os.replace(tmp, md_path)
-    tmp = csv_path + ".tmp"
-    with open(tmp, "w", newline="") as fh:
+    write_text(md_path, "\n".join(md) + "\n")
+    with atomic_write(csv_path, newline="") as fh:
         writer = csv.writer(fh)
         header = ["semantics"]
         for m in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
@@ -152,7 +149,6 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
             line += ["" if r[f"paper_{m}"] is None else r[f"paper_{m}"]
                      for m in ("cc_code", "DC", "MoS", "SAT", "DR")]
             writer.writerow(line)
-    os.replace(tmp, csv_path)
     return md_path, csv_path
 
 
@@ -161,9 +157,8 @@ def _save(fig, out_dir: str, stem: str) -> list[str]:
     paths = []
     for ext in ("png", "svg"):
         path = os.path.join(out_dir, f"{stem}.{ext}")
-        tmp = os.path.join(out_dir, f".{stem}.tmp.{ext}")
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic_write(path, "wb") as fh:
+            fig.savefig(fh, format=ext, dpi=110, bbox_inches="tight")
         paths.append(path)
     return paths
 
@@ -272,7 +267,8 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
             progress: bool = True, **overrides) -> dict:
     """Train (or resume), evaluate and write the table and plots; returns the rows."""
     from agents.evaluate import evaluate
-    from agents.run import load_config, prepare, train
+    from agents.rundir import load_config
+    from agents.train import prepare, train
 
     if steps is not None:
         overrides["total_steps"] = steps
@@ -294,7 +290,6 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
 
 def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
     """Table 4 and the plots from a run directory's evaluation (evaluation.csv/json)."""
-    from agents.run import write_json_atomically
 
     per_semantics: dict = {}
     with open(os.path.join(run_dir, "evaluation.csv"), newline="") as fh:
@@ -322,5 +317,5 @@ def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
     traces = {label.split("/")[0]: trace for label, trace in summary["traces"].items()
               if label.endswith(f"seed{config.seed}")}
     plot_all(run_dir, rows, traces, config.env)
-    write_json_atomically(os.path.join(run_dir, "table.json"), {"note": note, "rows": rows})
+    write_json(os.path.join(run_dir, "table.json"), {"note": note, "rows": rows})
     return rows, note

@@ -2,11 +2,13 @@
 
 ``PRESETS`` names the configurations we ship:
 
-- ``paper``: the paper's SAC (NOTES.md: stable-baselines3 with rl-baselines3-zoo's MuJoCo
+- ``paper``: the paper's SAC (docs/paper.md: stable-baselines3 with rl-baselines3-zoo's MuJoCo
   settings): lr 3e-4, batch 256, buffer 1e6, tau 0.005, gamma 0.99 (Swimmer 0.9999),
   10k learning starts, [256, 256] nets, target entropy -|A|, 1e6 steps (Humanoid 2e6),
   one env, one gradient update per env step.
-- ``quick``: the CLI default, sized so that ``jaxstl train --env hopper`` finishes in
+- ``crossq``: CrossQ (Bhatt et al. 2024) with 256-wide nets, one env, UTD 1, actor every
+  3rd update, Adam(1e-3, beta1 0.5), 100k env steps, evaluation every 25k steps.
+- ``quick``: the SAC baseline sized sized so that ``jaxstl train --env hopper`` finishes in
   about 15 minutes on a 2-core CPU: [128, 128] nets, batch 128, 100k buffer, 4 envs
   with 4 updates per batched step (UTD 1), 5k learning starts, 200k env steps, and gym's
   unhealthy termination off (see ``_quick``).
@@ -52,14 +54,28 @@ class SACConfig:
     """Replay capacity in transitions, preallocated on the device."""
     batch_size: int = 128
     """Transitions per gradient update."""
+    algorithm: str = "sac"
+    """Learner: 'sac' (target critics, the paper's) or 'crossq' (batch renorm, no targets)."""
     hidden_sizes: tuple = (128, 128)
-    """Hidden layer widths of the actor and of each critic."""
+    """Hidden layer widths of the actor (and of each critic unless critic_hidden_sizes)."""
+    critic_hidden_sizes: tuple = ()
+    """Hidden layer widths of each critic; empty means hidden_sizes."""
     actor_lr: float = 3e-4
     """Adam learning rate of the actor."""
     critic_lr: float = 3e-4
     """Adam learning rate of the twin critics."""
     alpha_lr: float = 3e-4
     """Adam learning rate of the log-temperature."""
+    adam_beta1: float = 0.9
+    """Adam's first-moment decay for all three optimisers (CrossQ: 0.5)."""
+    policy_delay: int = 1
+    """Critic updates per actor (and temperature) update."""
+    n_step: int = 1
+    """Steps of reward summed before bootstrapping (cut at episode ends)."""
+    renorm_momentum: float = 0.99
+    """CrossQ: momentum of the batch-renorm running statistics."""
+    renorm_warmup: int = 100_000
+    """CrossQ: training calls of each batch-renorm layer before renorm corrections start."""
     gamma: float = 0.99
     """Discount (the paper's Swimmer: 0.9999)."""
     tau: float = 0.005
@@ -84,6 +100,12 @@ class SACConfig:
     """Env steps between checkpoints (rounded to log points); 0 = only at the end."""
     driver: str = "scan"
     """Env driver between syncs: 'scan' (one jitted lax.scan) or 'loop' (Python loop)."""
+    spec_form: str = "as-written"
+    """Reward spec: 'as-written' (liveness and safety) or 'as-coded' (the paper's code)."""
+    eval_every: int = 0
+    """Env steps between evaluations during training (a multiple of log_every; 0 = none)."""
+    eval_episodes: int = 10
+    """Stochastic episodes per evaluation during training."""
 
     @property
     def iterations_per_log(self) -> int:
@@ -121,7 +143,18 @@ def _quick(env: str) -> dict:
     return dict(gamma=0.9999 if env == "swimmer" else 0.99, terminate_when_unhealthy=False)
 
 
-PRESETS = {"paper": _paper, "quick": _quick}
+def _crossq(env: str) -> dict:
+    # CrossQ as published (Bhatt et al. 2024; sbx's defaults) at the widths this CPU affords:
+    # 256-wide actor and critics, batch 256, one env, one update per env step, actor every
+    # 3rd update, Adam(lr 1e-3, beta1 0.5). Measured against quick in results/satisfy/.
+    return dict(_quick(env), algorithm="crossq", total_steps=100_000, num_envs=1,
+                updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
+                batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
+                alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,
+                checkpoint_every=25_000, eval_every=25_000)
+
+
+PRESETS = {"paper": _paper, "quick": _quick, "crossq": _crossq}
 """Preset name -> (env name -> field values)."""
 
 
@@ -132,13 +165,14 @@ def _fail(name: str, value, why: str):
 def validate(config: SACConfig) -> SACConfig:
     """Check every field; raise ConfigError naming the first bad one."""
     ints = ("seeds", "total_steps", "num_envs", "updates_per_step", "buffer_size",
-            "batch_size", "episode_length", "log_every")
+            "batch_size", "episode_length", "log_every", "policy_delay", "n_step",
+            "eval_episodes")
     for name in ints:
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             _fail(name, value, "must be a positive integer")
     for name in ("learning_starts", "checkpoint_every", "seed", "solver_iterations",
-                 "ls_iterations"):
+                 "ls_iterations", "renorm_warmup", "eval_every"):
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             _fail(name, value, "must be a non-negative integer")
@@ -153,6 +187,21 @@ def validate(config: SACConfig) -> SACConfig:
     if not config.hidden_sizes or any(
             isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in config.hidden_sizes):
         _fail("hidden_sizes", config.hidden_sizes, "must be positive integers, e.g. 256,256")
+    if any(isinstance(h, bool) or not isinstance(h, int) or h < 1
+           for h in config.critic_hidden_sizes):
+        _fail("critic_hidden_sizes", config.critic_hidden_sizes,
+              "must be positive integers, e.g. 512,512 (or empty)")
+    if config.algorithm not in ("sac", "crossq"):
+        _fail("algorithm", config.algorithm, "choose 'sac' or 'crossq'")
+    for name in ("adam_beta1", "renorm_momentum"):
+        value = getattr(config, name)
+        if not isinstance(value, (int, float)) or not 0 <= value < 1:
+            _fail(name, value, "must lie in [0, 1)")
+    if config.spec_form not in ("as-written", "as-coded"):
+        _fail("spec_form", config.spec_form, "choose 'as-written' or 'as-coded'")
+    if config.eval_every % config.log_every:
+        _fail("eval_every", config.eval_every, f"must be a multiple of log_every "
+              f"({config.log_every})")
     if not config.semantics:
         _fail("semantics", config.semantics, "name at least one semantics")
     for name in config.semantics:
@@ -195,7 +244,8 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
     if isinstance(values.get("semantics"), str):
         values["semantics"] = tuple(s.strip() for s in values["semantics"].split(","))
     values["semantics"] = tuple(values.get("semantics", SACConfig.semantics))
-    if "hidden_sizes" in values:
-        values["hidden_sizes"] = tuple(values["hidden_sizes"])
+    for name in ("hidden_sizes", "critic_hidden_sizes"):
+        if name in values:
+            values[name] = tuple(values[name])
     return validate(SACConfig(**values))
 

@@ -23,6 +23,7 @@ comparable across semantics. The STL return under the run's own semantics is rep
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from typing import Optional
@@ -34,7 +35,9 @@ import numpy as np
 
 import envs
 import jaxstl
+from jaxstl.atomic import write_csv, write_json
 from agents import sac
+from agents.rundir import load_config
 from agents.config import SACConfig
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
@@ -81,29 +84,43 @@ def _distance(env_name: str, signals: dict) -> jax.Array:
 def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
             deterministic: bool = False, steps: Optional[int] = None, policy=None):
     """Per-episode metrics of ``episodes`` vmapped episodes (a dict of [episodes] arrays)
-    plus the per-step traces (``robustness``, ``actions``, ``alive``) of each.
+    plus the per-step traces (``robustness``, ``alive``) of each.
 
-    ``policy(obs, key) -> action`` overrides the trained actor (e.g. a random policy)."""
-    steps = config.episode_length if steps is None else steps
+    ``policy="random"`` rolls out uniformly random actions instead of the actor. The
+    program is compiled once per (config, semantics, episodes, steps, mode) and takes the
+    actor's parameters as an argument, so evaluating another policy does not re-compile."""
+    program = rollout_program(config, semantics, episodes,
+                              config.episode_length if steps is None else steps,
+                              deterministic, random=policy == "random")
+    return program(actor_params, key)
+
+
+@functools.lru_cache(maxsize=16)
+def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int,
+                    deterministic: bool = False, random: bool = False, over_seeds: bool = False):
+    """The jitted ``(actor_params, key) -> (metrics, traces)`` behind :func:`rollout`; with
+    ``over_seeds`` the parameters carry a leading seed axis (one key for all seeds)."""
     env = envs.make(config.env, semantics="classical", backend=config.backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
                     solver=config.solver or None)
-    own = jaxstl.Monitor(envs.make(config.env, semantics=semantics,
-                                   backend=config.backend).monitor.formula, semantics)
+    own = jaxstl.Monitor(envs.default_formula(config.env, semantics, config.spec_form),
+                         semantics)
     has_safety = env.safety_monitor is not None
     nets = sac.make_networks(config, env.action_size)
-    if policy is None:
-        def policy(obs, k):
-            return sac.policy_action(nets, actor_params, obs, None if deterministic else k)
 
-    def one_episode(k):
+    def act(actor_params, obs, k):
+        if random:
+            return jax.random.uniform(k, (env.action_size,), minval=-1.0, maxval=1.0)
+        return sac.policy_action(nets, actor_params, obs, None if deterministic else k)
+
+    def one_episode(actor_params, k):
         reset_key, k = jax.random.split(k)
         state = env.reset(reset_key)
         own_state, _ = own.step(own.init(sliding=False), state.info["signals"])
 
         def body(carry, k):
             state, own_state, alive = carry
-            action = policy(state.obs, k)
+            action = act(actor_params, state.obs, k)
             nxt = env.step(state, action)
             own_state, own_reward = own.step(own_state, nxt.info["signals"])
             # a step into non-finite physics ends the episode and is not counted (the
@@ -127,8 +144,13 @@ def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
         metrics["nonfinite"] = jnp.any(trace["broke"]).astype(jnp.float32)
         return metrics, {"robustness": trace["robustness"], "alive": trace["alive"]}
 
-    keys = jax.random.split(key, episodes)
-    return jax.jit(jax.vmap(one_episode))(keys)
+    def episodes_of(actor_params, key):
+        keys = jax.random.split(key, episodes)
+        return jax.vmap(one_episode, in_axes=(None, 0))(actor_params, keys)
+
+    if over_seeds:
+        episodes_of = jax.vmap(episodes_of, in_axes=(0, None))
+    return jax.jit(episodes_of)
 
 
 def summarise_metrics(per_episode: dict) -> dict:
@@ -146,13 +168,21 @@ def summarise_metrics(per_episode: dict) -> dict:
 
 
 # ---- saved policies --------------------------------------------------------------------------
-def load_policy(run_dir: str):
-    """``(config, meta, params)``: params[semantics][seed index] is an actor's parameters."""
-    from agents.run import load_config
+POLICIES = ("last", "best")
+"""Which saved actors to load: the last ones (``policy/``) or the best ones found by the
+evaluations during training (``policy/best/``)."""
 
+
+def load_policy(run_dir: str, which: str = "last"):
+    """``(config, meta, params)``: params[semantics][seed index] is an actor's variables."""
+    if which not in POLICIES:
+        raise ValueError(f"unknown policy {which!r}; choose one of {', '.join(POLICIES)}")
     config = load_config(run_dir)
-    path = os.path.join(run_dir, "policy")
+    path = os.path.join(run_dir, "policy", *(("best",) if which == "best" else ()))
     if not os.path.isfile(os.path.join(path, "policy.json")):
+        if which == "best":
+            raise FileNotFoundError(f"{run_dir} has no best policy (policy/best/policy.json);"
+                                    " it is kept only by runs with eval_every > 0")
         raise FileNotFoundError(f"{run_dir} has no saved policy (policy/policy.json); "
                                 "has its training finished?")
     with open(os.path.join(path, "policy.json")) as fh:
@@ -171,13 +201,12 @@ def load_policy(run_dir: str):
 
 
 def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
-             out: Optional[str] = None, random_baseline: bool = True) -> dict:
+             out: Optional[str] = None, random_baseline: bool = True,
+             which: str = "last") -> dict:
     """Evaluate every (semantics, seed) policy of a run; write ``evaluation.json`` and
     ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory)."""
-    from agents.run import write_json_atomically
-    from jaxstl.cli import write_csv_atomically
 
-    config, meta, params = load_policy(run_dir)
+    config, meta, params = load_policy(run_dir, which)
     out = run_dir if out is None else out
     os.makedirs(out, exist_ok=True)
     key = jax.random.PRNGKey(seed)
@@ -195,18 +224,16 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
                 rows.append([name, meta["seed"] + index, e]
                             + [float(metrics[m][e]) for m in METRICS])
     if random_baseline:
-        def uniform(obs, k):
-            return jax.random.uniform(k, (meta["action_size"],), minval=-1.0, maxval=1.0)
-
-        metrics, _ = rollout(config, config.semantics[0], None, episodes, key, policy=uniform)
+        metrics, _ = rollout(config, config.semantics[0], None, episodes, key, policy="random")
         metrics = jax.device_get(metrics)
         results["random"] = summarise_metrics(metrics)
         for e in range(episodes):
             rows.append(["random", "", e] + [float(metrics[m][e]) for m in METRICS])
     summary = {"env": config.env, "episodes": episodes, "deterministic": deterministic,
+               "policy": which, "terminate_when_unhealthy": config.terminate_when_unhealthy,
                "env_steps_trained": meta["env_steps"], "results": results,
                "traces": traces}
-    write_json_atomically(os.path.join(out, "evaluation.json"), summary)
-    write_csv_atomically(os.path.join(out, "evaluation.csv"),
+    write_json(os.path.join(out, "evaluation.json"), summary)
+    write_csv(os.path.join(out, "evaluation.csv"),
                          ["semantics", "seed", "episode", *METRICS], rows)
     return summary

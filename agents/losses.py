@@ -1,6 +1,8 @@
 """SAC's three losses (Haarnoja et al. 2018, with a learned temperature), as small pure
-functions of arrays. The networks are passed in as callables so that the losses can be
-checked on tiny hand-made inputs."""
+functions of arrays (Q values, log-probabilities, rewards), so that they can be checked on
+tiny hand-made inputs; the networks are applied by the caller (:mod:`agents.sac`). CrossQ
+uses the same losses, with its Q values for ``s'`` from the joint pass instead of target
+critics."""
 
 from __future__ import annotations
 
@@ -11,16 +13,17 @@ import jax.numpy as jnp
 __all__ = ["soft_target", "critic_loss", "actor_loss", "alpha_loss"]
 
 
-def soft_target(reward: chex.Array, discount: chex.Array, gamma: float,
-                next_q: chex.Array, next_log_prob: chex.Array, alpha: chex.Array) -> chex.Array:
-    """``r + gamma * discount * (min_j Q'_j(s', a') - alpha * log pi(a'|s'))``.
+def soft_target(reward: chex.Array, discount: chex.Array, next_q: chex.Array,
+                next_log_prob: chex.Array, alpha: chex.Array) -> chex.Array:
+    """``r + discount * (min_j Q'_j(s', a') - alpha * log pi(a'|s'))``.
 
-    ``next_q`` is ``[2, B]`` (both target critics); ``discount`` is ``1 - terminated``: a
-    truncated episode still bootstraps from its true next state."""
+    ``next_q`` is ``[2, B]`` (both critics at ``s'``); ``discount`` is the bootstrap weight
+    stored with the transition, ``gamma^m (1 - terminated)`` for an ``m``-step return
+    (:mod:`agents.nstep`): a truncated episode still bootstraps from its true next state."""
     chex.assert_rank(next_q, 2)
     chex.assert_equal_shape([reward, discount, next_log_prob, next_q[0]])
     soft_value = jnp.min(next_q, axis=0) - alpha * next_log_prob
-    return jax.lax.stop_gradient(reward + gamma * discount * soft_value)
+    return jax.lax.stop_gradient(reward + discount * soft_value)
 
 
 def critic_loss(q: chex.Array, target: chex.Array) -> chex.Array:

@@ -11,10 +11,14 @@ Without one, :class:`RenderUnavailable` says so, before any rollout.
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from typing import Optional
 
 import jax
 import numpy as np
+
+from jaxstl.atomic import atomic_write
 
 __all__ = ["RenderUnavailable", "choose_gl_platform", "renderer_for", "render_run"]
 
@@ -143,8 +147,16 @@ def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str]
         return image, marker
 
     out = out or os.path.join(run_dir, f"episode-{semantics}.gif")
-    tmp = out + ".tmp.gif"
-    FuncAnimation(fig, draw, frames=length, blit=True).save(tmp, writer=PillowWriter(fps=fps))
-    plt.close(fig)
-    os.replace(tmp, out)
+    # Pillow writes the GIF by name: render to a temporary name, then move it into place
+    # through the one atomic writer
+    scratch = tempfile.mkdtemp(dir=os.path.dirname(os.path.abspath(out)))
+    try:
+        frames_path = os.path.join(scratch, "episode.gif")
+        FuncAnimation(fig, draw, frames=length, blit=True).save(frames_path,
+                                                                 writer=PillowWriter(fps=fps))
+        plt.close(fig)
+        with open(frames_path, "rb") as src, atomic_write(out, "wb") as fh:
+            shutil.copyfileobj(src, fh)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     return out

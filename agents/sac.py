@@ -1,8 +1,21 @@
-"""The SAC learner: an immutable TrainState and a pure ``update``.
+"""The learners: SAC and CrossQ, one immutable TrainState and a pure ``update``.
 
-``init(key, config, obs_size, action_size) -> TrainState`` and
-``update(state, batch, key) -> (state, metrics)``; both are free of Python side effects so
-that the trainer can scan, vmap and shard them.
+``init(key, nets, obs_size, action_size) -> TrainState`` and
+``update(nets, state, batch, key, actor_step) -> (state, metrics)``; both are free of Python
+side effects so that the trainer can scan, vmap and shard them.
+
+- **SAC** (Haarnoja et al. 2018): twin critics with Polyak-averaged target critics.
+- **CrossQ** (Bhatt et al., ICLR 2024): batch renormalisation in the critics and the actor,
+  no target critics: the critics run once, jointly, over ``(s, a)`` and ``(s', a')`` in
+  training mode, so that both halves are normalised with the same batch statistics (with
+  separate passes the statistics of ``s'`` and of ``s`` differ, and it does not learn).
+
+The actor (and the temperature) step only where ``actor_step`` is true: the policy delay.
+The trainer derives it from an update counter that is the same for every seed, so that
+under ``jax.vmap`` it stays a real branch and a skipped actor update costs nothing.
+
+Parameters are Flax variable dicts (``{"params": ...}``, plus ``"batch_stats"`` with batch
+renormalisation); the optimisers see only ``"params"``.
 """
 
 from __future__ import annotations
@@ -20,7 +33,11 @@ from agents.buffer import Transition
 from agents.config import SACConfig
 from agents.networks import Actor, TwinCritic, squashed_mode, squashed_sample
 
-__all__ = ["TrainState", "Networks", "make_networks", "init", "update", "policy_action"]
+__all__ = ["TrainState", "Networks", "make_networks", "init", "update", "policy_action",
+           "ACTOR_METRICS"]
+
+ACTOR_METRICS = ("actor_loss", "alpha_loss", "entropy")
+"""Metrics computed only on actor steps (averaged over those)."""
 
 
 class Networks(NamedTuple):
@@ -29,30 +46,35 @@ class Networks(NamedTuple):
     actor_opt: optax.GradientTransformation
     critic_opt: optax.GradientTransformation
     alpha_opt: optax.GradientTransformation
-    gamma: float
     tau: float
     target_entropy: float
+    crossq: bool   # joint critic pass in training mode, no target critics
 
 
 @struct.dataclass
 class TrainState:
-    actor_params: dict
-    critic_params: dict
-    target_critic_params: dict
+    actor_params: dict          # Flax variables of the actor
+    critic_params: dict         # Flax variables of the twin critics
+    target_critic_params: dict  # SAC: Polyak average of critic_params; CrossQ: empty
     log_alpha: jax.Array
     actor_opt_state: optax.OptState
     critic_opt_state: optax.OptState
     alpha_opt_state: optax.OptState
-    updates: jax.Array  # gradient updates done
+    updates: jax.Array  # critic updates done
 
 
 def make_networks(config: SACConfig, action_size: int) -> Networks:
     target = (-float(action_size) if config.target_entropy is None
               else float(config.target_entropy))
-    return Networks(Actor(tuple(config.hidden_sizes), action_size),
-                    TwinCritic(tuple(config.hidden_sizes)),
-                    optax.adam(config.actor_lr), optax.adam(config.critic_lr),
-                    optax.adam(config.alpha_lr), config.gamma, config.tau, target)
+    crossq = config.algorithm == "crossq"
+    norm = dict(batch_renorm=crossq, momentum=config.renorm_momentum,
+                warmup_steps=config.renorm_warmup)
+    adam = lambda lr: optax.adam(lr, b1=config.adam_beta1)  # noqa: E731
+    return Networks(Actor(tuple(config.hidden_sizes), action_size, **norm),
+                    TwinCritic(tuple(config.critic_hidden_sizes or config.hidden_sizes),
+                               **norm),
+                    adam(config.actor_lr), adam(config.critic_lr), adam(config.alpha_lr),
+                    config.tau, target, crossq)
 
 
 def init(key: chex.PRNGKey, nets: Networks, obs_size: int, action_size: int,
@@ -62,65 +84,100 @@ def init(key: chex.PRNGKey, nets: Networks, obs_size: int, action_size: int,
     actor_params = nets.actor.init(actor_key, obs)
     critic_params = nets.critic.init(critic_key, obs, act)
     log_alpha = jnp.asarray(jnp.log(init_alpha), jnp.float32)
-    return TrainState(actor_params, critic_params, critic_params, log_alpha,
-                      nets.actor_opt.init(actor_params), nets.critic_opt.init(critic_params),
+    return TrainState(actor_params, critic_params, {} if nets.crossq else critic_params,
+                      log_alpha, nets.actor_opt.init(actor_params["params"]),
+                      nets.critic_opt.init(critic_params["params"]),
                       nets.alpha_opt.init(log_alpha), jnp.zeros((), jnp.int32))
 
 
 def policy_action(nets: Networks, actor_params, obs: jax.Array, key=None) -> jax.Array:
-    """A sampled action (``key`` given) or the deterministic one (``key=None``)."""
+    """A sampled action (``key`` given) or the deterministic one (``key=None``), with the
+    running statistics of any batch renormalisation."""
     mean, log_std = nets.actor.apply(actor_params, obs)
     if key is None:
         return squashed_mode(mean)
     return squashed_sample(key, mean, log_std)[0]
 
 
-def update(nets: Networks, state: TrainState, batch: Transition, key: chex.PRNGKey):
-    """One gradient step of the critics, then the actor (on the updated critics), then
-    the temperature; then Polyak averaging of the target critics."""
+def _apply_train(module, variables, *args):
+    """Apply in training mode; returns (output, variables with updated batch stats)."""
+    out, changed = module.apply(variables, *args, train=True, mutable=["batch_stats"])
+    return out, {**variables, **changed}
+
+
+def _step(opt, grads, opt_state, variables):
+    steps, opt_state = opt.update(grads, opt_state, variables["params"])
+    return {**variables, "params": optax.apply_updates(variables["params"], steps)}, opt_state
+
+
+def update(nets: Networks, state: TrainState, batch: Transition, key: chex.PRNGKey,
+           actor_step=True):
+    """One gradient step of the critics; then, where ``actor_step``, of the actor (on the
+    updated critics) and the temperature; then (SAC) Polyak averaging of the targets."""
     chex.assert_rank(batch.reward, 1)
     next_key, actor_key = jax.random.split(key)
     alpha = jnp.exp(state.log_alpha)
 
     mean, log_std = nets.actor.apply(state.actor_params, batch.next_obs)
     next_action, next_log_prob = squashed_sample(next_key, mean, log_std)
-    next_q = nets.critic.apply(state.target_critic_params, batch.next_obs, next_action)
-    target = losses.soft_target(batch.reward, batch.discount, nets.gamma, next_q,
-                                next_log_prob, alpha)
 
     def critic_objective(params):
-        q = nets.critic.apply(params, batch.obs, batch.action)
-        return losses.critic_loss(q, target), q
+        variables = {**state.critic_params, "params": params}
+        if nets.crossq:
+            both, variables = _apply_train(
+                nets.critic, variables, jnp.concatenate([batch.obs, batch.next_obs]),
+                jnp.concatenate([batch.action, next_action]))
+            q, next_q = jnp.split(both, 2, axis=1)
+        else:
+            q, variables = _apply_train(nets.critic, variables, batch.obs, batch.action)
+            next_q = nets.critic.apply(state.target_critic_params, batch.next_obs, next_action)
+        target = losses.soft_target(batch.reward, batch.discount, next_q, next_log_prob, alpha)
+        return losses.critic_loss(q, target), (q, variables)
 
-    (critic_loss, q), grads = jax.value_and_grad(critic_objective, has_aux=True)(
-        state.critic_params)
-    steps, critic_opt_state = nets.critic_opt.update(grads, state.critic_opt_state,
-                                                     state.critic_params)
-    critic_params = optax.apply_updates(state.critic_params, steps)
+    (critic_loss, (q, critic_vars)), grads = jax.value_and_grad(
+        critic_objective, has_aux=True)(state.critic_params["params"])
+    critic_params, critic_opt_state = _step(nets.critic_opt, grads, state.critic_opt_state,
+                                            critic_vars)
 
-    def actor_objective(params):
-        mean, log_std = nets.actor.apply(params, batch.obs)
-        action, log_prob = squashed_sample(actor_key, mean, log_std)
-        q_pi = nets.critic.apply(critic_params, batch.obs, action)
-        return losses.actor_loss(q_pi, log_prob, alpha), log_prob
+    def actor_and_alpha(_):
+        def actor_objective(params):
+            (mean, log_std), variables = _apply_train(
+                nets.actor, {**state.actor_params, "params": params}, batch.obs)
+            action, log_prob = squashed_sample(actor_key, mean, log_std)
+            q_pi = nets.critic.apply(critic_params, batch.obs, action)
+            return losses.actor_loss(q_pi, log_prob, alpha), (log_prob, variables)
 
-    (actor_loss, log_prob), grads = jax.value_and_grad(actor_objective, has_aux=True)(
-        state.actor_params)
-    steps, actor_opt_state = nets.actor_opt.update(grads, state.actor_opt_state,
-                                                   state.actor_params)
-    actor_params = optax.apply_updates(state.actor_params, steps)
+        (actor_loss, (log_prob, actor_vars)), grads = jax.value_and_grad(
+            actor_objective, has_aux=True)(state.actor_params["params"])
+        actor_params, actor_opt_state = _step(nets.actor_opt, grads, state.actor_opt_state,
+                                              actor_vars)
+        alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(
+            state.log_alpha, log_prob, nets.target_entropy)
+        steps, alpha_opt_state = nets.alpha_opt.update(grad, state.alpha_opt_state,
+                                                       state.log_alpha)
+        log_alpha = optax.apply_updates(state.log_alpha, steps)
+        metrics = {"actor_loss": actor_loss, "alpha_loss": alpha_loss,
+                   "entropy": -jnp.mean(log_prob)}
+        return (actor_params, actor_opt_state, log_alpha, alpha_opt_state), metrics
 
-    alpha_loss, grad = jax.value_and_grad(losses.alpha_loss)(state.log_alpha, log_prob,
-                                                             nets.target_entropy)
-    steps, alpha_opt_state = nets.alpha_opt.update(grad, state.alpha_opt_state,
-                                                   state.log_alpha)
-    log_alpha = optax.apply_updates(state.log_alpha, steps)
+    def skip(_):
+        zero = jnp.zeros((), jnp.float32)
+        return ((state.actor_params, state.actor_opt_state, state.log_alpha,
+                 state.alpha_opt_state), {name: zero for name in ACTOR_METRICS})
 
-    target_critic_params = optax.incremental_update(critic_params,
-                                                    state.target_critic_params, nets.tau)
+    if actor_step is True:
+        actor_out, actor_metrics = actor_and_alpha(None)
+    else:
+        actor_out, actor_metrics = jax.lax.cond(actor_step, actor_and_alpha, skip, None)
+    actor_params, actor_opt_state, log_alpha, alpha_opt_state = actor_out
+
+    if nets.crossq:
+        target_critic_params = state.target_critic_params
+    else:
+        target_critic_params = optax.incremental_update(critic_params,
+                                                        state.target_critic_params, nets.tau)
     new = TrainState(actor_params, critic_params, target_critic_params, log_alpha,
                      actor_opt_state, critic_opt_state, alpha_opt_state, state.updates + 1)
-    metrics = {"critic_loss": critic_loss, "actor_loss": actor_loss,
-               "alpha_loss": alpha_loss, "alpha": alpha, "q_mean": jnp.mean(q),
-               "entropy": -jnp.mean(log_prob)}
+    metrics = {"critic_loss": critic_loss, "alpha": alpha, "q_mean": jnp.mean(q),
+               **actor_metrics}
     return new, metrics

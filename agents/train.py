@@ -1,230 +1,260 @@
-"""The SAC training loop as pure JAX: batched STL envs, the replay buffer and the gradient
-updates inside one ``jit``.
-
-One *run* is one seed of one semantics. Its whole state is a :class:`RunState`; one
-*iteration* steps the run's ``num_envs`` envs once, writes their transitions, then does
-``updates_per_step`` gradient updates. A *chunk* is ``config.iterations_per_log``
-iterations between two host syncs, as one ``lax.scan`` (or, with ``driver='loop'``, a
-Python loop over the jitted iteration).
-
-:class:`Trainer` puts every run of a config into one program: the semantics (static
-Python objects with their own envs) are unrolled inside one ``jit``, and the seeds of each
-are ``jax.vmap``-ed; with several devices the seed axis is sharded over them. The
-learning-starts chunks (uniform random actions, no updates) are a second program.
-
-The command line, run directories, checkpoints and logs are in :mod:`agents.run`.
+"""The host training loop: ``train(config, run_dir)`` drives the compiled program of
+:mod:`agents.program` chunk by chunk, logs each log point, evaluates during training and
+keeps the best policies, checkpoints and resumes (the run directory: :mod:`agents.rundir`).
 """
 
 from __future__ import annotations
 
-from typing import Any
+import json
+import os
+import time
+from typing import Optional
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
-import envs
 from agents import buffer as replay
-from agents import sac
-from agents.config import SACConfig
+from agents import rundir
+from agents.evaluate import load_policy, rollout_program
+from agents.program import Trainer, summarise
+from agents.config import ConfigError, SACConfig
+from jaxstl.atomic import write_json
 
-__all__ = ["RunState", "Trainer", "EPISODE_FIELDS"]
+__all__ = ["prepare", "train", "memory_needed", "check_memory", "BestPolicies"]
 
-EPISODE_FIELDS = ("stl_return", "default_return", "episode_length")
-
-
-@struct.dataclass
-class RunState:
-    learner: sac.TrainState
-    buffer: replay.ReplayBuffer
-    env_state: Any
-    key: jax.Array
-    env_steps: jax.Array
-    episode: dict   # running sums of the unfinished episodes, each [num_envs]
-
-
-def _zeros_like_tree(tree):
-    return jax.tree.map(jnp.zeros_like, tree)
-
-
-class Trainer:
-    """All runs of ``config`` (semantics x seeds) as one compiled program."""
-
-    def __init__(self, config: SACConfig):
-        self.config = config
-        self.envs = tuple(
-            envs.make(config.env, semantics=name, num_envs=config.num_envs,
-                      episode_length=config.episode_length, backend=config.backend,
-                      terminate_when_unhealthy=config.terminate_when_unhealthy,
-                      solver=config.solver or None)
-            for name in config.semantics)
-        env = self.envs[0]
-        self.obs_size, self.action_size = env.observation_size, env.action_size
-        self.nets = sac.make_networks(config, self.action_size)
-        self.seed_sharding = _seed_sharding(config.seeds)
-        donate = dict(donate_argnums=0)
-        self._init = jax.jit(self._init_all)
-        self._chunk = {train: jax.jit(lambda runs, t=train: self._chunk_all(runs, t), **donate)
-                       for train in (False, True)}
-        self._iteration = {train: jax.jit(lambda runs, t=train: self._iteration_all(runs, t),
-                                          **donate) for train in (False, True)}
-
-    # ---- one run -------------------------------------------------------------------
-    def _init_run(self, env, key) -> RunState:
-        learner_key, env_key, key = jax.random.split(key, 3)
-        learner = sac.init(learner_key, self.nets, self.obs_size, self.action_size,
-                           self.config.init_alpha)
-        buf = replay.init(self.config.buffer_size, self.obs_size, self.action_size)
-        env_state = env.reset(env_key)
-        n = self.config.num_envs
-        episode = {name: jnp.zeros(n, jnp.float32) for name in EPISODE_FIELDS}
-        return RunState(learner, buf, env_state, key, jnp.zeros((), jnp.int32), episode)
-
-    def _iteration_run(self, env, run: RunState, acc: dict, train: bool):
-        cfg = self.config
-        key, act_key, update_key = jax.random.split(run.key, 3)
-        obs = run.env_state.obs
-        if train:
-            act_keys = jax.random.split(act_key, cfg.num_envs)
-            action = jax.vmap(lambda o, k: sac.policy_action(self.nets, run.learner.actor_params,
-                                                             o, k))(obs, act_keys)
-        else:
-            action = jax.random.uniform(act_key, (cfg.num_envs, self.action_size),
-                                        minval=-1.0, maxval=1.0)
-        nxt = env.step(run.env_state, action)
-        info = nxt.info
-        terminated, truncated, valid = info["terminated"], info["truncated"], info["valid"]
-        transition = replay.Transition(obs=obs, action=action, reward=nxt.reward,
-                                       discount=1.0 - terminated.astype(jnp.float32),
-                                       next_obs=info["terminal_obs"])
-        buf = replay.add(run.buffer, transition, valid)
-
-        # episode bookkeeping: finished episodes' totals go to the chunk's accumulator
-        done = terminated | truncated
-        episode = {"stl_return": run.episode["stl_return"] + nxt.reward,
-                   "default_return": run.episode["default_return"]
-                   + nxt.metrics["default_reward"],
-                   "episode_length": run.episode["episode_length"] + 1.0}
-        finished = done.astype(jnp.float32)
-        acc = {**acc, "episodes": acc["episodes"] + jnp.sum(finished),
-               "reward_sum": acc["reward_sum"] + jnp.sum(jnp.where(valid, nxt.reward, 0.0)),
-               "nonfinite": acc["nonfinite"] + jnp.sum(nxt.metrics["nonfinite"]),
-               **{name: acc[name] + jnp.sum(finished * episode[name]) for name in episode}}
-        episode = {name: jnp.where(done, 0.0, value) for name, value in episode.items()}
-
-        learner = run.learner
-        if train:
-            def one_update(carry, k):
-                learner, sums = carry
-                batch = replay.sample(buf, k, cfg.batch_size)
-                learner, metrics = sac.update(self.nets, learner, batch, k)
-                return (learner, jax.tree.map(jnp.add, sums, metrics)), None
-
-            sums = {name: acc[name] for name in _LOSS_FIELDS}
-            (learner, sums), _ = jax.lax.scan(
-                one_update, (learner, sums), jax.random.split(update_key, cfg.updates_per_step))
-            acc = {**acc, **sums}
-        run = RunState(learner, buf, nxt, key, run.env_steps + cfg.num_envs, episode)
-        return run, acc
-
-    def _chunk_run(self, env, run: RunState, train: bool):
-        acc = _empty_accumulator()
-
-        def body(carry, _):
-            return self._iteration_run(env, *carry, train), None
-
-        (run, acc), _ = jax.lax.scan(body, (run, acc), None,
-                                     length=self.config.iterations_per_log)
-        return run, acc
-
-    # ---- all runs: semantics unrolled, seeds vmapped --------------------------------
-    def _init_all(self, keys):
-        return tuple(jax.vmap(lambda k, e=env: self._init_run(e, k))(keys)
-                     for env in self.envs)
-
-    def _chunk_all(self, runs, train: bool):
-        out = [jax.vmap(lambda r, e=env: self._chunk_run(e, r, train))(run)
-               for env, run in zip(self.envs, runs)]
-        return tuple(r for r, _ in out), tuple(a for _, a in out)
-
-    def _iteration_all(self, carry, train: bool):
-        runs, accs = carry
-        out = [jax.vmap(lambda r, a, e=env: self._iteration_run(e, r, a, train))(run, acc)
-               for env, run, acc in zip(self.envs, runs, accs)]
-        return tuple(r for r, _ in out), tuple(a for _, a in out)
-
-    # ---- host-side API --------------------------------------------------------------
-    def seed_keys(self) -> jax.Array:
-        seeds = np.arange(self.config.seed, self.config.seed + self.config.seeds)
-        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
-        return self.place(keys)
-
-    def place(self, tree):
-        """Put a tree with a leading seed axis on the devices (sharded when several)."""
-        if self.seed_sharding is None:
-            return tree
-        return jax.device_put(tree, self.seed_sharding)
-
-    def init(self):
-        """The initial state of every run: a tuple (per semantics) of RunStates with a
-        leading seed axis."""
-        return self._init(self.seed_keys())
-
-    def chunk(self, runs, train: bool):
-        """Advance every run by one chunk; returns (runs, accumulators), the latter summed
-        over the chunk (see :func:`summarise`)."""
-        if self.config.driver == "scan":
-            return self._chunk[train](runs)
-        n = self.config.seeds
-        accs = tuple(jax.tree.map(lambda x: jnp.broadcast_to(x, (n,)), _empty_accumulator())
-                     for _ in self.envs)
-        carry = (runs, self.place(accs))
-        for _ in range(self.config.iterations_per_log):
-            carry = self._iteration[train](carry)
-        return carry
-
-    def abstract_runs(self):
-        """Shapes and dtypes of ``init()``'s output (for restoring checkpoints)."""
-        return jax.eval_shape(self._init_all, self.seed_keys())
+# ---- memory -----------------------------------------------------------------------------
+def _available_memory() -> Optional[int]:
+    device = jax.devices()[0]
+    if device.platform != "cpu":
+        stats = device.memory_stats() or {}
+        if "bytes_limit" in stats:
+            return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
 
 
-_LOSS_FIELDS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy")
+def memory_needed(config: SACConfig, obs_size: int, action_size: int) -> int:
+    """Bytes of the replay buffers of all runs, twice (XLA may hold an input and an output
+    copy around a chunk, and a checkpoint save stages one more)."""
+    runs = config.seeds * len(config.semantics)
+    return 2 * runs * replay.nbytes(config.buffer_size, obs_size, action_size)
 
 
-def _empty_accumulator() -> dict:
-    names = ("episodes", "reward_sum", "nonfinite") + EPISODE_FIELDS + _LOSS_FIELDS
-    return {name: jnp.zeros((), jnp.float32) for name in names}
+def check_memory(config: SACConfig, obs_size: int, action_size: int) -> None:
+    need, free = memory_needed(config, obs_size, action_size), _available_memory()
+    if free is not None and need > 0.9 * free:
+        runs = config.seeds * len(config.semantics)
+        raise ConfigError(
+            f"config field 'buffer_size' = {config.buffer_size}: {runs} replay buffers need "
+            f"about {need / 2**30:.2f} GiB, more than the {free / 2**30:.2f} GiB available; "
+            "lower buffer_size, seeds or the number of semantics")
 
 
-def summarise(acc: dict, config: SACConfig, train: bool) -> dict:
-    """Host-side means of one chunk's accumulator for one run (a dict of floats)."""
-    acc = {k: float(v) for k, v in acc.items()}
-    episodes = acc["episodes"]
-    out = {"episodes": int(episodes), "nonfinite": int(acc["nonfinite"]),
-           "mean_reward": acc["reward_sum"] / (config.iterations_per_log * config.num_envs)}
-    for name in EPISODE_FIELDS:
-        out[name] = acc[name] / episodes if episodes else float("nan")
-    updates = config.iterations_per_log * config.updates_per_step
-    for name in _LOSS_FIELDS:
-        out[name] = acc[name] / updates if train else float("nan")
-    return out
+
+def _score(result: dict) -> tuple:
+    """The best-policy criterion: the SAT rate first (0 for specs without a safety part),
+    then MoS (mean classical robustness of the spec)."""
+    sat = result["SAT"]
+    return (0.0 if sat is None or not np.isfinite(sat) else sat, result["MoS"])
 
 
-def _seed_sharding(seeds: int):
-    devices = jax.devices()
-    if len(devices) < 2:
-        return None
-    count = max(d for d in range(1, len(devices) + 1) if seeds % d == 0)
-    if count < 2:
-        return None
-    mesh = jax.sharding.Mesh(np.array(devices[:count]), ("seeds",))
-    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+class BestPolicies:
+    """Evaluates every run's actor during training (``eval_episodes`` stochastic episodes
+    of ``episode_length`` steps, the classical robustness of the spec as written) and keeps,
+    per (semantics, seed), the actor with the best :func:`_score` in ``policy/best/``
+    (``policy.json`` lists the step and scores each was chosen at). One rollout program per
+    semantics, compiled once: the parameters are its arguments."""
+
+    def __init__(self, trainer, run_dir: Optional[str]):
+        self.trainer, self.run_dir = trainer, run_dir
+        cfg = trainer.config
+        self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (score, step, result)
+        self.params = [None] * len(cfg.semantics)                   # host copies, seed axis
+        if run_dir is not None:
+            path = os.path.join(run_dir, "policy", "best", "policy.json")
+            if os.path.isfile(path):
+                self._load(path)
+
+    def _load(self, path: str) -> None:
+        with open(path) as fh:
+            chosen = json.load(fh).get("chosen", {})
+        _, _, params = load_policy(self.run_dir, which="best")
+        cfg = self.trainer.config
+        for s, name in enumerate(cfg.semantics):
+            for i in range(cfg.seeds):
+                entry = chosen.get(f"{name}/seed{cfg.seed + i}")
+                if entry is not None:
+                    self.best[s][i] = (_score(entry["result"]), entry["env_steps"],
+                                       entry["result"])
+            self.params[s] = jax.tree.map(lambda *x: np.stack(x), *params[name])
+
+    def evaluate(self, runs, env_steps: int) -> list:
+        """Evaluate every run; update and write the best; returns per semantics a list (per
+        seed) of ``{MoS, SAT, DC}`` means."""
+        cfg = self.trainer.config
+        key = jax.random.PRNGKey(cfg.seed * 1_000_003 + env_steps)
+        out, improved = [], False
+        for s, (name, run) in enumerate(zip(cfg.semantics, runs)):
+            program = rollout_program(cfg, name, cfg.eval_episodes, cfg.episode_length,
+                                      over_seeds=True)
+            metrics, _ = program(run.learner.actor_params, key)
+            metrics = jax.device_get(metrics)
+            actors = jax.device_get(run.learner.actor_params)
+            per_seed = []
+            for i in range(cfg.seeds):
+                result = {m: float(np.mean(metrics[m][i])) for m in rundir.EVAL_COLUMNS}
+                per_seed.append(result)
+                previous = self.best[s][i]
+                if previous is None or _score(result) > previous[0]:
+                    self.best[s][i] = (_score(result), env_steps, result)
+                    chosen = jax.tree.map(lambda x, i=i: np.asarray(x[i]), actors)
+                    if self.params[s] is None:
+                        self.params[s] = jax.tree.map(
+                            lambda x: np.repeat(x[None], cfg.seeds, axis=0), chosen)
+                    for leaf, new in zip(jax.tree.leaves(self.params[s]),
+                                         jax.tree.leaves(chosen)):
+                        leaf[i] = new
+                    improved = True
+            out.append(per_seed)
+        if improved and self.run_dir is not None:
+            self.write()
+        return out
+
+    def write(self) -> None:
+        cfg = self.trainer.config
+        chosen = {f"{name}/seed{cfg.seed + i}": {"env_steps": b[1], "result": b[2]}
+                  for s, name in enumerate(cfg.semantics)
+                  for i, b in enumerate(self.best[s]) if b is not None}
+        if any(p is None for p in self.params):
+            return
+        os.makedirs(os.path.join(self.run_dir, "policy"), exist_ok=True)
+        rundir.write_policy(os.path.join(self.run_dir, "policy", "best"), self.trainer, self.params,
+                     {"criterion": "highest SAT rate, then highest MoS, over "
+                                   f"{cfg.eval_episodes} stochastic episodes",
+                      "chosen": chosen})
 
 
-if __name__ == "__main__":  # python -m agents.train
-    import sys
 
-    from agents.run import main
+# ---- the loop ------------------------------------------------------------------------------
+def prepare(config: SACConfig):
+    """The Trainer of ``config``, after every check that needs no compile: the env, its
+    spec and signals (``envs.make``) and the replay buffers' memory."""
+    trainer = Trainer(config)
+    check_memory(config, trainer.obs_size, trainer.action_size)
+    return trainer
 
-    sys.exit(main())
+
+def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False,
+          progress: bool = True, on_chunk=None, trainer=None):
+    """Train every run of ``config``; returns ``(trainer, runs)``.
+
+    With ``run_dir`` the run writes config, logs, checkpoints and the policy there, and
+    ``resume=True`` continues from its latest checkpoint. ``on_chunk(env_steps, rows)`` is
+    called after each log point (tests use it)."""
+    trainer = prepare(config) if trainer is None else trainer
+    manager = logs = None
+    done_steps, wall_before = 0, 0.0
+    runs = None
+    if run_dir is not None:
+        os.makedirs(run_dir, exist_ok=True)
+        write_json(os.path.join(run_dir, "config.json"), config.to_dict())
+        manager = rundir.checkpointer(run_dir)
+        if resume:
+            restored = rundir.restore(manager, trainer)
+            if restored is not None:
+                runs, host = restored
+                done_steps, wall_before = int(host["env_steps"]), float(host["wall_s"])
+        logs = rundir.MetricsLog(run_dir, done_steps)
+    if runs is None:
+        runs = trainer.init()
+    best = BestPolicies(trainer, run_dir) if config.eval_every else None
+
+    per_chunk = config.iterations_per_log * config.num_envs
+    bar = _ProgressBar(config.total_steps, done_steps, enabled=progress)
+    start = time.perf_counter()
+    last_checkpoint = done_steps
+    try:
+        while done_steps < config.total_steps:
+            learning = done_steps >= config.learning_starts
+            chunk_start = time.perf_counter()
+            runs, accs = trainer.chunk(runs, learning, done_steps)
+            accs = jax.device_get(accs)
+            seconds = time.perf_counter() - chunk_start
+            done_steps += per_chunk
+            wall = wall_before + time.perf_counter() - start
+            rows = []
+            for name, acc in zip(config.semantics, accs):
+                for i in range(config.seeds):
+                    row = summarise(jax.tree.map(lambda x: x[i], acc), config, learning)
+                    row.update(env_steps=done_steps, semantics=name, seed=config.seed + i,
+                               steps_per_s=per_chunk / seconds, wall_s=wall)
+                    rows.append(row)
+            evaluate_now = best is not None and learning and (
+                done_steps % config.eval_every == 0 or done_steps >= config.total_steps)
+            if evaluate_now:
+                results = best.evaluate(runs, done_steps)
+                flat = [r for per_seed in results for r in per_seed]
+                wall = wall_before + time.perf_counter() - start
+                for row, result in zip(rows, flat):
+                    row.update({f"eval_{k}": v for k, v in result.items()}, wall_s=wall)
+            if logs is not None:
+                for row in rows:
+                    logs.write(row)
+                logs.flush()
+            bar.update(done_steps, rows, per_chunk / seconds)
+            if on_chunk is not None:
+                on_chunk(done_steps, rows)
+            due = config.checkpoint_every and done_steps - last_checkpoint >= \
+                config.checkpoint_every
+            if manager is not None and (due or done_steps >= config.total_steps):
+                rundir.save(manager, done_steps, runs, {"env_steps": done_steps, "wall_s": wall})
+                last_checkpoint = done_steps
+    finally:
+        bar.close()
+        if logs is not None:
+            logs.close()
+    if run_dir is not None:
+        rundir.save_policy(run_dir, trainer, runs)
+    return trainer, runs
+
+
+class _ProgressBar:
+    """A rich progress bar: steps, steps/s, ETA, the latest mean returns."""
+
+    def __init__(self, total: int, done: int, enabled: bool):
+        self.progress = None
+        if not enabled:
+            return
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                   TimeElapsedColumn, TimeRemainingColumn)
+
+        self.progress = Progress(TextColumn("train"), BarColumn(), MofNCompleteColumn(),
+                                 TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+                                 TextColumn("ETA"), TimeRemainingColumn(),
+                                 TextColumn("{task.fields[returns]}"))
+        self.task = self.progress.add_task("train", total=total, completed=done,
+                                           rate="", returns="")
+        self.progress.start()
+
+    def update(self, done: int, rows, rate: float) -> None:
+        if self.progress is None:
+            return
+        by_semantics: dict = {}
+        for row in rows:
+            by_semantics.setdefault(row["semantics"], []).append(row["stl_return"])
+        returns = " ".join(f"{k} {np.nanmean(v):.3g}" if np.isfinite(v).any() else f"{k} -"
+                           for k, v in by_semantics.items())
+        self.progress.update(self.task, completed=done, rate=f"{rate:,.0f} steps/s",
+                             returns="STL return: " + returns)
+
+    def close(self) -> None:
+        if self.progress is not None:
+            self.progress.stop()
+
+

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import pathlib
 import time
 
 import jax
+
+from jaxstl.atomic import write_text
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -31,6 +32,4 @@ def write_readme_section(name: str, text: str) -> None:
         raise SystemExit(f"README.md lacks the markers {begin} ... {end}")
     head, rest = content.split(begin, 1)
     _, tail = rest.split(end, 1)
-    tmp = readme.with_suffix(".md.tmp")
-    tmp.write_text(head + begin + "\n" + text + "\n" + end + tail)
-    os.replace(tmp, readme)
+    write_text(readme, head + begin + "\n" + text + "\n" + end + tail)

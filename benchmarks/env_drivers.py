@@ -3,7 +3,7 @@ jitted ``step`` and one jitted ``lax.scan`` over ``step``; with compile times.
 
     python benchmarks/env_drivers.py --env hopper --num-envs 16,128 --steps 50 [--write-readme]
 
-A first step towards ``benchmarks/env_throughput.py`` (issue 3). What it showed first: a
+A first step towards ``benchmarks/env_throughput.py`` . What it showed first: a
 Brax state whose leaves change weak type between ``reset`` and ``step`` makes the loop
 re-compile the jitted step on its second call, which reads as a loop "orders of magnitude
 slower" than a scan; ``envs.make`` returns strongly typed states, and the two drivers
@@ -13,13 +13,13 @@ then run at about the same speed.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import jax
 import jax.numpy as jnp
 
 import envs
+from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
 
 
@@ -65,8 +65,7 @@ def main() -> None:
     jax.config.update("jax_compilation_cache_dir", str(ROOT / ".jax_cache"))
     rows = [measure(args.env, int(n), args.steps, args.semantics)
             for n in args.num_envs.split(",")]
-    with open(ROOT / "benchmarks/results/env_drivers.json", "w") as fh:
-        json.dump(rows, fh, indent=2)
+    write_json(ROOT / "benchmarks/results/env_drivers.json", rows)
     device = jax.devices()[0]
     lines = [f"Measured by `python benchmarks/env_drivers.py --write-readme` ({device.platform}, "
              f"jax {jax.__version__}, one run; {args.semantics} reward, zero actions, best of "

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 
 import envs
+from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
 from envs.brax_envs import strongly_typed
 
@@ -154,15 +155,13 @@ def main() -> None:
                   f"STL {r['stl_compile_s']:.0f}s", flush=True)
     path = pathlib.Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"machine": machine, "results": results}, indent=2))
-    os.replace(tmp, path)
+    write_json(path, {"machine": machine, "results": results})
     text = table(results, machine)
     print(text)
     if args.write_readme:
         write_readme_section("env_throughput", text)
     if args.drivers:
-        # the two drivers on Hopper, in the same run (the "understand why" part)
+        # the two drivers on Hopper, in the same run (why the two differ)
         from env_drivers import measure
 
         for n in (int(x) for x in args.drivers.split(",")):

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
+from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
 
 TUNED = {"iterations": 1, "ls_iterations": 4}
@@ -90,8 +91,7 @@ def main() -> None:
     device = jax.devices()[0]
     out = {"machine": f"{device.platform} ({os.cpu_count()} cores), jax {jax.__version__}",
            "num_envs": args.num_envs, "horizon": args.horizon, "results": results}
-    with open(args.json, "w") as fh:
-        json.dump(out, fh, indent=2)
+    write_json(args.json, out)
     text = render(out)
     print(text)
     if args.write_readme:

@@ -20,7 +20,6 @@ Install the peers with ``pip install torch==2.13.0 && pip install -e ".[bench]"`
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 import warnings
@@ -29,11 +28,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
 from agents import buffer as replay
 from agents import sac
 from agents.config import config_from
-from agents.run import prepare
+from agents.train import prepare
 
 
 def paper_sized(**overrides):
@@ -199,8 +199,7 @@ def main() -> None:
             out[f"{kind}_warmup_s"] = result["warmup_s"]
             print(f"{kind} SAC on Hopper-v5: {result['steps_per_s']:,.1f} steps/s", flush=True)
 
-    with open(args.json, "w") as fh:
-        json.dump(out, fh, indent=2)
+    write_json(args.json, out)
     if args.write_readme:
         write_readme_section("sac_throughput", render(out))
     print(render(out))

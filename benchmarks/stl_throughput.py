@@ -20,7 +20,6 @@ Needs the ``bench`` extra (``pip install -e ".[bench]"``).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pathlib
 import platform
@@ -32,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxstl
+from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
 from jaxstl.online import SLIDING_MIN_STREAMS
 
@@ -134,7 +134,7 @@ def offline(spec: str, T: int, repeats: int) -> dict:
         jax.block_until_ready(fn(x))
         out[f"{label}_compile_s"] = time.perf_counter() - start
         out[f"{label}_s"] = best_time(lambda: fn(x), repeats)
-    # stljax pads past the trace's end with -1e9 (a violation), where SPEC §4 cuts the
+    # stljax pads past the trace's end with -1e9 (a violation), where docs/semantics.md §4 cuts the
     # window; the traces agree wherever the window lies inside the trace.
     complete = T - b
     out["max_abs_diff"] = float(jnp.max(jnp.abs(ours(x)[:, :complete] - theirs(x)[:, :complete])))
@@ -230,9 +230,7 @@ def main() -> None:
     raw = {"machine": machine(), "rtamt_updates_per_s": rtamt_rate,
            "online": {f"{s}/{n}/{m}": r for (s, n, m), r in online.items()},
            "offline": {f"{s}/T={T}": r for (s, T), r in off.items()}}
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(raw, indent=2))
-    os.replace(tmp, path)
+    write_json(path, raw)
     if args.write_readme:
         write_readme_section("stl_throughput", text)
         print("\nREADME.md updated.")

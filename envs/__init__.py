@@ -6,8 +6,8 @@
 - :mod:`envs.gym`: a gymnasium wrapper with the same reward for C-MuJoCo users.
 """
 
-from envs.brax_envs import BACKENDS, BatchedSTLEnv, STLEnv, make, register
-from envs.specs import ENV_SPECS, EnvSpec, get_spec, normalised_for_agm
+from envs.brax_envs import BACKENDS, BatchedSTLEnv, STLEnv, default_formula, make, register
+from envs.specs import ENV_SPECS, SPEC_FORMS, EnvSpec, get_spec, normalised_for_agm
 
 __all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "normalised_for_agm", "make", "register",
-           "STLEnv", "BatchedSTLEnv", "BACKENDS"]
+           "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS"]

@@ -27,9 +27,9 @@ import jax
 import jax.numpy as jnp
 
 import jaxstl
-from envs.specs import EnvSpec, get_spec, normalised_for_agm
+from envs.specs import SPEC_FORMS, EnvSpec, get_spec, normalised_for_agm
 
-__all__ = ["make", "register", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
+__all__ = ["make", "register", "default_formula", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
 
 BACKENDS = ("mjx", "generalized", "positional", "spring")
 _REGISTERED: dict[str, tuple] = {}
@@ -194,11 +194,13 @@ def register(name: str, factory: Callable, spec: str, signals: Callable,
 
 def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
          num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
-         terminate_when_unhealthy: bool = True, solver: Optional[dict] = None, **options):
+         terminate_when_unhealthy: bool = True, solver: Optional[dict] = None,
+         spec_form: str = "as-written", **options):
     """One of the six benchmarks (or a registered env) with the STL reward.
 
     ``spec``: a formula over the env's signals (default: the paper's; under ``agm`` its
-    normalised form). ``safety``: the formula behind ``metrics["safety"]`` (default: the
+    normalised form; ``spec_form="as-coded"``: the form the paper's code trained on,
+    ``envs.specs.SPEC_FORMS``). ``safety``: the formula behind ``metrics["safety"]`` (default: the
     spec's ``always`` part). ``solver``: MJX solver options set on the model, e.g.
     ``{"iterations": 1, "ls_iterations": 4}`` (what Brax itself uses for Ant and Humanoid;
     ``benchmarks/mjx_solver.py`` measures speed and drift). ``options`` go to the Brax env's
@@ -216,10 +218,11 @@ def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
             raise ValueError(f"unknown env {name!r}; choose one of {known}") from None
         factory = signals = None
         names, default_spec, default_safety = tuple(bench.signal_doc), bench.spec, bench.safety
+    if spec_form not in SPEC_FORMS:
+        raise ValueError(f"unknown spec form {spec_form!r}; choose one of {', '.join(SPEC_FORMS)}")
     if spec is None:
-        formula = jaxstl.parse(default_spec)
-        if sem.name == "agm" and bench is not None:
-            formula = normalised_for_agm(formula, bench.agm_scales)
+        formula = (jaxstl.parse(default_spec) if bench is None
+                   else default_formula(bench.name, sem, spec_form))
         safety = default_safety if safety is None else safety
     else:
         formula = jaxstl.parse(spec)
@@ -277,6 +280,19 @@ def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
         env.sys = env.sys.tree_replace({f"opt.{k}": v for k, v in solver.items()})
     stl = STLEnv(env, formula, sem, signals, safety)
     return stl if num_envs is None else BatchedSTLEnv(stl, num_envs, episode_length)
+
+
+def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
+    """The reward formula ``make(name, semantics, spec_form=...)`` uses by default: the
+    benchmark's spec in that form, normalised for AGM (built without any env)."""
+    key = name.lower()
+    if key in _REGISTERED:
+        return jaxstl.parse(_REGISTERED[key][1])
+    bench = get_spec(name)
+    formula = bench.formula_as(spec_form)
+    if jaxstl.semantics(semantics).name == "agm":
+        formula = normalised_for_agm(formula, bench.agm_scales)
+    return formula
 
 
 def _available():

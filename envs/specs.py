@@ -5,9 +5,11 @@ gymnasium (C MuJoCo) form and the Brax/MJX form alike: each ``signals`` function
 ``qpos``, ``qvel``, the action and, for Humanoid, the centre of mass and its velocity,
 and uses only indexing and arithmetic (it works on NumPy and JAX arrays).
 
-Specs are liveness ``and`` safety, a top-level conjunction (SPEC §2). Where the paper's
-table and its code differ, the issue's choice is used and said below; gym's healthy
-ranges stay the termination rule.
+Specs are liveness ``and`` safety, a top-level conjunction (docs/semantics.md §2); the
+form the paper's code trained on is ``EnvSpec.formula_as("as-coded")``. Where the paper's
+typeset table and its code differ (docs/paper.md), we use the typeset bounds (Walker2d
+``0.8 < z < 2``, Ant ``0.2 < z < 1``, Humanoid ``vx > 0.5`` and ``1 < z < 2``); gym's
+healthy ranges stay the termination rule.
 """
 
 from __future__ import annotations
@@ -19,7 +21,13 @@ from typing import Callable, Mapping, Optional
 from jaxstl import parse
 from jaxstl import syntax as S
 
-__all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm"]
+__all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS"]
+
+SPEC_FORMS = ("as-written", "as-coded")
+"""How a two-part spec is read: as written, ``eventually[0,a](live) and always[0,b](safe)``
+(a top-level conjunction, our grammar's reading); or as the paper's code trained on it:
+RTAMT's grammar binds ``and`` tighter than ``eventually``, so its monitors computed
+``eventually[0,a]((live) and always[0,b](safe))`` (docs/paper.md)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +51,15 @@ class EnvSpec:
     @property
     def formula(self) -> S.Formula:
         return parse(self.spec)
+
+    def formula_as(self, form: str = "as-written") -> S.Formula:
+        """The spec in one of :data:`SPEC_FORMS`."""
+        if form not in SPEC_FORMS:
+            raise ValueError(f"unknown spec form {form!r}; choose one of {', '.join(SPEC_FORMS)}")
+        if form == "as-written" or self.safety is None:
+            return self.formula
+        live = parse(self.liveness)
+        return S.Eventually(S.And((live.child, parse(self.safety))), live.a, live.b)
 
 
 def _rms(action):

@@ -1,6 +1,6 @@
 """jaxstl: Signal Temporal Logic robustness as fast, jit-able JAX functions.
 
-The public API (pinned by SPEC.md):
+The public API (pinned by docs/semantics.md §6):
 
     phi = jaxstl.parse("eventually[0,15](v > 0.5) and always[0,20](z > 0.7)")
     sem = jaxstl.semantics("sss")                    # classical, agm, lse, softmax, sss

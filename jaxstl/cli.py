@@ -12,8 +12,9 @@ import csv
 import math
 import os
 import sys
-import tempfile
 from typing import Optional, Sequence
+
+from jaxstl.atomic import write_csv
 
 TIME_COLUMNS = ("t", "time")
 
@@ -93,26 +94,11 @@ def parse_params(items: Sequence[str], names: Sequence[str]) -> dict:
 
 
 def write_csv_atomically(path: str, header: Sequence[str], rows) -> None:
-    """Write to a temporary file beside ``path`` and rename it into place, so that an
-    interrupted write never leaves a half-written file."""
-    directory = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise CliError(f"cannot write {path}: no such directory {directory}")
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".jaxstl-", suffix=".csv.tmp")
+    """:func:`jaxstl.atomic.write_csv`, its missing-directory error as a CliError."""
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(header)
-            writer.writerows(rows)
-        # mkstemp creates the file private (0600); give it the usual permissions
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        write_csv(path, header, rows)
+    except FileNotFoundError as err:
+        raise CliError(str(err)) from None
 
 
 def cmd_monitor(args) -> int:
@@ -177,10 +163,9 @@ def _fmt(x) -> str:
     return f"{x:.6g}"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="jaxstl", description="Signal Temporal Logic robustness and STL-driven RL in JAX.")
-    sub = parser.add_subparsers(dest="command", required=True)
+def add_monitor_command(sub) -> None:
+    """The ``monitor`` subcommand on an argparse subparsers object (``agents.cli`` adds it
+    to the full ``jaxstl`` command line too)."""
     mon = sub.add_parser(
         "monitor", help="robustness of a spec over a CSV trace",
         description="Robustness of an STL spec over a CSV file with one column per signal "
@@ -199,147 +184,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "instead of printing a table")
     mon.set_defaults(func=cmd_monitor)
 
-    from agents.run import add_train_arguments
 
-    trn = sub.add_parser(
-        "train", help="train SAC on an env's STL reward",
-        description="Train SAC controllers on the online STL robustness reward: every "
-                    "semantics and seed given in one compiled program. Each config field "
-                    "has a flag; --preset picks the base (quick: sized for a 2-core CPU; "
-                    "paper: the paper's 1M-step SAC).")
-    add_train_arguments(trn)
-    trn.set_defaults(func=cmd_train)
 
-    ev = sub.add_parser(
-        "evaluate", help="roll out a trained policy and compute the paper's metrics",
-        description="Roll out every policy of a training run (each semantics and seed) on "
-                    "N vmapped episodes and report CC, cc_code, DC, MoS, SAT and DR (see "
-                    "agents/evaluate.py), beside a uniformly random policy; writes "
-                    "evaluation.json and evaluation.csv (per episode).")
-    ev.add_argument("run_dir", help="a run directory written by `jaxstl train`")
-    ev.add_argument("--episodes", type=int, default=100, help="episodes per policy (100)")
-    ev.add_argument("--deterministic", action="store_true",
-                    help="the actor's mean action (default: sampled, as the paper)")
-    ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
-    ev.add_argument("--out", help="output directory (default: the run directory)")
-    ev.set_defaults(func=cmd_evaluate)
-
-    cmp_ = sub.add_parser(
-        "compare", help="the paper's experiment: train every semantics, evaluate, tabulate",
-        description="Train SAC under each semantics (one compiled program; resumes from the "
-                    "run directory's checkpoints), evaluate every policy, and write the "
-                    "paper's Table 4 layout (table.md, table.csv) beside the paper's "
-                    "numbers, plus learning curves, robustness traces and metric bars "
-                    "(PNG and SVG). Every `jaxstl train` flag applies.")
-    add_train_arguments(cmp_, compare=True)
-    cmp_.add_argument("--episodes", type=int, default=100,
-                      help="evaluation episodes per policy (100)")
-    cmp_.add_argument("--deterministic", action="store_true",
-                      help="evaluate the actors' mean actions (default: sampled)")
-    cmp_.set_defaults(func=cmd_compare)
-
-    ren = sub.add_parser(
-        "render", help="a GIF of one episode of a trained policy, robustness beside it",
-        description="Roll out one episode of a run's policy and write a GIF of it with the "
-                    "spec's online robustness drawn beside it. Needs MuJoCo offscreen "
-                    "rendering (EGL, or OSMesa: apt-get install libosmesa6).")
-    ren.add_argument("run_dir", help="a run directory written by `jaxstl train`")
-    ren.add_argument("--semantics", help="which policy of the run (default: its first)")
-    ren.add_argument("--seed-index", type=int, default=0, help="which seed's policy (0)")
-    ren.add_argument("--steps", type=int, help="at most this many steps (default: the "
-                                               "episode length)")
-    ren.add_argument("--stochastic", action="store_true", help="sample actions")
-    ren.add_argument("--out", help="the GIF's path (default: RUN_DIR/episode-SEM.gif)")
-    ren.set_defaults(func=cmd_render)
+def build_parser() -> argparse.ArgumentParser:
+    """The engine's own command line (``python -m jaxstl.cli monitor ...``)."""
+    parser = argparse.ArgumentParser(
+        prog="jaxstl", description="Signal Temporal Logic robustness in JAX.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_monitor_command(sub)
     return parser
-
-
-def cmd_render(args) -> int:
-    from agents.render import RenderUnavailable, choose_gl_platform
-
-    if args.steps is not None and args.steps < 1:
-        raise CliError(f"--steps must be positive, got {args.steps}")
-    if not os.path.isfile(os.path.join(args.run_dir, "policy", "policy.json")):
-        raise CliError(f"{args.run_dir} has no saved policy (policy/policy.json)")
-    if "mujoco" not in sys.modules:
-        choose_gl_platform()
-    from agents.render import render_run
-
-    try:
-        path = render_run(args.run_dir, out=args.out, semantics=args.semantics,
-                          seed_index=args.seed_index, steps=args.steps,
-                          deterministic=not args.stochastic)
-    except (RenderUnavailable, ValueError, IndexError) as err:
-        raise CliError(str(err)) from None
-    print(f"wrote {path}")
-    return 0
-
-
-def cmd_compare(args) -> int:
-    if args.episodes < 1:
-        raise CliError(f"--episodes must be positive, got {args.episodes}")
-    from agents.compare import compare
-    from agents.config import SEMANTICS_NAMES, ConfigError
-    from agents.run import fields_given
-
-    try:
-        given = fields_given(args)
-        env = given.pop("env", "hopper")
-        semantics = given.pop("semantics", SEMANTICS_NAMES)
-        steps = given.pop("total_steps", None)
-        seeds = given.pop("seeds", 1)
-        run_dir = args.run_dir or os.path.join("results", env)
-        result = compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
-                         preset=args.preset, deterministic=args.deterministic,
-                         progress=not args.no_progress, **given)
-    except KeyError as err:
-        raise CliError(err.args[0] if err.args else str(err)) from None
-    except (ConfigError, ValueError) as err:
-        raise CliError(str(err)) from None
-    with open(os.path.join(run_dir, "table.md")) as fh:
-        print(fh.read())
-    print(f"table, plots and per-episode metrics in {run_dir}")
-    return 0
-
-
-def cmd_evaluate(args) -> int:
-    if args.episodes < 1:
-        raise CliError(f"--episodes must be positive, got {args.episodes}")
-    from agents.config import ConfigError
-    from agents.evaluate import METRICS, evaluate
-
-    try:
-        summary = evaluate(args.run_dir, episodes=args.episodes,
-                           deterministic=args.deterministic, seed=args.seed, out=args.out)
-    except (ConfigError, FileNotFoundError) as err:
-        raise CliError(str(err)) from None
-    shown = ("DC", "DR", "MoS", "SAT", "CC", "cc_code", "length")
-    print(f"{summary['env']}: {summary['episodes']} episodes per policy, "
-          f"{'deterministic' if args.deterministic else 'stochastic'} actions")
-    print("policy".ljust(18) + "".join(m.rjust(18) for m in shown))
-    for label, result in summary["results"].items():
-        cells = []
-        for m in shown:
-            r = result[m]
-            if r["mean"] is None:
-                cells.append("n/a")
-            elif m == "SAT":
-                cells.append(f"{r['count']}/{summary['episodes']}")
-            else:
-                cells.append(f"{r['mean']:.3g} ± {r['std']:.2g}")
-        print(label.ljust(18) + "".join(c.rjust(18) for c in cells))
-    assert set(shown) <= set(METRICS)
-    return 0
-
-
-def cmd_train(args) -> int:
-    from agents.config import ConfigError
-    from agents.run import cmd_train as run_train
-
-    try:
-        return run_train(args)
-    except ConfigError as err:
-        raise CliError(str(err)) from None
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -1,4 +1,4 @@
-"""Offline robustness over whole traces (SPEC §4).
+"""Offline robustness over whole traces (docs/semantics.md §4).
 
 ``rho(phi, t)`` for every ``t`` at once. Each temporal operator gathers a
 ``[..., W, T]`` view of its child (``W`` = window length; ``until``/``since`` a
@@ -39,7 +39,7 @@ def _shifted(x: jax.Array, offsets: np.ndarray):
 def _classical_window(node, child: jax.Array) -> jax.Array:
     """min/max over the window with ``lax.reduce_window``: O(T·W) without materialising
     the view. Padding with the identity (-inf for max, +inf for min) cuts the window at
-    the trace's ends exactly as SPEC §4 does (an empty window gives the identity)."""
+    the trace's ends exactly as docs/semantics.md §4 does (an empty window gives the identity)."""
     a, b = node.a, node.b
     is_max = isinstance(node, (S.Eventually, S.Once))
     identity = -jnp.inf if is_max else jnp.inf

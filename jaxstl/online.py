@@ -1,4 +1,4 @@
-"""The online monitor: the paper's reward (SPEC §5).
+"""The online monitor: the paper's reward (docs/semantics.md §5).
 
 Future operators are read as their past twins (``eventually`` -> ``once``,
 ``always`` -> ``historically``, ``until`` -> ``since``). Every stream keeps the number

@@ -1,4 +1,4 @@
-"""A tokenizer and recursive-descent parser for the RTAMT-style text syntax (SPEC §2).
+"""A tokenizer and recursive-descent parser for the RTAMT-style text syntax (docs/semantics.md §2).
 
 Precedence, loosest first: ``implies`` (right-associative), ``or``, ``and``,
 ``until``/``since`` (left-associative), then the unary operators (``not`` and the
@@ -319,3 +319,6 @@ def parse(text) -> S.Formula:
     if not isinstance(text, str):
         raise TypeError(f"parse() expects a formula or its text, got {type(text).__name__}")
     return _Parser(text).parse()
+
+
+S.register_text_parser(parse)

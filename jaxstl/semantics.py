@@ -1,4 +1,4 @@
-"""The five quantitative semantics as masked n-ary aggregations (SPEC §3).
+"""The five quantitative semantics as masked n-ary aggregations (docs/semantics.md §3).
 
 Every semantics is a pair ``conj`` / ``disj`` with ``disj(r) = -conj(-r)``. The
 mathematics lives in small unbatched functions over one vector (``_aggregate``),
@@ -77,7 +77,7 @@ class Semantics:
 
     # ---- along one axis ------------------------------------------------------------
     def _conj_axis(self, r: chex.Array, where: Optional[chex.Array], axis: int) -> chex.Array:
-        """conj along ``axis`` (SPEC §3): infinities first, then the semantics' formula.
+        """conj along ``axis`` (docs/semantics.md §3): infinities first, then the semantics' formula.
 
         Written over one axis of an array rather than over one vector, so that the online
         monitor can keep its rings as ``[window, *streams]`` and every reduction runs
@@ -135,7 +135,7 @@ class Classical(Semantics):
     reference: ClassVar[str] = "Donzé & Maler 2010"
 
     def _conj_axis(self, r, where, axis):
-        # min already is SPEC's conj: +inf entries never win, -inf always does, NaN
+        # min already is docs/semantics.md §3's conj: +inf entries never win, -inf always does, NaN
         # propagates, and the empty set (all masked) gives +inf. One reduction.
         if where is not None:
             r = jnp.where(where, r, jnp.inf)
@@ -241,7 +241,7 @@ SEMANTICS = tuple(_REGISTRY)
 
 
 def semantics(name, **params) -> Semantics:
-    """The semantics called ``name`` with its parameters (defaults per SPEC §3).
+    """The semantics called ``name`` with its parameters (defaults per docs/semantics.md §3).
 
     ``semantics("sss", mu=0.3, eta=300.0)``; a :class:`Semantics` is returned as is.
     """

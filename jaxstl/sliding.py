@@ -38,7 +38,7 @@ def tree_where(cond, a: dict, b: dict) -> dict:
 
 class Monoid:
     """Statistics of a conjunction over a set: ``lift`` one value, ``combine`` two
-    disjoint sets, ``finalize`` into SPEC §3's conj. Stats are dicts of arrays."""
+    disjoint sets, ``finalize`` into docs/semantics.md §3's conj. Stats are dicts of arrays."""
 
     def identity(self, shape, dtype) -> dict:
         raise NotImplementedError
@@ -54,7 +54,7 @@ class Monoid:
 
 
 class _MinMonoid(Monoid):
-    """Classical: min is already SPEC's conj (+inf identity, -inf absorbs, NaN spreads)."""
+    """Classical: min is already docs/semantics.md §3's conj (+inf identity, -inf absorbs, NaN spreads)."""
 
     def identity(self, shape, dtype):
         return {"min": jnp.full(shape, jnp.inf, dtype)}
@@ -70,7 +70,7 @@ class _MinMonoid(Monoid):
 
 
 class _Guarded(Monoid):
-    """Infinities and NaN first (SPEC §3), then a semantics' finite statistics.
+    """Infinities and NaN first (docs/semantics.md §3), then a semantics' finite statistics.
 
     ``n`` counts finite entries, ``neg_inf`` and ``nan`` flag entries that decide the
     result. Subclasses define ``_lift``, ``_combine`` (both sides non-empty is not

@@ -2,7 +2,7 @@
 
 Formulas and expressions are frozen dataclasses, so a formula can be a static
 argument to ``jax.jit`` and two formulas compare equal exactly when their trees
-do. Boolean nodes of the same kind are flattened on construction (SPEC §2):
+do. Boolean nodes of the same kind are flattened on construction (docs/semantics.md §2):
 ``And((a, And((b, c))))`` *is* ``And((a, b, c))``, because the smooth
 semantics aggregate n-ary conjunctions differently from nested binary ones.
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Iterator, Union
+from typing import Callable, Iterator, Union
 
 __all__ = [
     "Expr", "Const", "Var", "BinOp", "Neg", "Abs",
@@ -208,7 +208,7 @@ class Formula:
 
     @property
     def horizon(self) -> int:
-        """The depth of history (or future) the formula reads (SPEC §5)."""
+        """The depth of history (or future) the formula reads (docs/semantics.md §5)."""
         return _horizon(self)
 
     @property
@@ -426,13 +426,23 @@ class Since(_Binary):
     _word = "since"
 
 
+_TEXT_PARSER: list = []
+"""The parser for formulas given as text, registered by :mod:`jaxstl.parser` when it is
+imported (the package's ``__init__`` does), so that this module, which the parser builds
+on, never imports it."""
+
+
+def register_text_parser(parse: Callable[[str], "Formula"]) -> None:
+    _TEXT_PARSER[:] = [parse]
+
+
 def as_formula(x: FormulaLike) -> Formula:
     if isinstance(x, Formula):
         return x
     if isinstance(x, str):
-        from jaxstl.parser import parse  # local import: the parser builds on this module
-
-        return parse(x)
+        if not _TEXT_PARSER:
+            raise RuntimeError("no text parser registered: import jaxstl (or jaxstl.parser)")
+        return _TEXT_PARSER[0](x)
     raise TypeError(f"expected an STL formula or its text, got {type(x).__name__} {x!r}")
 
 
@@ -456,7 +466,7 @@ _PAST_TWIN = {Eventually: Once, Always: Historically}
 
 
 def to_past(phi: FormulaLike) -> Formula:
-    """``phi`` with every future operator replaced by its past twin (SPEC §5)."""
+    """``phi`` with every future operator replaced by its past twin (docs/semantics.md §5)."""
     phi = as_formula(phi)
     if isinstance(phi, (Eventually, Always)):
         return _PAST_TWIN[type(phi)](to_past(phi.child), phi.a, phi.b)

@@ -1,7 +1,7 @@
 """Independent references for the tests: the semantics' literal formulas in 50-digit
 mpmath arithmetic, and a robustness evaluator that loops over time.
 
-Nothing here shares code with ``jaxstl``: the aggregations are the SPEC's formulas as
+Nothing here shares code with ``jaxstl``: the aggregations are docs/semantics.md §3's formulas as
 written (SSS's D in the paper's pairwise form, LSE and SoftMax unshifted), so a
 shifting or masking mistake in the library cannot cancel out against its reference.
 """
@@ -56,7 +56,7 @@ def _finite_conj(name: str, r: list, p: dict) -> float:
 
 
 def ref_conj(name: str, values, **params) -> float:
-    """SPEC §3's conj: infinities as Boolean constants first, then the formula."""
+    """docs/semantics.md §3's conj: infinities as Boolean constants first, then the formula."""
     p = {**DEFAULTS[name], **params}
     values = [float(v) for v in values]
     if any(math.isnan(v) for v in values):
@@ -89,7 +89,7 @@ def _expr(e: S.Expr, sig: dict, t: int) -> float:
 
 
 def ref_rho(phi: S.Formula, sig: dict, name: str, t: int, T: int, **p) -> float:
-    """rho(phi, t) by the definitions of SPEC §4, one t at a time."""
+    """rho(phi, t) by the definitions of docs/semantics.md §4, one t at a time."""
     conj = lambda vals: ref_conj(name, vals, **p)  # noqa: E731
     disj = lambda vals: ref_disj(name, vals, **p)  # noqa: E731
     rec = lambda f, u: ref_rho(f, sig, name, u, T, **p)  # noqa: E731

@@ -30,19 +30,18 @@ SMALL = dict(total_steps=1600, learning_starts=400, log_every=400, num_envs=4,
 # ---- losses --------------------------------------------------------------------------------
 def test_soft_target_by_hand():
     reward = jnp.array([1.0, 2.0])
-    discount = jnp.array([1.0, 0.0])          # second: terminated, no bootstrap
+    discount = jnp.array([0.9, 0.0])          # gamma = 0.9; second: terminated, no bootstrap
     next_q = jnp.array([[3.0, 5.0], [4.0, 1.0]])
     next_log_prob = jnp.array([-1.0, 0.5])
-    y = losses.soft_target(reward, discount, 0.9, next_q, next_log_prob, jnp.array(0.2))
+    y = losses.soft_target(reward, discount, next_q, next_log_prob, jnp.array(0.2))
     # 1 + 0.9 * (min(3,4) - 0.2 * -1) = 1 + 0.9 * 3.2 = 3.88 ; 2 + 0 = 2
     np.testing.assert_allclose(y, [3.88, 2.0], rtol=1e-6)
 
 
 def test_truncation_bootstraps_termination_does_not():
-    args = (jnp.array([0.5]), 0.99, jnp.array([[2.0], [3.0]]), jnp.array([0.0]),
-            jnp.array(1.0))
-    truncated = losses.soft_target(jnp.array([1.0]), jnp.array([1.0]), *args[1:])
-    terminated = losses.soft_target(jnp.array([1.0]), jnp.array([0.0]), *args[1:])
+    args = (jnp.array([[2.0], [3.0]]), jnp.array([0.0]), jnp.array(1.0))
+    truncated = losses.soft_target(jnp.array([1.0]), jnp.array([0.99]), *args)
+    terminated = losses.soft_target(jnp.array([1.0]), jnp.array([0.0]), *args)
     np.testing.assert_allclose(truncated, [1.0 + 0.99 * 2.0], rtol=1e-6)
     np.testing.assert_allclose(terminated, [1.0], rtol=1e-6)
 
@@ -177,7 +176,7 @@ def test_presets():
 
 
 def test_memory_check_refuses_before_building(monkeypatch):
-    from agents import run
+    from agents import train as run
 
     monkeypatch.setattr(run, "_available_memory", lambda: 1 << 30)
     cfg = config_from("quick", "point", **{**SMALL, "buffer_size": 50_000_000})
@@ -189,7 +188,7 @@ def test_memory_check_refuses_before_building(monkeypatch):
 @pytest.fixture(scope="module")
 def trainer2():
     """One compiled trainer (sss and classical, 2 seeds) shared by the tests below."""
-    from agents.run import prepare
+    from agents.train import prepare
 
     return prepare(config_from("quick", "point", semantics="sss,classical", seeds=2, **SMALL))
 
@@ -217,7 +216,7 @@ def test_trainer_is_deterministic(trainer2):
 
 
 def test_vmapped_seeds_equal_separate_runs(trainer2):
-    from agents.run import prepare
+    from agents.train import prepare
 
     both, _ = _run_to_end(trainer2)
     for index, seed in enumerate((0, 1)):
@@ -231,7 +230,7 @@ def test_vmapped_seeds_equal_separate_runs(trainer2):
 
 
 def test_resume_equals_uninterrupted(trainer2, tmp_path):
-    from agents.run import train
+    from agents.train import train
 
     cfg = trainer2.config
     _, full = train(cfg, str(tmp_path / "full"), progress=False, trainer=trainer2)
@@ -248,7 +247,7 @@ def test_resume_equals_uninterrupted(trainer2, tmp_path):
 
 
 def test_loop_driver_equals_scan(trainer2):
-    from agents.run import prepare
+    from agents.train import prepare
 
     loop = prepare(trainer2.config.replace(driver="loop"))
     a, ha = _run_to_end(trainer2, chunks=2)
@@ -266,7 +265,7 @@ sys.path.insert(0, {os.getcwd()!r})
 from tests.toy_env import register_point
 register_point()
 from agents.config import config_from
-from agents.run import prepare
+from agents.train import prepare
 devices = int(sys.argv[2])
 trainer = prepare(config_from("quick", "point", semantics="sss", seeds=2, **{SMALL!r}))
 assert len(jax.devices()) == devices and (trainer.seed_sharding is not None) == (devices > 1)
@@ -299,10 +298,7 @@ def test_agent_learns_the_point_mass_spec(trainer2):
     trained, _ = rollout(cfg, "classical", actor, 32, jax.random.PRNGKey(5),
                          deterministic=True)
 
-    def uniform(obs, k):
-        return jax.random.uniform(k, (1,), minval=-1.0, maxval=1.0)
-
-    random, _ = rollout(cfg, "classical", None, 32, jax.random.PRNGKey(5), policy=uniform)
+    random, _ = rollout(cfg, "classical", None, 32, jax.random.PRNGKey(5), policy="random")
     assert float(np.mean(trained["MoS"])) > float(np.mean(random["MoS"])) + 0.1
     # the training-time episode returns improved too
     first = history[0][1]["stl_return"][0] / history[0][1]["episodes"][0]
@@ -312,7 +308,7 @@ def test_agent_learns_the_point_mass_spec(trainer2):
 
 def test_checkpoint_tree_with_zero_size_leaves(tmp_path):
     """MJX states hold zero-size arrays, which orbax refuses: they are left out and rebuilt."""
-    from agents.run import _checkpointer, nonempty_leaves, rebuild
+    from agents.rundir import checkpointer as _checkpointer, nonempty_leaves, rebuild
 
     tree = {"a": jnp.arange(3.0), "empty": jnp.zeros((2, 0)), "b": (jnp.ones(2, jnp.int32),)}
     manager = _checkpointer(str(tmp_path))

@@ -12,7 +12,7 @@ import pytest
 
 from agents.compare import PAPER_TABLE4, table_rows, write_table
 from agents.evaluate import episode_metrics
-from jaxstl.cli import main
+from agents.cli import main
 from tests.toy_env import register_point
 
 register_point()
@@ -154,13 +154,15 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     import os as _os
 
     from agents.config import config_from
-    from agents.run import write_json_atomically, prepare, save_policy
+    from agents.rundir import save_policy
+    from agents.train import prepare
+    from jaxstl.atomic import write_json
 
     config = config_from("quick", "hopper", total_steps=10_000, hidden_sizes=(16, 16))
     trainer = prepare(config)
     run = str(tmp_path / "run")
     _os.makedirs(run)
-    write_json_atomically(_os.path.join(run, "config.json"), config.to_dict())
+    write_json(_os.path.join(run, "config.json"), config.to_dict())
     save_policy(run, trainer, trainer.init())
     assert _json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())["obs_size"] == 11
     code = main(["render", run, "--steps", "5", "--out", str(tmp_path / "ep.gif")])

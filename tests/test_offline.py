@@ -1,4 +1,4 @@
-"""Offline robustness (SPEC §4) against hand-computed traces and the loop-over-time
+"""Offline robustness (docs/semantics.md §4) against hand-computed traces and the loop-over-time
 mpmath reference, plus jit/vmap/grad, broadcasting and bad input."""
 
 import math
@@ -59,7 +59,7 @@ def test_boolean_constants_and_implies():
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(phi=formulas(max_leaves=5, constants=True), data=st.data())
 def test_random_formulas_match_the_reference(name, phi, data):
-    # AGM is discontinuous where an entry crosses 0 (SPEC), so its traces live on a grid
+    # AGM is discontinuous where an entry crosses 0 (docs/semantics.md §3), so its traces live on a grid
     # of odd sixteenths: every margin is then exactly 0 or clear of it, in float32 and in
     # the exact reference alike.
     sig = data.draw(grid_traces(7) if name == "agm" else traces(7))

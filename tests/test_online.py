@@ -1,4 +1,4 @@
-"""The online monitor (SPEC §5): run == offline robustness of the past form, step by step,
+"""The online monitor (docs/semantics.md §5): run == offline robustness of the past form, step by step,
 per-stream resets, batching two ways, finite_from_start, bad input."""
 
 import math

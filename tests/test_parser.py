@@ -1,4 +1,4 @@
-"""The grammar of SPEC §2: precedence, flattening, the builder, round trips, every error."""
+"""The grammar of docs/semantics.md §2: precedence, flattening, the builder, round trips, every error."""
 
 import pytest
 from hypothesis import given, settings

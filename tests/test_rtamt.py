@@ -1,7 +1,7 @@
 """Classical semantics against RTAMT's online discrete-time monitor, an independent
 implementation, on random past-time formulas whose windows start at 0.
 
-Two RTAMT conventions shape the comparison (see the issue and SPEC §4):
+Two RTAMT conventions shape the comparison (docs/semantics.md §4):
 - RTAMT's ``since`` leaves t' out of the left operand's window; ours keeps it, so our
   ``phi since[0,b] psi`` is compared with RTAMT's ``phi since[0,b] (phi and psi)``;
 - RTAMT shares textually equal stateful sub-formulas and then steps them twice, so the

@@ -1,5 +1,5 @@
 """The five semantics against hand-computed values, the exact mpmath reference, and the
-properties SPEC §3 states (and the ones it says do not hold)."""
+properties docs/semantics.md §3 states (and the ones it says do not hold)."""
 
 import math
 
@@ -46,7 +46,7 @@ def test_hand_computed_values():
 
 
 def test_sss_idempotence_slack_at_defaults():
-    # SPEC: conj(x, x) = x - 3.6e-6 at the defaults.
+    # docs/semantics.md §3: conj(x, x) = x - 3.6e-6 at the defaults.
     out = float(semantics("sss").conj(jnp.array([0.25, 0.25])))
     assert out == pytest.approx(0.25 - 3.6e-6, abs=2e-7)
 
@@ -65,7 +65,7 @@ values = st.floats(-50, 50, allow_nan=False, width=32)
 @settings(max_examples=60, deadline=None)
 @given(r=st.lists(values, min_size=1, max_size=7))
 def test_conj_and_disj_match_exact_reference(name, r):
-    if name == "agm":  # AGM is discontinuous at 0: compare away from it (SPEC)
+    if name == "agm":  # AGM is discontinuous at 0: compare away from it (docs/semantics.md §3)
         r = [x if abs(x) > 1e-3 else 0.5 for x in r]
     sem = semantics(name)
     x = jnp.asarray(r, jnp.float32)
@@ -196,7 +196,7 @@ def test_classical_soundness(r):
 
 
 def test_sss_is_not_sound():
-    # SPEC: SSS is not sound. One violated entry among satisfied ones can still give > 0.
+    # docs/semantics.md §3: SSS is not sound. One violated entry among satisfied ones can still give > 0.
     out = float(semantics("sss").conj(jnp.array([1.0, 1.0, -0.1])))
     assert out > 0
 

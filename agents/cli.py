@@ -1,0 +1,331 @@
+"""The ``jaxstl`` command line: ``monitor`` (from :mod:`jaxstl.cli`, which needs only the
+engine), and ``train``, ``evaluate``, ``compare`` and ``render``, which need the RL stack
+(``pip install "jaxstl[rl]"``) and say so when it is missing.
+
+Every field of :class:`~agents.config.SACConfig` is a flag of ``train`` and ``compare``,
+built from the dataclass's fields and their one-line docs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from typing import Optional, Sequence
+
+from agents.config import PRESETS, ConfigError, SACConfig, config_from, validate
+from jaxstl.cli import CliError, add_monitor_command
+
+__all__ = ["main", "build_parser", "add_train_arguments", "fields_given"]
+
+# ---- command line ---------------------------------------------------------------------------
+_FIELD_HELP = {}
+
+
+def _field_docs() -> dict:
+    """Each config field's one-line docstring (read from the source of SACConfig)."""
+    if _FIELD_HELP:
+        return _FIELD_HELP
+    import inspect
+
+    from agents import config as config_module
+
+    lines = inspect.getsource(config_module.SACConfig).splitlines()
+    for i, line in enumerate(lines[:-1]):
+        stripped = line.strip()
+        if ":" in stripped and not stripped.startswith(("\"", "def", "@", "class", "return")):
+            name = stripped.split(":")[0].strip()
+            doc = lines[i + 1].strip()
+            if doc.startswith('"""'):
+                _FIELD_HELP[name] = doc.strip('"')
+    return _FIELD_HELP
+
+
+def _parse_field(field: dataclasses.Field, text: str):
+    name = field.name
+    default = field.default
+    try:
+        if name in ("semantics",):
+            return tuple(s.strip() for s in text.split(",") if s.strip())
+        if name in ("hidden_sizes", "critic_hidden_sizes"):
+            return tuple(int(s) for s in text.split(",") if s.strip())
+        if isinstance(default, bool):
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+        if name == "target_entropy":
+            return None if text.lower() in ("none", "auto") else float(text)
+        if isinstance(default, int):
+            return int(text.replace("_", ""))
+        if isinstance(default, float):
+            return float(text)
+        return text
+    except ValueError:
+        raise ConfigError(f"config field {name!r}: cannot read {text!r}") from None
+
+
+def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) -> None:
+    docs = _field_docs()
+    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
+                        help="base configuration (default: quick, sized for a 2-core CPU)")
+    if compare:
+        parser.add_argument("--run-dir", help="where the experiment writes (default: "
+                                              "results/ENV); an existing one is resumed")
+    else:
+        parser.add_argument("--run-dir", help="where the run writes (default: runs/ENV-"
+                                              "SEMANTICS-TIME); with --resume, the run to "
+                                              "continue")
+        parser.add_argument("--resume", action="store_true",
+                            help="continue the run in --run-dir from its latest checkpoint "
+                                 "(its config.json; --steps may extend it)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--steps", dest="total_steps", metavar="N",
+                        help="alias of --total-steps")
+    for field in dataclasses.fields(SACConfig):
+        flag = "--" + field.name.replace("_", "-")
+        if field.name == "total_steps":
+            parser.add_argument(flag, dest="total_steps", help=docs.get(field.name))
+            continue
+        parser.add_argument(flag, dest=field.name, metavar=field.name.upper(),
+                            help=docs.get(field.name))
+
+
+def fields_given(args) -> dict:
+    """The config fields set on the command line, parsed (ConfigError names a bad one)."""
+    return {f.name: _parse_field(f, getattr(args, f.name)) for f in dataclasses.fields(SACConfig)
+            if getattr(args, f.name, None) is not None}
+
+
+def config_from_args(args) -> tuple[SACConfig, str, bool]:
+    given = fields_given(args)
+    if args.resume:
+        if not args.run_dir:
+            raise ConfigError("--resume needs --run-dir (the run to continue)")
+        from agents.rundir import load_config
+
+        config = load_config(args.run_dir)
+        allowed = {"total_steps", "checkpoint_every", "driver"}
+        changed = sorted(k for k, v in given.items() if k not in allowed
+                         and v != getattr(config, k))
+        if changed:
+            raise ConfigError(f"config field {changed[0]!r} differs from the run's "
+                              "config.json; a resumed run may only change total_steps, "
+                              "checkpoint_every and driver")
+        config = validate(config.replace(**{k: v for k, v in given.items() if k in allowed}))
+        return config, args.run_dir, True
+    env = given.pop("env", SACConfig.env)
+    config = config_from(args.preset, env, **given)
+    run_dir = args.run_dir or os.path.join(
+        "runs", f"{config.env}-{'-'.join(config.semantics)}-{time.strftime('%Y%m%d-%H%M%S')}")
+    return config, run_dir, False
+
+
+def cmd_train(args) -> int:
+    """Raises ConfigError (or the KeyError/ValueError of envs.make) before any compile."""
+    _need_rl("train")
+    import jax
+
+    from agents.train import prepare, train
+
+    config, run_dir, resume = config_from_args(args)
+    try:
+        trainer = prepare(config)
+    except KeyError as err:
+        raise ConfigError(err.args[0] if err.args else str(err)) from None
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    print(f"training {config.env} with {', '.join(config.semantics)} x {config.seeds} seed(s), "
+          f"{config.total_steps:,} env steps each, on {jax.devices()[0].platform}; "
+          f"run directory {run_dir}", file=sys.stderr)
+    train(config, run_dir, resume=resume, progress=not args.no_progress, trainer=trainer)
+    print(f"done: policy in {os.path.join(run_dir, 'policy')}, metrics in "
+          f"{os.path.join(run_dir, 'metrics.csv')}", file=sys.stderr)
+    return 0
+
+
+def _need_rl(command: str) -> None:
+    """Refuse, with the install line, a command whose RL stack is not installed."""
+    import importlib.util
+
+    missing = [m for m in _RL_MODULES if importlib.util.find_spec(m) is None]
+    if missing:
+        raise CliError(f"`jaxstl {command}` needs the rl extra ({', '.join(missing)} "
+                       "missing): pip install 'jaxstl[rl]' (from a checkout: "
+                       "pip install -e '.[rl]')")
+
+
+_RL_MODULES = ("brax", "mujoco", "flax", "optax", "orbax.checkpoint", "gymnasium",
+               "tensorboardX", "rich", "matplotlib")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="jaxstl", description="Signal Temporal Logic robustness and STL-driven RL in JAX.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_monitor_command(sub)
+
+    trn = sub.add_parser(
+        "train", help="train a controller (CrossQ or SAC) on an env's STL reward",
+        description="Train controllers on the online STL robustness reward: every "
+                    "semantics and seed given in one compiled program. Each config field "
+                    "has a flag; --preset picks the base (crossq: the default, sized for a "
+                    "2-core CPU; quick: SAC at the same scale; paper: the paper's 1M-step "
+                    "SAC).")
+    add_train_arguments(trn)
+    trn.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser(
+        "evaluate", help="roll out a trained policy and compute the paper's metrics",
+        description="Roll out every policy of a training run (each semantics and seed) on "
+                    "N vmapped episodes and report CC, cc_code, DC, MoS, SAT and DR (see "
+                    "agents/evaluate.py), beside a uniformly random policy; writes "
+                    "evaluation.json and evaluation.csv (per episode).")
+    ev.add_argument("run_dir", help="a run directory written by `jaxstl train`")
+    ev.add_argument("--episodes", type=int, default=100, help="episodes per policy (100)")
+    ev.add_argument("--deterministic", action="store_true",
+                    help="the actor's mean action (default: sampled, as the paper)")
+    ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    ev.add_argument("--out", help="output directory (default: the run directory)")
+    ev.add_argument("--policy", choices=("last", "best"), default="last",
+                    help="the last actors (policy/) or the best ones kept by the evaluations "
+                         "during training (policy/best/)")
+    ev.set_defaults(func=cmd_evaluate)
+
+    cmp_ = sub.add_parser(
+        "compare", help="the paper's experiment: train every semantics, evaluate, tabulate",
+        description="Train SAC under each semantics (one compiled program; resumes from the "
+                    "run directory's checkpoints), evaluate every policy, and write the "
+                    "paper's Table 4 layout (table.md, table.csv) beside the paper's "
+                    "numbers, plus learning curves, robustness traces and metric bars "
+                    "(PNG and SVG). Every `jaxstl train` flag applies.")
+    add_train_arguments(cmp_, compare=True)
+    cmp_.add_argument("--episodes", type=int, default=100,
+                      help="evaluation episodes per policy (100)")
+    cmp_.add_argument("--deterministic", action="store_true",
+                      help="evaluate the actors' mean actions (default: sampled)")
+    cmp_.set_defaults(func=cmd_compare)
+
+    ren = sub.add_parser(
+        "render", help="a GIF of one episode of a trained policy, robustness beside it",
+        description="Roll out one episode of a run's policy and write a GIF of it with the "
+                    "spec's online robustness drawn beside it. Needs MuJoCo offscreen "
+                    "rendering (EGL, or OSMesa: apt-get install libosmesa6).")
+    ren.add_argument("run_dir", help="a run directory written by `jaxstl train`")
+    ren.add_argument("--semantics", help="which policy of the run (default: its first)")
+    ren.add_argument("--seed-index", type=int, default=0, help="which seed's policy (0)")
+    ren.add_argument("--steps", type=int, help="at most this many steps (default: the "
+                                               "episode length)")
+    ren.add_argument("--stochastic", action="store_true", help="sample actions")
+    ren.add_argument("--out", help="the GIF's path (default: RUN_DIR/episode-SEM.gif)")
+    ren.set_defaults(func=cmd_render)
+    return parser
+
+
+def cmd_render(args) -> int:
+    from agents.render import RenderUnavailable, choose_gl_platform
+
+    if args.steps is not None and args.steps < 1:
+        raise CliError(f"--steps must be positive, got {args.steps}")
+    if not os.path.isfile(os.path.join(args.run_dir, "policy", "policy.json")):
+        raise CliError(f"{args.run_dir} has no saved policy (policy/policy.json)")
+    if "mujoco" not in sys.modules:
+        choose_gl_platform()
+    from agents.render import render_run
+
+    try:
+        path = render_run(args.run_dir, out=args.out, semantics=args.semantics,
+                          seed_index=args.seed_index, steps=args.steps,
+                          deterministic=not args.stochastic)
+    except (RenderUnavailable, ValueError, IndexError) as err:
+        raise CliError(str(err)) from None
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    if args.episodes < 1:
+        raise CliError(f"--episodes must be positive, got {args.episodes}")
+    from agents.compare import compare
+    from agents.config import SEMANTICS_NAMES, ConfigError
+
+    try:
+        given = fields_given(args)
+        env = given.pop("env", "hopper")
+        semantics = given.pop("semantics", SEMANTICS_NAMES)
+        steps = given.pop("total_steps", None)
+        seeds = given.pop("seeds", 1)
+        run_dir = args.run_dir or os.path.join("results", env)
+        compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
+                preset=args.preset, deterministic=args.deterministic,
+                progress=not args.no_progress, **given)
+    except KeyError as err:
+        raise CliError(err.args[0] if err.args else str(err)) from None
+    except (ConfigError, ValueError) as err:
+        raise CliError(str(err)) from None
+    with open(os.path.join(run_dir, "table.md")) as fh:
+        print(fh.read())
+    print(f"table, plots and per-episode metrics in {run_dir}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    if args.episodes < 1:
+        raise CliError(f"--episodes must be positive, got {args.episodes}")
+    from agents.config import ConfigError
+    from agents.evaluate import METRICS, evaluate
+
+    try:
+        summary = evaluate(args.run_dir, episodes=args.episodes,
+                           deterministic=args.deterministic, seed=args.seed, out=args.out,
+                           which=args.policy)
+    except (ConfigError, FileNotFoundError) as err:
+        raise CliError(str(err)) from None
+    from rich.console import Console
+    from rich.table import Table
+
+    shown = ("DC", "DR", "MoS", "SAT", "CC", "cc_code", "length")
+    assert set(shown) <= set(METRICS)
+    table = Table(title=f"{summary['env']}: {summary['episodes']} episodes per policy "
+                        f"({args.policy} policy), "
+                        f"{'deterministic' if args.deterministic else 'stochastic'} actions")
+    table.add_column("policy")
+    for m in shown:
+        table.add_column(m, justify="right")
+    for label, result in summary["results"].items():
+        cells = []
+        for m in shown:
+            r = result[m]
+            if r["mean"] is None:
+                cells.append("n/a")
+            elif m == "SAT":
+                cells.append(f"{r['count']}/{summary['episodes']}")
+            else:
+                cells.append(f"{r['mean']:.3g} ± {r['std']:.2g}")
+        table.add_row(label, *cells)
+    Console(width=200).print(table)
+    return 0
+
+
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command != "monitor":
+            _need_rl(args.command)
+        return args.func(args)
+    except (CliError, ConfigError) as err:
+        print(f"jaxstl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # `jaxstl monitor ... | head`: the reader left; not an error
+        sys.stderr.close()
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

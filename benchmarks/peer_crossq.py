@@ -1,0 +1,117 @@
+"""Controllers that satisfy the spec, ours against a peer's trainer at the same wall-clock
+budget, in one run on this machine.
+
+- **ours**: ``jaxstl train --env ENV --preset crossq`` (MJX env, the whole loop in one
+  ``jit``), then ``jaxstl evaluate --policy best`` over ``--episodes`` stochastic episodes.
+- **peer**: sbx's ``CrossQ`` (256-wide actor and critics, its other defaults) on gymnasium's
+  ``ENV-v5`` (C MuJoCo) with our ``envs.gym.STLReward(..., semantics="sss")`` as its reward,
+  trained until the same wall-clock budget, then the same number of stochastic episodes.
+
+Both with gym's unhealthy termination **off** (a fall is a violation, not an early exit) and
+episodes of 1000 steps. SAT = the safety part's classical online robustness is positive at
+every step; DC = the final x position; MoS = the mean classical online robustness of the
+spec.
+
+    pip install torch==2.13.0 && pip install -e ".[rl,bench]"
+    python benchmarks/peer_crossq.py --env hopper [--minutes 20] [--episodes 100]
+
+Writes ``benchmarks/results/peer_crossq-ENV.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from _common import ROOT
+from jaxstl.atomic import write_json
+
+
+def run_ours(env: str, episodes: int, run_dir: str) -> dict:
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "agents.train", "--env", env, "--preset", "crossq",
+                    "--run-dir", run_dir, "--no-progress"], check=True, cwd=ROOT)
+    wall = time.perf_counter() - start
+    subprocess.run([sys.executable, "-m", "agents.cli", "evaluate", run_dir, "--policy",
+                    "best", "--episodes", str(episodes)], check=True, cwd=ROOT)
+    with open(os.path.join(run_dir, "evaluation.json")) as fh:
+        results = json.load(fh)["results"]
+    label = next(k for k in results if k != "random")
+    r = results[label]
+    return {"wall_s": wall, "SAT": r["SAT"]["count"], "DC": r["DC"], "MoS": r["MoS"]}
+
+
+def run_peer(env: str, minutes: float, episodes: int, seed: int = 0) -> dict:
+    import gymnasium as gym
+    from sbx import CrossQ
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from envs.gym import STLReward
+    from envs.specs import get_spec
+
+    gym_id = get_spec(env).gym_id
+
+    def make(semantics):
+        return STLReward(gym.make(gym_id, terminate_when_unhealthy=False), semantics=semantics)
+
+    class Budget(BaseCallback):
+        def __init__(self, seconds):
+            super().__init__()
+            self.deadline = time.perf_counter() + seconds
+
+        def _on_step(self):
+            return time.perf_counter() < self.deadline
+
+    start = time.perf_counter()
+    model = CrossQ("MlpPolicy", make("sss"), policy_kwargs={"net_arch": [256, 256]},
+                   seed=seed, verbose=0)
+    model.learn(total_timesteps=10_000_000, callback=Budget(minutes * 60 - 5))
+    wall = time.perf_counter() - start
+    steps = model.num_timesteps
+
+    env_eval = make("classical")
+    sat, dc, mos = [], [], []
+    for e in range(episodes):
+        obs, info = env_eval.reset(seed=10_000 + e)
+        safe, rewards = True, []
+        for _ in range(1000):
+            action, _ = model.predict(obs, deterministic=False)
+            obs, reward, terminated, truncated, info = env_eval.step(action)
+            rewards.append(reward)
+            safe &= info["stl_safety"] > 0
+            if terminated or truncated:
+                break
+        sat.append(safe)
+        dc.append(info["x_position"])
+        mos.append(float(np.mean(rewards)))
+    stat = lambda v: {"mean": float(np.mean(v)), "std": float(np.std(v))}  # noqa: E731
+    return {"wall_s": wall, "env_steps": int(steps), "SAT": int(np.sum(sat)), "DC": stat(dc),
+            "MoS": stat(mos)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="hopper")
+    parser.add_argument("--minutes", type=float, default=20.0,
+                        help="the peer's wall-clock budget (ours runs its preset)")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--run-dir", default=None, help="ours (default: runs/peer-ENV)")
+    args = parser.parse_args()
+    run_dir = args.run_dir or os.path.join(ROOT, "runs", f"peer-{args.env}")
+    out = {"env": args.env, "episodes": args.episodes,
+           "ours": run_ours(args.env, args.episodes, run_dir),
+           "peer_sbx_crossq": run_peer(args.env, args.minutes, args.episodes)}
+    print(json.dumps(out, indent=2))
+    path = ROOT / "benchmarks" / "results" / f"peer_crossq-{args.env}.json"
+    os.makedirs(path.parent, exist_ok=True)
+    write_json(path, out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,333 @@
+"""CrossQ, n-step returns and the policy delay against independent references: batch
+renormalisation against a NumPy float64 formula, n-step transitions against a plain
+loop over whole episodes (hypothesis), CrossQ's critic step against a hand-assembled
+loss, the policy delay against the updates it must skip, and the trainer's wiring on the
+point mass (CrossQ + n-step + delay: vmapped seeds == separate runs, resume == uninterrupted)."""
+
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents import buffer as replay
+from agents import nstep, sac
+from agents.config import ConfigError, config_from
+from agents.networks import BatchRenorm, squashed_sample
+from tests.toy_env import register_point
+
+register_point()
+
+SMALL = dict(total_steps=1600, learning_starts=400, log_every=400, num_envs=4,
+             hidden_sizes=(32, 32), batch_size=64, episode_length=50, buffer_size=5000,
+             updates_per_step=2, checkpoint_every=800)
+
+
+# ---- batch renormalisation ---------------------------------------------------------------------
+def _renorm_reference(x, mean, var, r_max, d_max, eps, warm):
+    x = np.asarray(x, np.float64)
+    mu_b, var_b = x.mean(0), x.var(0)
+    std_b, std = np.sqrt(var_b + eps), np.sqrt(var + eps)
+    r = np.clip(std_b / std, 1 / r_max, r_max) if warm else 1.0
+    d = np.clip((mu_b - mean) / std, -d_max, d_max) if warm else 0.0
+    return (x - mu_b) / std_b * r + d, mu_b, var_b
+
+
+@pytest.mark.parametrize("warm", [False, True])
+def test_batch_renorm_matches_the_formula(warm):
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(2.0, 3.0, size=(64, 5)), jnp.float32)
+    layer = BatchRenorm(momentum=0.9, warmup_steps=0 if warm else 10)
+    variables = layer.init(jax.random.PRNGKey(0), x)
+    stats = dict(variables["batch_stats"])
+    stats["mean"] = jnp.asarray(rng.normal(size=5), jnp.float32)   # running statistics away
+    stats["var"] = jnp.asarray(rng.uniform(0.5, 20, size=5), jnp.float32)  # from the batch's
+    variables = {**variables, "batch_stats": stats}
+    y, changed = layer.apply(variables, x, train=True, mutable=["batch_stats"])
+    want, mu_b, var_b = _renorm_reference(x, np.float64(stats["mean"]),
+                                          np.float64(stats["var"]), 3.0, 5.0, 1e-3, warm)
+    np.testing.assert_allclose(y, want, rtol=1e-4, atol=1e-4)
+    new = changed["batch_stats"]
+    np.testing.assert_allclose(new["mean"], 0.9 * np.float64(stats["mean"]) + 0.1 * mu_b,
+                               rtol=1e-5)
+    np.testing.assert_allclose(new["var"], 0.9 * np.float64(stats["var"]) + 0.1 * var_b,
+                               rtol=1e-5)
+    assert int(new["steps"]) == 1
+    # out of training: the running statistics, and nothing changes
+    z = layer.apply(variables, x)
+    np.testing.assert_allclose(z, (np.float64(x) - np.float64(stats["mean"]))
+                               / np.sqrt(np.float64(stats["var"]) + 1e-3), rtol=1e-4,
+                               atol=1e-4)
+
+
+def test_batch_renorm_corrections_carry_no_gradient():
+    """r and d are constants in the backward pass: the gradient of sum(y * w) is that of
+    plain batch normalisation scaled by r."""
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(rng.normal(size=(32, 3)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(32, 3)), jnp.float32)
+    layer = BatchRenorm(warmup_steps=0)
+    variables = layer.init(jax.random.PRNGKey(0), x)
+    stats = {**variables["batch_stats"], "var": jnp.full(3, 4.0)}   # r = clip(std_b / 2)
+    variables = {**variables, "batch_stats": stats}
+
+    def f(x):
+        y, _ = layer.apply(variables, x, train=True, mutable=["batch_stats"])
+        return jnp.sum(y * w)
+
+    def plain(x):
+        mu = jnp.mean(x, 0)
+        return jnp.sum((x - mu) / jnp.sqrt(jnp.var(x, 0) + 1e-3) * w)
+
+    r = np.clip(np.sqrt(np.var(np.float64(x), 0) + 1e-3) / np.sqrt(4.0 + 1e-3), 1 / 3, 3)
+    np.testing.assert_allclose(jax.grad(f)(x), jax.grad(plain)(x) * r, rtol=1e-4, atol=1e-5)
+
+
+# ---- n-step returns ------------------------------------------------------------------------------
+def _nstep_reference(steps, n, gamma):
+    """Every written transition, from whole episodes: a plain loop. ``steps`` is a list of
+    (reward, terminated, truncated, valid); returns (start, reward, discount, boot_index)."""
+    out, episode = [], []
+
+    def flush(episode, bootstrap_from, terminated):
+        for j in range(len(episode)):
+            ret = sum(gamma ** (k - j) * episode[k][1] for k in range(j, len(episode)))
+            m = len(episode) - j
+            out.append((episode[j][0], ret, gamma ** m * (1 - terminated), bootstrap_from))
+
+    for t, (reward, terminated, truncated, valid) in enumerate(steps):
+        if not valid:
+            if episode:
+                flush(episode, episode[-1][0], 0.0)
+            episode = []
+            continue
+        episode.append((t, reward))
+        if terminated or truncated:
+            flush(episode, t, float(terminated))
+            episode = []
+        elif len(episode) == n:
+            j0 = episode[0][0]
+            ret = sum(gamma ** k * episode[k][1] for k in range(n))
+            out.append((j0, ret, gamma ** n, t))
+            episode = episode[1:]
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 4), st.lists(st.tuples(st.floats(-5, 5), st.booleans(), st.booleans(),
+                                            st.booleans()), min_size=1, max_size=25))
+def test_nstep_matches_whole_episode_loop(n, raw):
+    gamma = 0.9
+    steps = [(r, term and u % 3 == 0, trunc and u % 4 == 0, not (valid is False and u % 5 == 0))
+             for u, (r, term, trunc, valid) in enumerate(raw)]
+    want = _nstep_reference(steps, n, gamma)
+    push = jax.jit(lambda p, *x: nstep.push(p, *x, gamma=gamma))
+    pending = nstep.init(n, 1, 1)
+    got = []
+    for t, (reward, terminated, truncated, valid) in enumerate(steps):
+        # obs = t marks the step; next_obs = t + 0.5 marks "the state after step t"
+        pending, out, mask = push(pending, jnp.array([t], jnp.float32),
+                                  jnp.array([0.0]), jnp.float32(reward),
+                                  jnp.float32(terminated), jnp.array([t + 0.5], jnp.float32),
+                                  jnp.asarray(terminated or truncated), jnp.asarray(valid))
+        for j in np.flatnonzero(np.asarray(mask)):
+            got.append((int(out.obs[j, 0]), float(out.reward[j]), float(out.discount[j]),
+                        int(out.next_obs[j, 0] - 0.5)))
+    assert sorted(x[0] for x in got) == sorted(x[0] for x in want)
+    for g, w in zip(sorted(got), sorted(want)):
+        assert g[0] == w[0] and g[3] == w[3], (g, w)
+        np.testing.assert_allclose(g[1:3], w[1:3], rtol=1e-5, atol=1e-5)
+
+
+def test_nstep_by_hand():
+    """n = 3, gamma = 0.5: r = 1, 2, 4, then a termination at the 4th step (r = 8)."""
+    push = jax.jit(lambda p, *x: nstep.push(p, *x, gamma=0.5))
+    pending = nstep.init(3, 1, 1)
+    written = []
+    for t, (r, term) in enumerate([(1.0, 0), (2.0, 0), (4.0, 0), (8.0, 1)]):
+        pending, out, mask = push(pending, jnp.array([float(t)]), jnp.zeros(1),
+                                  jnp.float32(r), jnp.float32(term), jnp.array([t + 1.0]),
+                                  jnp.asarray(bool(term)), jnp.asarray(True))
+        written += [(float(out.obs[j, 0]), float(out.reward[j]), float(out.discount[j]),
+                     float(out.next_obs[j, 0])) for j in np.flatnonzero(np.asarray(mask))]
+    assert written == [(0.0, 1 + 1 + 1, 0.125, 3.0),     # 1 + 0.5*2 + 0.25*4, gamma^3, s3
+                       (1.0, 2 + 2 + 2, 0.0, 4.0),       # 2 + 0.5*4 + 0.25*8, terminated
+                       (2.0, 4 + 4, 0.0, 4.0), (3.0, 8.0, 0.0, 4.0)]
+    assert int(pending.count) == 0
+
+
+# ---- CrossQ ----------------------------------------------------------------------------------------
+def _batch(n=64, obs=2, act=1, seed=0):
+    rng = np.random.default_rng(seed)
+    f = lambda *s: jnp.asarray(rng.normal(size=s), jnp.float32)  # noqa: E731
+    return replay.Transition(obs=f(n, obs), action=jnp.tanh(f(n, act)), reward=f(n),
+                             discount=jnp.full(n, 0.99), next_obs=f(n, obs))
+
+
+def _crossq_nets(**kw):
+    cfg = config_from("crossq", "point", hidden_sizes=(16, 16), **kw)
+    return cfg, sac.make_networks(cfg, 1)
+
+
+def test_crossq_critic_step_is_the_joint_train_mode_loss():
+    """The critic gradient equals that of a loss assembled by hand: one train-mode pass over
+    [(s, a); (s', a')], the second half's soft value as a constant target."""
+    cfg, nets = _crossq_nets()
+    state = sac.init(jax.random.PRNGKey(0), nets, 2, 1)
+    assert state.target_critic_params == {} and "batch_stats" in state.critic_params
+    batch, key = _batch(), jax.random.PRNGKey(3)
+    new, metrics = sac.update(nets, state, batch, key, actor_step=False)
+
+    next_key, _ = jax.random.split(key)
+    mean, log_std = nets.actor.apply(state.actor_params, batch.next_obs)  # running stats
+    next_action, next_log_prob = squashed_sample(next_key, mean, log_std)
+    alpha = 1.0
+
+    def by_hand(params):
+        both, _ = nets.critic.apply({**state.critic_params, "params": params},
+                                    jnp.concatenate([batch.obs, batch.next_obs]),
+                                    jnp.concatenate([batch.action, next_action]),
+                                    train=True, mutable=["batch_stats"])
+        q, next_q = both[:, :64], jax.lax.stop_gradient(both[:, 64:])
+        y = batch.reward + batch.discount * (jnp.min(next_q, 0) - alpha * next_log_prob)
+        return 0.5 * jnp.sum(jnp.mean((q - y) ** 2, axis=-1))
+
+    loss, grads = jax.value_and_grad(by_hand)(state.critic_params["params"])
+    np.testing.assert_allclose(metrics["critic_loss"], loss, rtol=1e-5)
+    # Adam's first step moves each parameter by about -lr * sign(grad)
+    moved = jax.tree.map(lambda a, b: a - b, new.critic_params["params"],
+                         state.critic_params["params"])
+    for step, g in zip(jax.tree.leaves(moved), jax.tree.leaves(grads)):
+        big = np.abs(np.asarray(g)) > 1e-4
+        np.testing.assert_allclose(np.asarray(step)[big], -cfg.critic_lr * np.sign(g)[big],
+                                   rtol=1e-2)
+    # the running statistics of the critic moved (train mode), the actor's did not
+    assert not np.allclose(new.critic_params["batch_stats"]["Vmap_Critic_0"]["MLP_0"]
+                           ["BatchRenorm_0"]["mean"], 0.0)
+    assert jax.tree.all(jax.tree.map(np.array_equal, new.actor_params, state.actor_params))
+
+
+def test_policy_delay_skips_the_actor_and_temperature():
+    _, nets = _crossq_nets()
+    state = sac.init(jax.random.PRNGKey(0), nets, 2, 1)
+    update = jax.jit(lambda s, k, a: sac.update(nets, s, _batch(), k, a))
+    skipped, ms = update(state, jax.random.PRNGKey(1), jnp.asarray(False))
+    stepped, mt = update(state, jax.random.PRNGKey(1), jnp.asarray(True))
+    same = lambda a, b: jax.tree.all(jax.tree.map(np.array_equal, a, b))  # noqa: E731
+    assert same(skipped.actor_params, state.actor_params)
+    assert same(skipped.actor_opt_state, state.actor_opt_state)
+    assert float(skipped.log_alpha) == float(state.log_alpha)
+    assert float(ms["actor_loss"]) == 0.0 and float(mt["actor_loss"]) != 0.0
+    assert not same(stepped.actor_params, state.actor_params)
+    assert float(stepped.log_alpha) != float(state.log_alpha)
+    # the critic step is the same either way
+    assert same(skipped.critic_params, stepped.critic_params)
+
+
+def test_sac_polyak_averages_the_target_critics():
+    cfg = config_from("quick", "point", hidden_sizes=(8,), tau=0.25)
+    nets = sac.make_networks(cfg, 1)
+    state = sac.init(jax.random.PRNGKey(0), nets, 2, 1)
+    new, _ = sac.update(nets, state, _batch(), jax.random.PRNGKey(1))
+    want = jax.tree.map(lambda c, t: 0.25 * c + 0.75 * t, new.critic_params,
+                        state.target_critic_params)
+    for g, w in zip(jax.tree.leaves(new.target_critic_params), jax.tree.leaves(want)):
+        np.testing.assert_allclose(g, w, rtol=1e-6, atol=1e-7)
+    moved = [not np.allclose(a, b) for a, b in zip(jax.tree.leaves(new.target_critic_params),
+                                                     jax.tree.leaves(state.target_critic_params))]
+    assert any(moved)
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("algorithm", "td3", "algorithm"), ("n_step", 0, "n_step"),
+    ("policy_delay", 0, "policy_delay"), ("adam_beta1", 1.0, "adam_beta1"),
+    ("spec_form", "rtamt", "spec_form"), ("eval_every", 300, "multiple of log_every"),
+    ("critic_hidden_sizes", (0,), "critic_hidden_sizes")])
+def test_new_config_errors_name_the_field(field, value, words):
+    with pytest.raises(ConfigError, match=words):
+        config_from("quick", "point", **{**SMALL, field: value})
+
+
+def test_crossq_preset():
+    cfg = config_from("crossq", "hopper")
+    assert (cfg.algorithm, cfg.policy_delay, cfg.adam_beta1, cfg.actor_lr, cfg.critic_lr) == \
+        ("crossq", 3, 0.5, 1e-3, 1e-3)
+    assert (cfg.num_envs, cfg.updates_per_step, cfg.hidden_sizes, cfg.batch_size) == \
+        (1, 1, (256, 256), 256)
+    assert cfg.terminate_when_unhealthy is False
+
+
+# ---- the trainer's wiring on the point mass ----------------------------------------------------------
+CROSSQ_SMALL = dict(SMALL, algorithm="crossq", n_step=3, policy_delay=3, adam_beta1=0.5,
+                    renorm_warmup=100)
+
+
+@pytest.fixture(scope="module")
+def crossq2():
+    from agents.train import prepare
+
+    return prepare(config_from("quick", "point", semantics="sss", seeds=2, **CROSSQ_SMALL))
+
+
+def _run(trainer, chunks=None):
+    cfg = trainer.config
+    runs = trainer.init()
+    for i in range(cfg.total_steps // cfg.log_every if chunks is None else chunks):
+        runs, _ = trainer.chunk(runs, i * cfg.log_every >= cfg.learning_starts,
+                                i * cfg.log_every)
+    return runs
+
+
+def test_crossq_vmapped_seeds_equal_separate_runs(crossq2):
+    from agents.train import prepare
+
+    both = _run(crossq2)
+    for index, seed in enumerate((0, 1)):
+        alone = prepare(config_from("quick", "point", semantics="sss", seeds=1, seed=seed,
+                                    **CROSSQ_SMALL))
+        runs = _run(alone)
+        got = jax.tree.map(lambda x: np.asarray(x)[index], both[0].learner.actor_params)
+        want = jax.tree.map(lambda x: np.asarray(x)[0], runs[0].learner.actor_params)
+        for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+            np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-5)
+    # the actor stepped once every 3 critic updates: 1200 steps / 4 envs * 2 updates = 600
+    assert int(both[0].learner.updates[0]) == 600
+    renorm = both[0].learner.actor_params["batch_stats"]["MLP_0"]["BatchRenorm_0"]["steps"]
+    assert int(renorm[0]) == 200
+
+
+def test_crossq_resume_and_best_policy(crossq2, tmp_path):
+    """Resume == uninterrupted with CrossQ + n-step + delay; evaluations during training
+    land in metrics.csv and keep policy/best/, which evaluate loads."""
+    import csv
+    import json
+
+    from agents.evaluate import load_policy
+    from agents.train import train
+
+    cfg = crossq2.config.replace(eval_every=400, eval_episodes=3)
+    _, full = train(cfg, str(tmp_path / "full"), progress=False, trainer=crossq2)
+    train(cfg.replace(total_steps=800), str(tmp_path / "cut"), progress=False, trainer=crossq2)
+    _, resumed = train(cfg, str(tmp_path / "cut"), resume=True, progress=False,
+                       trainer=crossq2)
+    for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(resumed)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    with open(tmp_path / "full" / "metrics.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    evaluated = [r for r in rows if r["eval_MoS"] != ""]
+    assert [int(r["env_steps"]) for r in evaluated] == [800, 800, 1200, 1200, 1600, 1600]
+    assert all(r["alpha_loss"] != "" for r in rows if int(r["env_steps"]) > 400)
+    meta = json.loads((tmp_path / "full" / "policy" / "best" / "policy.json").read_text())
+    chosen = meta["chosen"]
+    assert set(chosen) == {"sss/seed0", "sss/seed1"}
+    for label, entry in chosen.items():
+        seed_rows = [r for r in evaluated if f"sss/seed{r['seed']}" == label]
+        best = max(seed_rows, key=lambda r: (float(r["eval_SAT"]), float(r["eval_MoS"])))
+        assert entry["env_steps"] == int(best["env_steps"])
+    _, _, params = load_policy(str(tmp_path / "full"), which="best")
+    assert len(params["sss"]) == 2 and "batch_stats" in params["sss"][0]
+    assert (tmp_path / "full" / "policy" / "policy.json").is_file()
+    assert not any(p.name.endswith((".tmp", ".old", ".best"))
+                   for p in (tmp_path / "full" / "policy").iterdir())

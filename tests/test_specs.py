@@ -1,0 +1,53 @@
+"""The spec forms: the formula as written (our grammar's top-level conjunction) and the form
+the paper's code trained on (RTAMT's reading, docs/paper.md), without building any env."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+import jaxstl
+from envs import ENV_SPECS
+
+
+def test_as_coded_hopper_is_rtamts_reading():
+    want = jaxstl.parse("eventually[0,15]((v > 0.5) and always[0,20]((z > 0.7) and "
+                        "(abs(a) < 1)))")
+    assert envs.default_formula("hopper", "sss", "as-coded") == want
+    assert envs.default_formula("hopper", "sss") == jaxstl.parse(ENV_SPECS["hopper"].spec)
+
+
+@pytest.mark.parametrize("name", sorted(ENV_SPECS))
+def test_as_coded_forms(name):
+    bench = ENV_SPECS[name]
+    coded = bench.formula_as("as-coded")
+    if bench.safety is None:           # HalfCheetah: one part, one form
+        assert coded == bench.formula
+        return
+    live = jaxstl.parse(bench.liveness)
+    assert isinstance(coded, jaxstl.syntax.Eventually) and (coded.a, coded.b) == (live.a, live.b)
+    assert jaxstl.Monitor(coded, "sss").finite_from_start
+    # AGM trains on the normalised as-coded form: same signs, scaled margins
+    agm = envs.default_formula(name, "agm", "as-coded")
+    assert agm != coded and agm.signals == coded.signals
+
+
+def test_the_forms_differ_on_a_trace():
+    """Speeding up only after falling: as written the safety part (always over the next
+    20 steps) fails at t = 0; as coded, some t' in [0, 15] where v > 0.5 and safety holds
+    from t' on suffices."""
+    T = 60
+    z = np.where(np.arange(T) < 3, 0.5, 1.2)       # fallen for 3 steps, then upright
+    sig = {"v": jnp.asarray(np.where(np.arange(T) >= 5, 1.0, 0.0)), "z": jnp.asarray(z),
+           "a": jnp.zeros(T)}
+    written = jaxstl.robustness(envs.default_formula("hopper", "classical"), sig, "classical")
+    coded = jaxstl.robustness(envs.default_formula("hopper", "classical", "as-coded"), sig,
+                              "classical")
+    assert float(written[0]) < 0 < float(coded[0])
+
+
+def test_unknown_form_names_it():
+    with pytest.raises(ValueError, match="'rtamt'"):
+        ENV_SPECS["hopper"].formula_as("rtamt")
+    with pytest.raises(ValueError, match="'rtamt'"):
+        envs.make("hopper", spec_form="rtamt")
