@@ -86,8 +86,8 @@ class SACConfig:
     """Target policy entropy; None means -|A|."""
     episode_length: int = 1000
     """Steps before an episode is truncated (bootstrapped, not terminated)."""
-    backend: str = "mjx"
-    """Physics backend of the Brax env (Swimmer: generalized)."""
+    backend: str = "auto"
+    """Physics backend of the Brax env: 'auto' (the env's own: mjx; Swimmer: generalized)."""
     terminate_when_unhealthy: bool = True
     """Gym's termination on unhealthy states (the paper keeps it on)."""
     solver_iterations: int = 0
@@ -103,7 +103,7 @@ class SACConfig:
     spec_form: str = "as-written"
     """Reward spec: 'as-written' (liveness and safety) or 'as-coded' (the paper's code)."""
     eval_every: int = 0
-    """Env steps between evaluations during training (a multiple of log_every; 0 = none)."""
+    """Env steps between evaluations during training (at the next log point; 0 = none)."""
     eval_episodes: int = 10
     """Stochastic episodes per evaluation during training."""
 
@@ -116,6 +116,11 @@ class SACConfig:
         """The MJX solver options for envs.make (empty: the env's own)."""
         return {k: v for k, v in (("iterations", self.solver_iterations),
                                   ("ls_iterations", self.ls_iterations)) if v}
+
+    @property
+    def env_backend(self):
+        """The backend for envs.make (None: the env's own)."""
+        return None if self.backend == "auto" else self.backend
 
     @property
     def utd(self) -> float:
@@ -199,9 +204,6 @@ def validate(config: SACConfig) -> SACConfig:
             _fail(name, value, "must lie in [0, 1)")
     if config.spec_form not in ("as-written", "as-coded"):
         _fail("spec_form", config.spec_form, "choose 'as-written' or 'as-coded'")
-    if config.eval_every % config.log_every:
-        _fail("eval_every", config.eval_every, f"must be a multiple of log_every "
-              f"({config.log_every})")
     if not config.semantics:
         _fail("semantics", config.semantics, "name at least one semantics")
     for name in config.semantics:

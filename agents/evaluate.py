@@ -100,7 +100,7 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
                     deterministic: bool = False, random: bool = False, over_seeds: bool = False):
     """The jitted ``(actor_params, key) -> (metrics, traces)`` behind :func:`rollout`; with
     ``over_seeds`` the parameters carry a leading seed axis (one key for all seeds)."""
-    env = envs.make(config.env, semantics="classical", backend=config.backend,
+    env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
                     solver=config.solver or None)
     own = jaxstl.Monitor(envs.default_formula(config.env, semantics, config.spec_form),

@@ -58,7 +58,7 @@ class Trainer:
         self.config = config
         self.envs = tuple(
             envs.make(config.env, semantics=name, num_envs=config.num_envs,
-                      episode_length=config.episode_length, backend=config.backend,
+                      episode_length=config.episode_length, backend=config.env_backend,
                       terminate_when_unhealthy=config.terminate_when_unhealthy,
                       solver=config.solver or None, spec_form=config.spec_form)
             for name in config.semantics)

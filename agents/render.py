@@ -82,7 +82,7 @@ def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str]
     if semantics not in params:
         raise ValueError(f"the run has no {semantics!r} policy; it has "
                          f"{', '.join(params)}")
-    env = envs.make(config.env, semantics="classical", backend=config.backend,
+    env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
                     solver=config.solver or None)
     mj_model = getattr(getattr(env.env, "sys", None), "mj_model", None)

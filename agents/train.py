@@ -195,8 +195,10 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
                     row.update(env_steps=done_steps, semantics=name, seed=config.seed + i,
                                steps_per_s=per_chunk / seconds, wall_s=wall)
                     rows.append(row)
+            # at the first log point on or after each multiple of eval_every, and at the end
             evaluate_now = best is not None and learning and (
-                done_steps % config.eval_every == 0 or done_steps >= config.total_steps)
+                done_steps // config.eval_every > (done_steps - per_chunk) // config.eval_every
+                or done_steps >= config.total_steps)
             if evaluate_now:
                 results = best.evaluate(runs, done_steps)
                 flat = [r for per_seed in results for r in per_seed]

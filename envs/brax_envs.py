@@ -192,13 +192,14 @@ def register(name: str, factory: Callable, spec: str, signals: Callable,
     _REGISTERED[key] = (factory, spec, signals, tuple(signal_names), safety)
 
 
-def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
+def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
          num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
          terminate_when_unhealthy: bool = True, solver: Optional[dict] = None,
          spec_form: str = "as-written", **options):
     """One of the six benchmarks (or a registered env) with the STL reward.
 
-    ``spec``: a formula over the env's signals (default: the paper's; under ``agm`` its
+    ``backend``: the Brax physics backend (default: the env's own, MJX; Swimmer:
+    ``generalized``). ``spec``: a formula over the env's signals (default: the paper's; under ``agm`` its
     normalised form; ``spec_form="as-coded"``: the form the paper's code trained on,
     ``envs.specs.SPEC_FORMS``). ``safety``: the formula behind ``metrics["safety"]`` (default: the
     spec's ``always`` part). ``solver``: MJX solver options set on the model, e.g.
@@ -237,6 +238,8 @@ def make(name: str, semantics="sss", spec=None, backend: str = "mjx",
     if not jaxstl.Monitor(formula, sem).finite_from_start:
         raise ValueError(f"the reward of {formula} can be infinite right after a reset (a "
                          "window with a > 0, or a bare true/false); start every window at 0")
+    if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
+        backend = "generalized" if bench is not None and bench.name == "swimmer" else "mjx"
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if num_envs is not None and (isinstance(num_envs, bool) or not isinstance(num_envs, int)

@@ -197,11 +197,17 @@ def test_mjx_hopper_reward_is_the_monitor_of_its_signals():
                                    atol=1e-5)
 
 
+def test_swimmer_builds_with_the_default_arguments():
+    """Brax's swimmer exists only on the generalized backend: the default picks it."""
+    env = envs.make("swimmer")
+    assert env.env.backend == "generalized"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["halfcheetah", "ant", "walker2d", "swimmer", "humanoid"])
 def test_every_benchmark_resets_and_steps_batched_under_jit(name):
-    backend = "generalized" if name == "swimmer" else "mjx"
-    env = envs.make(name, semantics="sss", num_envs=2, backend=backend)
+    env = envs.make(name, semantics="sss", num_envs=2)   # each env's own backend by default
+    assert env.env.env.backend == ("generalized" if name == "swimmer" else "mjx")
     spec = envs.get_spec(name)
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     assert set(state.info["signals"]) == set(spec.signal_doc)

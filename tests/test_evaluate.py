@@ -140,8 +140,8 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
 
 
 def test_python_m_agents_train_help():
-    proc = subprocess.run([sys.executable, "-m", "agents.train", "--help"], capture_output=True,
-                          text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "agents", "train", "--help"],
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and "--updates-per-step" in proc.stdout
     assert "UTD" in proc.stdout   # field docstrings become the flags' help
 

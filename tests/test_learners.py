@@ -243,7 +243,7 @@ def test_sac_polyak_averages_the_target_critics():
 @pytest.mark.parametrize("field, value, words", [
     ("algorithm", "td3", "algorithm"), ("n_step", 0, "n_step"),
     ("policy_delay", 0, "policy_delay"), ("adam_beta1", 1.0, "adam_beta1"),
-    ("spec_form", "rtamt", "spec_form"), ("eval_every", 300, "multiple of log_every"),
+    ("spec_form", "rtamt", "spec_form"), ("eval_every", -1, "eval_every"),
     ("critic_hidden_sizes", (0,), "critic_hidden_sizes")])
 def test_new_config_errors_name_the_field(field, value, words):
     with pytest.raises(ConfigError, match=words):
@@ -257,6 +257,8 @@ def test_crossq_preset():
     assert (cfg.num_envs, cfg.updates_per_step, cfg.hidden_sizes, cfg.batch_size) == \
         (1, 1, (256, 256), 256)
     assert cfg.terminate_when_unhealthy is False
+    # every env on its own backend by default (Brax's Swimmer: generalized only)
+    assert config_from("crossq", "swimmer").env_backend is None
 
 
 # ---- the trainer's wiring on the point mass ----------------------------------------------------------
@@ -307,7 +309,7 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     from agents.evaluate import load_policy
     from agents.train import train
 
-    cfg = crossq2.config.replace(eval_every=400, eval_episodes=3)
+    cfg = crossq2.config.replace(eval_every=700, eval_episodes=3)   # at 800, 1600 (+ end)
     _, full = train(cfg, str(tmp_path / "full"), progress=False, trainer=crossq2)
     train(cfg.replace(total_steps=800), str(tmp_path / "cut"), progress=False, trainer=crossq2)
     _, resumed = train(cfg, str(tmp_path / "cut"), resume=True, progress=False,
@@ -317,7 +319,7 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     with open(tmp_path / "full" / "metrics.csv") as fh:
         rows = list(csv.DictReader(fh))
     evaluated = [r for r in rows if r["eval_MoS"] != ""]
-    assert [int(r["env_steps"]) for r in evaluated] == [800, 800, 1200, 1200, 1600, 1600]
+    assert [int(r["env_steps"]) for r in evaluated] == [800, 800, 1600, 1600]
     assert all(r["alpha_loss"] != "" for r in rows if int(r["env_steps"]) > 400)
     meta = json.loads((tmp_path / "full" / "policy" / "best" / "policy.json").read_text())
     chosen = meta["chosen"]
