@@ -70,8 +70,9 @@ def _parse_field(field: dataclasses.Field, text: str):
 
 def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) -> None:
     docs = _field_docs()
-    parser.add_argument("--preset", default="quick", choices=sorted(PRESETS),
-                        help="base configuration (default: quick, sized for a 2-core CPU)")
+    parser.add_argument("--preset", default="crossq", choices=sorted(PRESETS),
+                        help="base configuration (default: crossq, sized for a 2-core CPU; "
+                             "quick: SAC at the same scale; paper: the paper's SAC)")
     if compare:
         parser.add_argument("--run-dir", help="where the experiment writes (default: "
                                               "results/ENV); an existing one is resumed")

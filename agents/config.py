@@ -6,8 +6,9 @@
   settings): lr 3e-4, batch 256, buffer 1e6, tau 0.005, gamma 0.99 (Swimmer 0.9999),
   10k learning starts, [256, 256] nets, target entropy -|A|, 1e6 steps (Humanoid 2e6),
   one env, one gradient update per env step.
-- ``crossq``: CrossQ (Bhatt et al. 2024) with 256-wide nets, one env, UTD 1, actor every
-  3rd update, Adam(1e-3, beta1 0.5), 100k env steps, evaluation every 25k steps.
+- ``crossq``: the CLI default. CrossQ (Bhatt et al. 2024) with 256-wide nets, one env,
+  UTD 1, 3-step returns, actor every 3rd update, Adam(1e-3, beta1 0.5), 100k env steps,
+  an evaluation every 25k steps; gym's unhealthy termination off.
 - ``quick``: the SAC baseline sized sized so that ``jaxstl train --env hopper`` finishes in
   about 15 minutes on a 2-core CPU: [128, 128] nets, batch 128, 100k buffer, 4 envs
   with 4 updates per batched step (UTD 1), 5k learning starts, 200k env steps, and gym's
@@ -152,7 +153,9 @@ def _crossq(env: str) -> dict:
     # CrossQ as published (Bhatt et al. 2024; sbx's defaults) at the widths this CPU affords:
     # 256-wide actor and critics, batch 256, one env, one update per env step, actor every
     # 3rd update, Adam(lr 1e-3, beta1 0.5). Measured against quick in results/satisfy/.
-    return dict(_quick(env), algorithm="crossq", total_steps=100_000, num_envs=1,
+    # n-step returns (n = 3) learned faster than 1-step on Hopper at the same budget
+    # (results/satisfy/README.md, the screening runs).
+    return dict(_quick(env), algorithm="crossq", n_step=3, total_steps=100_000, num_envs=1,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
                 alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,

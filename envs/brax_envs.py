@@ -56,7 +56,9 @@ def benchmark_signals(spec: EnvSpec, env) -> Callable:
                 com_vel = jnp.zeros_like(com)
             else:
                 com_vel = (com - env._com(previous)[0]) / env.dt
-        values = spec.signals(qpos, qvel, action, com, com_vel)
+        # the torso (the first body) height in the world frame: see envs.specs._planar
+        height = current.x.pos[0, 2] if hasattr(current, "x") else None
+        values = spec.signals(qpos, qvel, action, com, com_vel, height)
         return {k: jnp.asarray(v, jnp.float32) for k, v in values.items()}
 
     return read

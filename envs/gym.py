@@ -53,8 +53,10 @@ def mujoco_signals(spec: EnvSpec) -> Callable:
             com = (mass * data.xipos).sum(0) / mass.sum()
             mujoco.mj_subtreeVel(model, data)
             com_vel = data.subtree_linvel[1].copy()  # body 1 roots the whole robot
+        # body 1 is the torso (the first body after the world): see envs.specs._planar
         values = spec.signals(np.asarray(data.qpos), np.asarray(data.qvel),
-                              np.asarray(action, np.float64), com, com_vel)
+                              np.asarray(action, np.float64), com, com_vel,
+                              float(data.xpos[1][2]))
         return {k: float(v) for k, v in values.items()}
 
     return read

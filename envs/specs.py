@@ -40,7 +40,7 @@ class EnvSpec:
     liveness: str
     safety: Optional[str]
     signal_doc: Mapping[str, str]   # name -> meaning (the env's full signal table)
-    signals: Callable               # (qpos, qvel, action, com, com_vel) -> {name: value}
+    signals: Callable               # (qpos, qvel, action, com, com_vel, height) -> {name: value}
     agm_scales: Mapping[str, float]  # per signal: predicate margins are divided by this
     needs_com: bool = False
 
@@ -68,10 +68,17 @@ def _rms(action):
 
 
 def _planar(joints):
-    """Hopper / Walker2d / HalfCheetah: qpos = [rootx, rootz, rooty, *joints]."""
+    """Hopper / Walker2d / HalfCheetah: qpos = [rootx, rootz, rooty, *joints].
 
-    def signals(qpos, qvel, action, com=None, com_vel=None):
-        out = {"x": qpos[0], "z": qpos[1], "a": qpos[2], "v": qvel[0], "vx": qvel[0],
+    ``z`` is the torso's height above the floor, ``height``, read from the simulator's
+    body positions, not ``qpos[1]``: the rootz joint's value is the absolute height in
+    gym's Hopper and Walker2d models (their joint has ``ref=1.25``) but the displacement
+    from the initial height in Brax's (no ``ref``: it starts at 0), so ``z > 0.7`` could
+    never hold on the Brax forms (tests/test_envs_brax.py compares the two forms)."""
+
+    def signals(qpos, qvel, action, com=None, com_vel=None, height=None):
+        z = qpos[1] if height is None else height
+        out = {"x": qpos[0], "z": z, "a": qpos[2], "v": qvel[0], "vx": qvel[0],
                "vz": qvel[1], "omega": qvel[2], "u": _rms(action)}
         out.update({name: qpos[3 + i] for i, name in enumerate(joints)})
         return out
@@ -79,13 +86,13 @@ def _planar(joints):
     return signals
 
 
-_PLANAR_DOC = {"x": "torso x position (m)", "z": "torso height (m)",
+_PLANAR_DOC = {"x": "torso x position (m)", "z": "torso height above the floor (m)",
                "a": "torso pitch angle (rad)", "v": "torso forward velocity (m/s)",
                "vx": "same as v", "vz": "torso vertical velocity (m/s)",
                "omega": "torso pitch rate (rad/s)", "u": "action magnitude sqrt(mean u_i^2)"}
 
 
-def _ant(qpos, qvel, action, com=None, com_vel=None):
+def _ant(qpos, qvel, action, com=None, com_vel=None, height=None):
     out = {"x": qpos[0], "y": qpos[1], "z": qpos[2], "vx": qvel[0], "vy": qvel[1],
            "vz": qvel[2], "dist": (qpos[0] * qpos[0] + qpos[1] * qpos[1]) ** 0.5,
            "u": _rms(action)}
@@ -95,12 +102,12 @@ def _ant(qpos, qvel, action, com=None, com_vel=None):
     return out
 
 
-def _swimmer(qpos, qvel, action, com=None, com_vel=None):
+def _swimmer(qpos, qvel, action, com=None, com_vel=None, height=None):
     return {"x": qpos[0], "y": qpos[1], "vx": qvel[0], "vy": qvel[1], "a1": qpos[2],
             "a2": qpos[3], "a3": qpos[4], "u": _rms(action)}
 
 
-def _humanoid(qpos, qvel, action, com=None, com_vel=None):
+def _humanoid(qpos, qvel, action, com=None, com_vel=None, height=None):
     return {"x": com[0], "vx": com_vel[0], "y": com[1], "vy": com_vel[1], "z": qpos[2],
             "torso_x": qpos[0], "torso_vx": qvel[0], "u": _rms(action)}
 

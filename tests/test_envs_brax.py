@@ -233,3 +233,34 @@ def test_step_returns_the_types_reset_returns(name):
     kinds = lambda tree: [(jax.tree_util.keystr(p), x.shape, x.dtype, x.weak_type)  # noqa: E731
                           for p, x in jax.tree_util.tree_flatten_with_path(tree)[0]]
     assert kinds(s) == kinds(s2)
+
+
+@pytest.mark.parametrize("name", ["hopper", "walker2d", "halfcheetah", "ant", "swimmer",
+                                  pytest.param("humanoid", marks=pytest.mark.slow)])
+def test_brax_and_gymnasium_forms_read_the_same_signals_at_reset(name):
+    """Both forms start from the same pose up to reset noise, so every signal agrees there.
+    This catches a convention that differs between the two models: Brax's Hopper and
+    Walker2d give the rootz joint no reference, so its qpos[1] starts at 0, not 1.25, and
+    reading z from it made `z > 0.7` unsatisfiable on the Brax form."""
+    import gymnasium as gym
+
+    from envs.gym import STLReward
+
+    spec = envs.get_spec(name)
+    brax_env = envs.make(name, semantics="classical")
+    brax_signals = jax.device_get(jax.jit(brax_env.reset)(jax.random.PRNGKey(0)).info["signals"])
+    gym_env = STLReward(gym.make(spec.gym_id), semantics="classical")
+    _, info = gym_env.reset(seed=0)
+    gym_signals = info["signals"]
+    assert set(brax_signals) == set(gym_signals)
+    # what the spec reads, positions and velocities; joint angles keep each model's own
+    # reference (Brax's Ant starts with its ankles at about 1 rad, gym's at 0)
+    read = set(spec.formula.signals) | {"x", "u"} | {k for k in gym_signals if k.startswith("v")}
+    for key in sorted(read & set(gym_signals)):
+        # reset noise: 0.005 (Hopper, Walker2d), 0.1 (HalfCheetah, Ant, Swimmer, Humanoid
+        # joints), so 0.35 bounds every difference; the old z differed by 1.25
+        assert abs(float(brax_signals[key]) - gym_signals[key]) < 0.35, (key, brax_signals[key],
+                                                                          gym_signals[key])
+    if "z" in gym_signals and name in ("hopper", "walker2d"):
+        assert abs(float(brax_signals["z"]) - gym_signals["z"]) < 0.02
+        assert float(brax_signals["z"]) > 1.2
