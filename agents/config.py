@@ -7,7 +7,7 @@
   10k learning starts, [256, 256] nets, target entropy -|A|, 1e6 steps (Humanoid 2e6),
   one env, one gradient update per env step.
 - ``crossq``: the CLI default. CrossQ (Bhatt et al. 2024) with 256-wide nets, one env,
-  UTD 1, 3-step returns, actor every 3rd update, Adam(1e-3, beta1 0.5), 100k env steps,
+  UTD 1, 3-step returns, actor every 3rd update, Adam(1e-3, beta1 0.5), 150k env steps,
   an evaluation every 25k steps; gym's unhealthy termination off.
 - ``quick``: the SAC baseline sized sized so that ``jaxstl train --env hopper`` finishes in
   about 15 minutes on a 2-core CPU: [128, 128] nets, batch 128, 100k buffer, 4 envs
@@ -155,7 +155,9 @@ def _crossq(env: str) -> dict:
     # 3rd update, Adam(lr 1e-3, beta1 0.5). Measured against quick in results/satisfy/.
     # n-step returns (n = 3) learned faster than 1-step on Hopper at the same budget
     # (results/satisfy/README.md, the screening runs).
-    return dict(_quick(env), algorithm="crossq", n_step=3, total_steps=100_000, num_envs=1,
+    # 150k env steps: the Hopper run took 11.3 min for 100k here and kept improving, so
+    # 150k fits the 20-minute budget (results/satisfy/README.md).
+    return dict(_quick(env), algorithm="crossq", n_step=3, total_steps=150_000, num_envs=1,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
                 alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,

@@ -1,0 +1,69 @@
+"""The table of results/satisfy/README.md, from each run directory's own files: the run's
+wall-clock (its metrics.csv, compile and evaluations during training included), its config,
+and ``evaluation.json`` (written by ``jaxstl evaluate RUN --policy best``).
+
+    python benchmarks/satisfy_table.py results/satisfy/hopper results/satisfy/walker2d ...
+
+Prints the Markdown table and, with ``--write``, puts it into results/satisfy/README.md
+between ``<!-- satisfy_table:begin -->`` and ``<!-- satisfy_table:end -->``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+
+from _common import ROOT
+from jaxstl.atomic import write_text
+
+
+def row(run_dir: str) -> list[str]:
+    with open(os.path.join(run_dir, "config.json")) as fh:
+        cfg = json.load(fh)
+    with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    wall = max(float(r["wall_s"]) for r in rows)
+    path = os.path.join(run_dir, "evaluation.json")
+    with open(path) as fh:
+        ev = json.load(fh)
+    out = []
+    for label, r in ev["results"].items():
+        if label == "random":
+            continue
+        seeds = cfg["seeds"]
+        sat = r["SAT"]
+        sat_text = "–" if sat["mean"] is None else f"{sat['count']}/{ev['episodes']}"
+        out.append([cfg["env"], f"`{os.path.relpath(run_dir, ROOT)}`", label,
+                    f"{cfg['algorithm']} {cfg['hidden_sizes']} n={cfg.get('n_step', 1)}",
+                    f"{cfg['total_steps']:,}", f"{wall / 60:.1f}" + (f" ({seeds} seeds)" if seeds > 1 else ""),
+                    ev.get("policy", "last"), sat_text,
+                    f"{r['DC']['mean']:.2f} ± {r['DC']['std']:.2f}",
+                    f"{r['MoS']['mean']:.3f} ± {r['MoS']['std']:.3f}"])
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+")
+    parser.add_argument("--write", action="store_true")
+    args = parser.parse_args()
+    header = ["env", "run", "policy", "learner", "env steps", "wall-clock (min)", "which",
+              "SAT", "DC (m)", "MoS"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for run_dir in args.runs:
+        lines += ["| " + " | ".join(r) + " |" for r in row(run_dir)]
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        readme = ROOT / "results" / "satisfy" / "README.md"
+        content = readme.read_text()
+        begin, end = "<!-- satisfy_table:begin -->", "<!-- satisfy_table:end -->"
+        head, rest = content.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        write_text(readme, head + begin + "\n" + text + "\n" + end + tail)
+
+
+if __name__ == "__main__":
+    main()
