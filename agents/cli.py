@@ -191,6 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the actor's mean action (default: sampled, as the paper)")
     ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
     ev.add_argument("--out", help="output directory (default: the run directory)")
+    ev.add_argument("--termination", choices=("run", "on", "off"), default="run",
+                    help="gym's unhealthy termination during the evaluation: as in training "
+                         "(run), or forced on/off")
     ev.add_argument("--policy", choices=("last", "best"), default="last",
                     help="the last actors (policy/) or the best ones kept by the evaluations "
                          "during training (policy/best/)")
@@ -282,7 +285,9 @@ def cmd_evaluate(args) -> int:
     try:
         summary = evaluate(args.run_dir, episodes=args.episodes,
                            deterministic=args.deterministic, seed=args.seed, out=args.out,
-                           which=args.policy)
+                           which=args.policy,
+                           terminate_when_unhealthy={"run": None, "on": True,
+                                                     "off": False}[args.termination])
     except (ConfigError, FileNotFoundError) as err:
         raise CliError(str(err)) from None
     from rich.console import Console

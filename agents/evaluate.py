@@ -202,11 +202,13 @@ def load_policy(run_dir: str, which: str = "last"):
 
 def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
              out: Optional[str] = None, random_baseline: bool = True,
-             which: str = "last") -> dict:
+             which: str = "last", terminate_when_unhealthy: Optional[bool] = None) -> dict:
     """Evaluate every (semantics, seed) policy of a run; write ``evaluation.json`` and
     ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory)."""
 
     config, meta, params = load_policy(run_dir, which)
+    if terminate_when_unhealthy is not None:   # evaluate under another termination rule
+        config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
     out = run_dir if out is None else out
     os.makedirs(out, exist_ok=True)
     key = jax.random.PRNGKey(seed)

@@ -52,7 +52,7 @@ def main() -> None:
     for item in args.runs:
         if "=" not in item:
             raise SystemExit(f"{item!r}: expected label=run_dir")
-        label, run_dir = item.split("=", 1)
+        label, run_dir = item.rsplit("=", 1)
         runs.append((label, read_curves(run_dir)))
 
     import matplotlib

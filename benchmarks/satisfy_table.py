@@ -3,6 +3,7 @@ wall-clock (its metrics.csv, compile and evaluations during training included), 
 and ``evaluation.json`` (written by ``jaxstl evaluate RUN --policy best``).
 
     python benchmarks/satisfy_table.py results/satisfy/hopper results/satisfy/walker2d ...
+    (an item RUN@EVAL_DIR reads the evaluation from EVAL_DIR, e.g. one with termination on)
 
 Prints the Markdown table and, with ``--write``, puts it into results/satisfy/README.md
 between ``<!-- satisfy_table:begin -->`` and ``<!-- satisfy_table:end -->``.
@@ -19,13 +20,16 @@ from _common import ROOT
 from jaxstl.atomic import write_text
 
 
-def row(run_dir: str) -> list[str]:
+def row(item: str) -> list[str]:
+    """``RUN_DIR`` or ``RUN_DIR@EVAL_DIR`` (an evaluation written elsewhere with ``--out``)."""
+    run_dir, _, eval_dir = item.partition("@")
+    eval_dir = eval_dir or run_dir
     with open(os.path.join(run_dir, "config.json")) as fh:
         cfg = json.load(fh)
     with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
         rows = list(csv.DictReader(fh))
     wall = max(float(r["wall_s"]) for r in rows)
-    path = os.path.join(run_dir, "evaluation.json")
+    path = os.path.join(eval_dir, "evaluation.json")
     with open(path) as fh:
         ev = json.load(fh)
     out = []
@@ -35,10 +39,11 @@ def row(run_dir: str) -> list[str]:
         seeds = cfg["seeds"]
         sat = r["SAT"]
         sat_text = "–" if sat["mean"] is None else f"{sat['count']}/{ev['episodes']}"
-        out.append([cfg["env"], f"`{os.path.relpath(run_dir, ROOT)}`", label,
+        out.append([cfg["env"], f"`{os.path.relpath(eval_dir, ROOT)}`", label,
                     f"{cfg['algorithm']} {cfg['hidden_sizes']} n={cfg.get('n_step', 1)}",
                     f"{cfg['total_steps']:,}", f"{wall / 60:.1f}" + (f" ({seeds} seeds)" if seeds > 1 else ""),
-                    ev.get("policy", "last"), sat_text,
+                    ev.get("policy", "last") + ("" if ev.get("terminate_when_unhealthy") is False
+                                                else ", termination on"), sat_text,
                     f"{r['DC']['mean']:.2f} ± {r['DC']['std']:.2f}",
                     f"{r['MoS']['mean']:.3f} ± {r['MoS']['std']:.3f}"])
     return out
