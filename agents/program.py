@@ -115,8 +115,9 @@ class Trainer:
 
         # episode bookkeeping: finished episodes' totals go to the chunk's accumulator
         episode = {"stl_return": run.episode["stl_return"] + nxt.reward,
+                   # a step into non-finite physics has no meaningful default reward
                    "default_return": run.episode["default_return"]
-                   + nxt.metrics["default_reward"],
+                   + jnp.where(valid, nxt.metrics["default_reward"], 0.0),
                    "episode_length": run.episode["episode_length"] + 1.0}
         finished = done.astype(jnp.float32)
         acc = {**acc, "episodes": acc["episodes"] + jnp.sum(finished),

@@ -1,12 +1,13 @@
 """The five quantitative semantics as masked n-ary aggregations (docs/semantics.md §3).
 
 Every semantics is a pair ``conj`` / ``disj`` with ``disj(r) = -conj(-r)``. The
-mathematics lives in small unbatched functions over one vector (``_aggregate``),
-written so that every intermediate is finite for finite input: the public
-``conj``/``disj`` handle the infinities first (``+inf`` entries dropped, a ``-inf``
-entry gives ``-inf``, the empty set gives ``+inf``), replace every entry that does
-not take part by a safe in-range value (the double-``where`` idiom, so that no
-``0 * inf`` reaches a backward pass), and batch with ``jnp.vectorize``.
+mathematics lives in each semantics' ``_aggregate``, which reduces along one given axis
+of an array of any shape (so that a window-major ``[W, *streams]`` buffer reduces across
+all streams at once), written so that every intermediate is finite for finite input: the
+public ``conj``/``disj`` handle the infinities first (``+inf`` entries dropped, a ``-inf``
+entry gives ``-inf``, the empty set gives ``+inf``) and replace every entry that does not
+take part by a safe in-range value (the double-``where`` idiom, so that no ``0 * inf``
+reaches a backward pass).
 
 A NaN entry that takes part makes the result NaN: a broken signal should be seen,
 not silently aggregated away.

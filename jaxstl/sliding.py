@@ -10,7 +10,7 @@ The window is split along a block schedule shared by every stream: blocks of ``W
 samples, ``W`` the window length. A step combines the running aggregate of the
 current block's samples (``back``) with the suffix aggregate of the previous block
 that is still in the window (``front[j]``); ``front`` is recomputed once per block by
-an associative scan. Per-stream resets need no extra state: the samples since a reset
+a reverse ``lax.scan`` over the block's samples (``online._suffixes``). Per-stream resets need no extra state: the samples since a reset
 are always the newest ones, so they are a prefix of ``back`` (which restarts at the
 reset) and a suffix ``front[j]`` with a larger ``j``.
 
