@@ -15,7 +15,7 @@ import sys
 import time
 from typing import Optional, Sequence
 
-from agents.config import PRESETS, ConfigError, SACConfig, config_from, validate
+from agents.config import PRESETS, ConfigError, SACConfig, config_from
 from jaxstl.cli import CliError, add_monitor_command
 
 __all__ = ["main", "build_parser", "add_train_arguments", "fields_given"]
@@ -106,17 +106,9 @@ def config_from_args(args) -> tuple[SACConfig, str, bool]:
     if args.resume:
         if not args.run_dir:
             raise ConfigError("--resume needs --run-dir (the run to continue)")
-        from agents.rundir import load_config
+        from agents.rundir import load_config, resume_config
 
-        config = load_config(args.run_dir)
-        allowed = {"total_steps", "checkpoint_every", "driver"}
-        changed = sorted(k for k, v in given.items() if k not in allowed
-                         and v != getattr(config, k))
-        if changed:
-            raise ConfigError(f"config field {changed[0]!r} differs from the run's "
-                              "config.json; a resumed run may only change total_steps, "
-                              "checkpoint_every and driver")
-        config = validate(config.replace(**{k: v for k, v in given.items() if k in allowed}))
+        config = resume_config(load_config(args.run_dir), given, args.run_dir)
         return config, args.run_dir, True
     env = given.pop("env", SACConfig.env)
     config = config_from(args.preset, env, **given)

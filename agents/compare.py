@@ -17,6 +17,7 @@ and writes into ``run_dir``:
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import os
 import warnings
@@ -267,7 +268,7 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
             progress: bool = True, **overrides) -> dict:
     """Train (or resume), evaluate and write the table and plots; returns the rows."""
     from agents.evaluate import evaluate
-    from agents.rundir import load_config
+    from agents.rundir import load_config, resume_config
     from agents.train import prepare, train
 
     if steps is not None:
@@ -275,12 +276,7 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
     config = config_from(preset, env, semantics=tuple(semantics), seeds=seeds, **overrides)
     resume = os.path.isfile(os.path.join(run_dir, "config.json"))
     if resume:
-        saved = load_config(run_dir)
-        if saved.replace(total_steps=config.total_steps) != config:
-            diff = [k for k, v in config.to_dict().items()
-                    if k != "total_steps" and saved.to_dict()[k] != v]
-            raise ValueError(f"{run_dir} holds a run with a different config (field "
-                             f"{diff[0]!r}); choose another --run-dir or the same settings")
+        config = resume_config(load_config(run_dir), dataclasses.asdict(config), run_dir)
     trainer = prepare(config)
     train(config, run_dir, resume=resume, progress=progress, trainer=trainer)
     summary = evaluate(run_dir, episodes=episodes, deterministic=deterministic)

@@ -56,6 +56,26 @@ def load_config(run_dir: str) -> SACConfig:
     return validate(SACConfig(**values))
 
 
+RESUMABLE_FIELDS = ("total_steps", "checkpoint_every", "driver")
+"""What a resumed run may change: anything else would no longer continue the same run."""
+
+
+def resume_config(saved: SACConfig, changes: dict, run_dir: str) -> SACConfig:
+    """The config a run saved in ``run_dir`` continues with, given the fields asked for
+    (``changes``); a field outside :data:`RESUMABLE_FIELDS` that differs from the saved
+    one is refused, naming it. ``jaxstl train --resume`` and ``jaxstl compare`` both ask
+    this one question."""
+    differing = sorted(k for k, v in changes.items()
+                       if k not in RESUMABLE_FIELDS and v != getattr(saved, k))
+    if differing:
+        raise ConfigError(f"config field {differing[0]!r} differs from the config.json of "
+                          f"{run_dir}; a resumed run may change only "
+                          f"{', '.join(RESUMABLE_FIELDS)} (choose another run directory, or "
+                          "the same settings)")
+    return validate(saved.replace(**{k: v for k, v in changes.items()
+                                     if k in RESUMABLE_FIELDS}))
+
+
 def checkpointer(run_dir: str):
     import orbax.checkpoint as ocp
 

@@ -333,3 +333,15 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     assert (tmp_path / "full" / "policy" / "policy.json").is_file()
     assert not any(p.name.endswith((".tmp", ".old", ".best"))
                    for p in (tmp_path / "full" / "policy").iterdir())
+
+
+def test_one_resume_check_for_train_and_compare():
+    from agents.rundir import RESUMABLE_FIELDS, resume_config
+
+    saved = config_from("quick", "point", **SMALL)
+    assert resume_config(saved, {"total_steps": 3200, "batch_size": 64}, "d").total_steps == 3200
+    with pytest.raises(ConfigError, match="'batch_size' differs"):
+        resume_config(saved, {"total_steps": 3200, "batch_size": 32}, "d")
+    with pytest.raises(ConfigError, match="'n_step'"):
+        resume_config(saved, saved.replace(n_step=3).to_dict(), "d")
+    assert set(RESUMABLE_FIELDS) == {"total_steps", "checkpoint_every", "driver"}
