@@ -16,7 +16,7 @@ import time
 from typing import Optional, Sequence
 
 from agents.config import PRESETS, ConfigError, SACConfig, config_from
-from jaxstl.cli import CliError, add_monitor_command
+from jaxstl.cli import CliError, add_monitor_command, run_command
 
 __all__ = ["main", "build_parser", "add_train_arguments", "fields_given"]
 
@@ -313,16 +313,15 @@ def cmd_evaluate(args) -> int:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        if args.command != "monitor":
-            _need_rl(args.command)
-        return args.func(args)
-    except (CliError, ConfigError) as err:
-        print(f"jaxstl {args.command}: error: {err}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # `jaxstl monitor ... | head`: the reader left; not an error
-        sys.stderr.close()
-        return 0
+    if args.command != "monitor":
+        command = args.func
+
+        def needing_rl(a):
+            _need_rl(a.command)
+            return command(a)
+
+        args.func = needing_rl
+    return run_command(args, errors=(ConfigError,))
 
 
 if __name__ == "__main__":

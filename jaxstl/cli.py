@@ -195,17 +195,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def run_command(args, errors: tuple = ()) -> int:
+    """Run a parsed command: a CliError (or one of ``errors``) prints ``jaxstl CMD: error:
+    ...`` and gives exit code 2; a closed pipe is not an error."""
     try:
         return args.func(args)
-    except CliError as err:
+    except (CliError, *errors) as err:
         print(f"jaxstl {args.command}: error: {err}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `jaxstl monitor ... | head`: the reader left; not an error
         sys.stderr.close()
         return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    return run_command(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":
