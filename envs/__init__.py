@@ -3,7 +3,8 @@
 - :mod:`envs.specs`: the specs (the paper's Table 3) and each env's named signals;
 - :func:`envs.make` / :func:`envs.register` (:mod:`envs.brax_envs`): the Brax form,
   functional and jit-able, single or batched and auto-resetting;
-- :mod:`envs.gym`: a gymnasium wrapper with the same reward for C-MuJoCo users.
+- :mod:`envs.gym`: gymnasium wrappers (single and vector envs) with the same reward for
+  C-MuJoCo users.
 """
 
 from envs.brax_envs import BACKENDS, BatchedSTLEnv, STLEnv, default_formula, make, register

@@ -1,22 +1,30 @@
-"""A gymnasium wrapper that puts the online STL robustness reward on any env.
+"""Gymnasium wrappers that put the online STL robustness reward on any env.
 
     import gymnasium as gym
-    from envs.gym import STLReward
+    from envs.gym import STLReward, make_vec
     env = STLReward(gym.make("Hopper-v5"), semantics="sss")       # the paper's spec
+    envs = make_vec("Hopper-v5", 8, semantics="sss")              # gymnasium.vector, batched
 
 For the six MuJoCo benchmarks (``Hopper-v5`` etc.) the spec and signal table of
 ``envs/specs.py`` are the defaults; any other env gives ``spec`` and a ``signals``
 callable ``(env, obs, action) -> {name: value}``. The reward of the step into
 ``s_{t+1}`` is the online robustness at ``s_{t+1}`` over ``s_0 .. s_{t+1}`` (``reset``
-feeds ``s_0``), computed by the same :class:`jaxstl.Monitor` as the Brax form, so the
-two give the same rewards for the same signal sequence. The env's own reward is kept
-in ``info["default_reward"]``.
+feeds ``s_0``), the same online robustness as the Brax form's :class:`jaxstl.Monitor`, so the two give
+the same rewards for the same signal sequence. The env's own reward is kept in
+``info["default_reward"]``.
+
+By default the monitors run on the host in Python floats (``monitor="host"``,
+:class:`jaxstl.HostMonitor`): one stream stepped from Python is what a gymnasium env is,
+and there a jitted call's dispatch, and XLA's thread pool competing with torch's,
+cost more than the robustness itself (``benchmarks/gym_wrapper.py`` measures both;
+the README has the figures). ``monitor="jax"`` steps a jitted :class:`jaxstl.Monitor`
+instead (for the vector wrapper: one batched call per vector step).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional
+from typing import Callable, Mapping, Optional, Sequence
 
 import gymnasium
 import jax
@@ -26,7 +34,12 @@ import numpy as np
 import jaxstl
 from envs.specs import EnvSpec, get_spec, normalised_for_agm
 
-__all__ = ["STLReward", "mujoco_signals"]
+__all__ = ["STLReward", "STLSignals", "STLVectorReward", "make_vec", "mujoco_signals",
+           "MONITORS"]
+
+MONITORS = ("host", "jax")
+"""How the wrappers compute the robustness: on the host in Python floats (the default,
+picked by ``benchmarks/gym_wrapper.py``), or by a jitted :class:`jaxstl.Monitor`."""
 
 
 def _known_spec(env: gymnasium.Env) -> Optional[EnvSpec]:
@@ -62,6 +75,109 @@ def mujoco_signals(spec: EnvSpec) -> Callable:
     return read
 
 
+def _resolve(known: Optional[EnvSpec], spec, semantics, safety, signal_names=None):
+    """``(reward formula, safety formula or None, semantics)`` of a wrapper, checked."""
+    sem = jaxstl.semantics(semantics)
+    if spec is None:
+        if known is None:
+            raise ValueError("the env is not one of the six benchmarks: pass spec= and "
+                             "signals=")
+        phi = known.formula
+        if sem.name == "agm":
+            phi = normalised_for_agm(phi, known.agm_scales)
+        if safety is None and known.safety is not None:
+            safety = known.safety
+    else:
+        phi = jaxstl.parse(spec)
+    safety = None if safety is None else jaxstl.parse(safety)
+    if signal_names is not None:
+        available = set(signal_names)
+        for formula in (phi,) + ((safety,) if safety is not None else ()):
+            missing = [n for n in formula.signals if n not in available]
+            if missing:
+                raise KeyError(f"signal {missing[0]!r} is not one of {known.name}'s signals "
+                               f"({', '.join(sorted(available))})")
+    for what, formula in (("reward", phi), ("safety", safety)):
+        if formula is not None and not jaxstl.HostMonitor(formula).finite_from_start:
+            raise ValueError(f"the {what} formula {formula} can be infinite right after a "
+                             "reset (a window with a > 0, or a bare true/false); start "
+                             "every window at 0")
+    return phi, safety, sem
+
+
+class _MonitorBank:
+    """The reward and safety monitors of ``streams`` streams, stepped together.
+
+    ``step(signals, restart)`` takes one signal mapping per stream and restarts the streams
+    where ``restart`` is True before feeding them; it returns the robustness and the
+    safety value of each stream (NumPy, float64 on the host, float32 under ``jax``)."""
+
+    def __init__(self, phi, safety, sem, streams: int, kind: str):
+        if kind not in MONITORS:
+            raise ValueError(f"unknown monitor {kind!r}; choose one of {', '.join(MONITORS)}")
+        self.kind, self.streams = kind, streams
+        self.names = tuple(sorted(set(phi.signals) | set(safety.signals if safety else ())))
+        if kind == "host":
+            self.reward = [jaxstl.HostMonitor(phi, sem) for _ in range(streams)]
+            self.safety = ([jaxstl.HostMonitor(safety, "classical") for _ in range(streams)]
+                           if safety is not None else None)
+            return
+        self.reward_monitor = jaxstl.Monitor(phi, sem)
+        self.safety_monitor = jaxstl.Monitor(safety, "classical") if safety is not None else None
+        # One jitted call updates both monitors of every stream from one packed
+        # [streams, signals] array, and one transfer brings the values back: on a CPU the
+        # per-call and per-array overheads, not the arithmetic, dominate here.
+        self._step = jax.jit(self._jax_step)
+        self._state = (self.reward_monitor.init((streams,)),
+                       self.safety_monitor.init((streams,)) if safety is not None else None)
+
+    def _jax_step(self, states, values, restart):
+        sig = {name: values[:, i] for i, name in enumerate(self.names)}
+        reward_state = self.reward_monitor.reset(states[0], where=restart)
+        reward_state, rho = self.reward_monitor.step(reward_state, sig)
+        if self.safety_monitor is None:
+            return (reward_state, None), jnp.stack([rho, rho])
+        safe_state = self.safety_monitor.reset(states[1], where=restart)
+        safe_state, safe = self.safety_monitor.step(safe_state, sig)
+        return (reward_state, safe_state), jnp.stack([rho, safe])
+
+    def step(self, signals: Sequence[Mapping], restart, active=None
+             ) -> tuple[np.ndarray, Optional[np.ndarray]]:
+        """Feed ``signals[i]`` to stream i, restarting it first where ``restart[i]``; with
+        ``active``, only the active streams are fed (the others' values are NaN)."""
+        if self.kind == "host":
+            rho = np.full(self.streams, np.nan)
+            safe = np.full(self.streams, np.nan) if self.safety is not None else None
+            for i, sig in enumerate(signals):
+                if active is not None and not active[i]:
+                    continue
+                if restart[i]:
+                    self.reward[i].reset()
+                    if safe is not None:
+                        self.safety[i].reset()
+                rho[i] = self.reward[i].step(sig)
+                if safe is not None:
+                    safe[i] = self.safety[i].step(sig)
+            return rho, safe
+        if active is not None and not np.all(active):
+            # The batched Monitor's write positions are shared by its streams, so they
+            # step together or not at all (jaxstl/online.py).
+            raise ValueError("monitor='jax' steps every stream at once; use monitor='host'")
+        values = np.array([[sig[name] for name in self.names] for sig in signals], np.float32)
+        self._state, out = self._step(self._state, values, np.asarray(restart, bool))
+        out = np.asarray(out).astype(np.float64)
+        return out[0], (out[1] if self.safety_monitor is not None else None)
+
+
+def _checked_signals(read: Callable, env, obs, action, names: Sequence[str]) -> dict:
+    sig = read(env, obs, action)
+    missing = [n for n in names if n not in sig]
+    if missing:
+        raise KeyError(f"the signals callable returned no {missing[0]!r}, which the spec "
+                       f"reads (it returned: {', '.join(sorted(sig))})")
+    return sig
+
+
 class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     """Replace an env's reward by the online robustness of an STL spec.
 
@@ -70,93 +186,218 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     ``semantics``: a semantics or its name. ``safety``: the formula whose classical online
     robustness goes to ``info["stl_safety"]`` (default: the benchmark's ``always`` part).
     With ``semantics="agm"`` and the default spec, the spec's normalised form is used.
+    ``monitor``: ``"host"`` (default) or ``"jax"`` (see :data:`MONITORS`).
     """
 
     def __init__(self, env: gymnasium.Env, spec=None, signals: Optional[Callable] = None,
-                 semantics="sss", safety=None):
+                 semantics="sss", safety=None, monitor: str = "host"):
         # recorded so that gymnasium can re-create the wrapped env (env_checker does)
         gymnasium.utils.RecordConstructorArgs.__init__(
-            self, spec=spec, signals=signals, semantics=semantics, safety=safety)
+            self, spec=spec, signals=signals, semantics=semantics, safety=safety,
+            monitor=monitor)
         gymnasium.Wrapper.__init__(self, env)
         known = _known_spec(env)
-        sem = jaxstl.semantics(semantics)
-        if spec is None:
-            if known is None:
-                raise ValueError(f"{env!r} is not one of the six benchmarks: pass spec= and "
-                                 "signals=")
-            phi = known.formula
-            if sem.name == "agm":
-                phi = normalised_for_agm(phi, known.agm_scales)
-            if safety is None and known.safety is not None:
-                safety = known.safety
-        else:
-            phi = jaxstl.parse(spec)
-        if signals is None:
-            if known is None:
-                raise ValueError("signals= is needed for an env outside the six benchmarks")
-            signals = mujoco_signals(known)
-            available = set(known.signal_doc)
-            for formula in (phi,) + ((jaxstl.parse(safety),) if safety is not None else ()):
-                missing = [n for n in formula.signals if n not in available]
-                if missing:
-                    raise KeyError(f"signal {missing[0]!r} is not one of {known.name}'s signals "
-                                   f"({', '.join(sorted(available))})")
-        self.monitor = jaxstl.Monitor(phi, sem)
-        if not self.monitor.finite_from_start:
-            raise ValueError(f"the reward of {phi} can be infinite right after a reset (a "
-                             "window with a > 0, or a bare true/false); start every window at 0")
-        self.safety_monitor = (jaxstl.Monitor(safety, "classical") if safety is not None
-                               else None)
-        self.read_signals = signals
-        # Per env step, one jitted call updates both monitors from one packed vector of the
-        # signals they read, and one transfer brings both values back: on a CPU the
-        # per-call and per-array overheads, not the monitor's arithmetic, dominate here.
-        self._names = tuple(sorted(set(self.monitor.signals) | set(
-            self.safety_monitor.signals if self.safety_monitor is not None else ())))
-        self._step = jax.jit(self._step_monitors)
-        self._state = None
+        if spec is None and known is None:
+            raise ValueError(f"{env!r} is not one of the six benchmarks: pass spec= and "
+                             "signals=")
+        if signals is None and known is None:
+            raise ValueError("signals= is needed for an env outside the six benchmarks")
+        phi, safety, sem = _resolve(known, spec, semantics, safety,
+                                    known.signal_doc if signals is None else None)
+        self.read_signals = mujoco_signals(known) if signals is None else signals
+        self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
+        self.formula, self.safety_formula, self.semantics = phi, safety, sem
+        self._restart = [True]
+        self._started = False
 
-    def _step_monitors(self, states, values):
-        sig = {name: values[i] for i, name in enumerate(self._names)}
-        state, rho = self.monitor.step(states[0], sig)
-        if self.safety_monitor is None:
-            return (state, None), jnp.stack([rho, rho])
-        safe_state, safe = self.safety_monitor.step(states[1], sig)
-        return (state, safe_state), jnp.stack([rho, safe])
+    @property
+    def monitor(self):
+        """The reward's monitor (a :class:`jaxstl.HostMonitor` or :class:`jaxstl.Monitor`)."""
+        bank = self._bank
+        return bank.reward[0] if bank.kind == "host" else bank.reward_monitor
 
-    def _feed(self, obs, action, info: dict) -> float:
-        sig = self.read_signals(self.env, obs, action)
-        try:
-            values = np.array([sig[name] for name in self._names], np.float32)
-        except KeyError as err:  # checked only on failure: this runs every env step
-            raise KeyError(f"the signals callable returned no {err.args[0]!r}, which the "
-                           f"spec reads (it returned: {', '.join(sorted(sig))})") from None
-        self._state, out = self._step(self._state, values)
-        rho, safe = np.asarray(out).tolist()
+    def _feed(self, obs, action, info: dict, restart: bool) -> float:
+        sig = _checked_signals(self.read_signals, self.env, obs, action, self._bank.names)
+        rho, safe = self._bank.step((sig,), (restart,))
         info["signals"] = sig
-        if self.safety_monitor is not None:
-            info["stl_safety"] = safe
-        return rho
+        if safe is not None:
+            info["stl_safety"] = float(safe[0])
+        return float(rho[0])
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self._state = (self.monitor.init(), self.safety_monitor.init()
-                       if self.safety_monitor is not None else None)
         zero = np.zeros(self.action_space.shape, np.float64)
         info = dict(info)
-        info["stl_robustness"] = self._feed(obs, zero, info)
+        info["stl_robustness"] = self._feed(obs, zero, info, restart=True)
+        self._started = True
         return obs, info
 
     def step(self, action):
-        if self._state is None:
+        if not self._started:
             raise RuntimeError("call reset() before step()")
         obs, default_reward, terminated, truncated, info = self.env.step(action)
         info = dict(info)
         info["default_reward"] = float(default_reward)
-        reward = self._feed(obs, np.asarray(action), info)
+        reward = self._feed(obs, np.asarray(action), info, restart=False)
         if not math.isfinite(reward):
             # Non-finite physics (or signals): end the episode rather than hand a learner
             # a NaN reward; the flag says so.
             info["stl_nonfinite"] = True
             reward, terminated = 0.0, True
         return obs, reward, terminated, truncated, info
+
+
+class STLSignals(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
+    """Put the named signals of every state into ``info["stl_signals"]`` (at reset and
+    at every step): what :class:`STLVectorReward` reads from each sub-env, which may live
+    in another process (``AsyncVectorEnv``). ``signals`` as in :class:`STLReward`."""
+
+    def __init__(self, env: gymnasium.Env, signals: Optional[Callable] = None):
+        gymnasium.utils.RecordConstructorArgs.__init__(self, signals=signals)
+        gymnasium.Wrapper.__init__(self, env)
+        if signals is None:
+            known = _known_spec(env)
+            if known is None:
+                raise ValueError("signals= is needed for an env outside the six benchmarks")
+            signals = mujoco_signals(known)
+        self.read_signals = signals
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        zero = np.zeros(self.action_space.shape, np.float64)
+        return obs, {**info, "stl_signals": self.read_signals(self.env, obs, zero)}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        signals = self.read_signals(self.env, obs, np.asarray(action))
+        return obs, reward, terminated, truncated, {**info, "stl_signals": signals}
+
+
+def _per_stream(stacked: Mapping, names: Sequence[str], streams: int) -> list:
+    """gymnasium.vector's stacked info dict of signals -> one dict per sub-env."""
+    missing = [n for n in names if n not in stacked]
+    if missing:
+        raise KeyError(f"the sub-envs' info['stl_signals'] has no {missing[0]!r}, which the "
+                       f"spec reads (it has: {', '.join(sorted(k for k in stacked if not k.startswith('_')))})")
+    columns = [np.asarray(stacked[n], np.float64).tolist() for n in names]
+    return [dict(zip(names, row)) for row in zip(*columns)] if columns else [{}] * streams
+
+
+def _known_vector_spec(env: gymnasium.vector.VectorEnv) -> Optional[EnvSpec]:
+    """The benchmark a vector env runs: from its own spec (``make_vec``) or its sub-envs'."""
+    env_id = getattr(getattr(env, "spec", None), "id", None)
+    if env_id is None:
+        try:
+            env_id = getattr(env.get_attr("spec")[0], "id", None)
+        except (AttributeError, IndexError):
+            return None
+    try:
+        return None if env_id is None else get_spec(env_id)
+    except ValueError:
+        return None
+
+
+class STLVectorReward(gymnasium.vector.VectorWrapper):
+    """The STL reward on a ``gymnasium.vector`` env (``SyncVectorEnv``, ``AsyncVectorEnv``)
+    whose sub-envs are wrapped in :class:`STLSignals` (:func:`make_vec` builds one).
+
+    Every vector step steps all the sub-envs' monitors together (``monitor="jax"``: one
+    batched jitted call) and restarts a sub-env's monitor where the vector env autoresets
+    it, in each of gymnasium's autoreset modes: ``NEXT_STEP`` (the default: the step that
+    returns a sub-env's reset state gets reward 0, as the vector env gives it, and feeds
+    that state as the new episode's first sample), ``SAME_STEP`` (the reward is the
+    robustness at the final state, read from ``info["final_info"]``; the reset state then
+    starts the new episode) and ``DISABLED`` (``reset(options={"reset_mask": m})``
+    restarts the masked streams). ``info`` gets ``stl_safety`` (the classical safety
+    value per sub-env, when there is a safety part) and ``default_reward``; arguments as
+    in :class:`STLReward`."""
+
+    def __init__(self, env: gymnasium.vector.VectorEnv, spec=None, semantics="sss",
+                 safety=None, monitor: str = "host"):
+        super().__init__(env)
+        known = _known_vector_spec(env)
+        if spec is None and known is None:
+            raise ValueError(f"{env!r} is not one of the six benchmarks: pass spec=")
+        phi, safety, sem = _resolve(known, spec, semantics, safety,
+                                    known.signal_doc if known is not None else None)
+        self.formula, self.safety_formula, self.semantics = phi, safety, sem
+        self._bank = _MonitorBank(phi, safety, sem, self.num_envs, monitor)
+        self._mode = gymnasium.vector.AutoresetMode(
+            env.metadata.get("autoreset_mode", gymnasium.vector.AutoresetMode.NEXT_STEP))
+        if monitor == "jax" and self._mode != gymnasium.vector.AutoresetMode.NEXT_STEP:
+            raise ValueError(f"monitor='jax' supports the NEXT_STEP autoreset mode only (the "
+                             f"env's is {self._mode.name}): use monitor='host'")
+        self._autoreset = np.zeros(self.num_envs, bool)
+        self._started = False
+
+    def _signals(self, info: Mapping) -> list:
+        if "stl_signals" not in info:
+            raise KeyError("the sub-envs report no info['stl_signals']: wrap each in "
+                           "envs.gym.STLSignals (envs.gym.make_vec does)")
+        return _per_stream(info["stl_signals"], self._bank.names, self.num_envs)
+
+    def reset(self, *, seed=None, options=None):
+        # read before the reset: gymnasium's vector envs pop "reset_mask" from options
+        mask = None if options is None else options.get("reset_mask")
+        obs, info = self.env.reset(seed=seed, options=options)
+        if mask is None:
+            restart = active = np.ones(self.num_envs, bool)
+        else:
+            if not self._started:
+                raise RuntimeError("reset the whole vector env before a masked reset")
+            restart = active = np.asarray(mask, bool)
+        rho, safe = self._bank.step(self._signals(info), restart, active)
+        self._autoreset = np.zeros(self.num_envs, bool)
+        self._started = True
+        info = dict(info)
+        info["stl_robustness"] = rho
+        if safe is not None:
+            info["stl_safety"] = safe
+        return obs, info
+
+    def step(self, actions):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        obs, default_reward, terminated, truncated, info = self.env.step(actions)
+        info = dict(info)
+        info["default_reward"] = np.asarray(default_reward, np.float64)
+        signals = self._signals(info)
+        done = np.logical_or(terminated, truncated)
+        none = np.zeros(self.num_envs, bool)
+        if self._mode == gymnasium.vector.AutoresetMode.SAME_STEP and done.any():
+            # The final states end the old episodes and give the rewards; the reset
+            # states then start the new ones.
+            final = _per_stream(info["final_info"]["stl_signals"], self._bank.names,
+                                self.num_envs)
+            ended = [final[i] if done[i] else signals[i] for i in range(self.num_envs)]
+            rho, safe = self._bank.step(ended, none)
+            self._bank.step(signals, done, done)
+            reward = rho
+        else:
+            # NEXT_STEP: the sub-envs that ended last step were reset by this one: their
+            # state is a new episode's first sample, and the vector env's reward there is 0.
+            restart = self._autoreset if self._mode == gymnasium.vector.AutoresetMode.NEXT_STEP \
+                else none
+            rho, safe = self._bank.step(signals, restart)
+            reward = np.where(restart, 0.0, rho)
+        nonfinite = ~np.isfinite(reward)
+        if nonfinite.any():
+            # A NaN reward is replaced by 0 and flagged; unlike STLReward the episode is
+            # not ended, since only the vector env itself can reset its sub-envs.
+            info["stl_nonfinite"] = nonfinite
+            reward = np.where(nonfinite, 0.0, reward)
+        if safe is not None:
+            info["stl_safety"] = safe
+        self._autoreset = done
+        return obs, reward, terminated, truncated, info
+
+
+def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None,
+             vectorization_mode: str = "sync", monitor: str = "host", signals=None,
+             **kwargs) -> STLVectorReward:
+    """``gymnasium.make_vec(env_id, num_envs, vectorization_mode)`` with every sub-env in
+    :class:`STLSignals` and the vector env in :class:`STLVectorReward`."""
+    wrappers = [lambda e: STLSignals(e, signals)]
+    vec = gymnasium.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode,
+                             wrappers=wrappers, **kwargs)
+    return STLVectorReward(vec, spec=spec, semantics=semantics, safety=safety, monitor=monitor)

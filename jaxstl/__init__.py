@@ -6,14 +6,16 @@ The public API (pinned by docs/semantics.md §6):
     sem = jaxstl.semantics("sss")                    # classical, agm, lse, softmax, sss
     rho = jaxstl.robustness(phi, {"v": v, "z": z}, sem)   # offline, [..., T] -> [..., T]
     mon = jaxstl.Monitor(phi, sem)                   # online: the reward
+    host = jaxstl.HostMonitor(phi, sem)              # online, one stream in Python floats
 """
 
 from jaxstl.offline import robustness
+from jaxstl.host import HostMonitor
 from jaxstl.online import Monitor, MonitorState
 from jaxstl.parser import ParseError, parse
 from jaxstl.semantics import SEMANTICS, Semantics, semantics
 from jaxstl.syntax import F, Formula, to_past
 
 __all__ = ["parse", "ParseError", "F", "Formula", "to_past", "semantics", "Semantics",
-           "SEMANTICS", "robustness", "Monitor", "MonitorState"]
+           "SEMANTICS", "robustness", "Monitor", "MonitorState", "HostMonitor"]
 __version__ = "0.1.0"

@@ -72,7 +72,7 @@ def _temporal_nodes(phi: S.Formula) -> list:
 
 
 # Which infinite values a node can take at some step after a reset (for finite signals).
-def _possible_infinities(phi: S.Formula) -> frozenset:
+def possible_infinities(phi: S.Formula) -> frozenset:
     INF, NINF = "+inf", "-inf"
 
     def flip(s):
@@ -96,20 +96,20 @@ def _possible_infinities(phi: S.Formula) -> frozenset:
     if isinstance(phi, S.Predicate):
         return frozenset()
     if isinstance(phi, S.Not):
-        return flip(_possible_infinities(phi.child))
+        return flip(possible_infinities(phi.child))
     if isinstance(phi, S.And):
-        return conj([_possible_infinities(c) for c in phi.children_])
+        return conj([possible_infinities(c) for c in phi.children_])
     if isinstance(phi, S.Or):
-        return disj([_possible_infinities(c) for c in phi.children_])
+        return disj([possible_infinities(c) for c in phi.children_])
     if isinstance(phi, S.Implies):
-        return disj([flip(_possible_infinities(phi.lhs)), _possible_infinities(phi.rhs)])
+        return disj([flip(possible_infinities(phi.lhs)), possible_infinities(phi.rhs)])
     if isinstance(phi, (S.Once, S.Historically)):
-        child = set(_possible_infinities(phi.child))
+        child = set(possible_infinities(phi.child))
         if phi.a > 0:  # the window is empty for the first a samples after a reset
             child.add(NINF if isinstance(phi, S.Once) else INF)
         return frozenset(child)
     if isinstance(phi, S.Since):
-        pair = set(conj([_possible_infinities(phi.rhs), _possible_infinities(phi.lhs)]))
+        pair = set(conj([possible_infinities(phi.rhs), possible_infinities(phi.lhs)]))
         if phi.a > 0:
             pair.add(NINF)
         return frozenset(pair)
@@ -132,7 +132,7 @@ class Monitor:
         self._monoid = window_monoid(self.semantics)
         # `count` only needs to reach the longest window: older ages are never read.
         self._count_cap = max((n.b + 1 for n in self._nodes), default=1)
-        self.finite_from_start: bool = not _possible_infinities(self.past_formula)
+        self.finite_from_start: bool = not possible_infinities(self.past_formula)
 
     # ---- descriptive properties --------------------------------------------
     @property

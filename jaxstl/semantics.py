@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import ClassVar, Optional
+from typing import ClassVar, Optional, Sequence
 
 import chex
 import jax
@@ -44,6 +44,9 @@ def _log_sum_exp_nonpos(z: chex.Array, mask: chex.Array, axis: int) -> chex.Arra
     z = 0 in the mask; 0 where the mask is empty (a branch that `where` discards)."""
     total = jnp.sum(jnp.where(mask, jnp.exp(z), 0.0), axis=axis, keepdims=True)
     return jnp.log(jnp.where(total > 0, total, 1.0))
+
+
+_SQRT_TINY_FLOAT64 = math.sqrt(np.finfo(np.float64).tiny)
 
 
 def _nonzero(x):
@@ -75,6 +78,42 @@ class Semantics:
     def disj(self, x, axis: int = -1, where=None) -> jax.Array:
         """n-ary disjunction: ``-conj(-x)``."""
         return -self.conj(-jnp.asarray(x), axis=axis, where=where)
+
+    # ---- one stream on the host, in Python floats ------------------------------------
+    def conj_floats(self, values: Sequence[float]) -> float:
+        """conj of a non-empty list of Python floats, in float64 on the host.
+
+        The same conventions as :meth:`conj` (docs/semantics.md §3): a NaN gives NaN, a
+        ``-inf`` gives ``-inf``, ``+inf`` entries are dropped, the empty set is ``+inf``.
+        It serves :class:`jaxstl.host.HostMonitor`, which steps one stream at a time where
+        a jitted call's dispatch would cost a hundred times the arithmetic
+        (tests/test_host.py checks it against :meth:`conj` in float64)."""
+        total = sum(values)
+        # One C-level sum screens the common case: a finite total means no NaN and no
+        # infinity among the values (inf - inf and NaN both give NaN, one inf gives inf).
+        if total - total != 0.0:
+            if any(v != v for v in values):
+                return math.nan
+            if -math.inf in values:
+                return -math.inf
+            values = [v for v in values if v != math.inf]
+            if not values:
+                return math.inf
+            total = sum(values)
+        if len(values) == 1:
+            return self._single_float(values[0])
+        return self._aggregate_floats(values, total)
+
+    def disj_floats(self, values: Sequence[float]) -> float:
+        """disj of Python floats: ``-conj(-x)``."""
+        return -self.conj_floats([-v for v in values])
+
+    def _single_float(self, x: float) -> float:
+        return x
+
+    def _aggregate_floats(self, values: list, total: float) -> float:
+        """conj of two or more finite floats whose sum is ``total``."""
+        raise NotImplementedError
 
     # ---- along one axis ------------------------------------------------------------
     def _conj_axis(self, r: chex.Array, where: Optional[chex.Array], axis: int) -> chex.Array:
@@ -142,6 +181,9 @@ class Classical(Semantics):
             r = jnp.where(where, r, jnp.inf)
         return jnp.min(r, axis=axis)
 
+    def _aggregate_floats(self, values, total):
+        return min(values)
+
 
 @dataclasses.dataclass(frozen=True)
 class LSE(Semantics):
@@ -154,6 +196,10 @@ class LSE(Semantics):
     def _aggregate(self, r, mask, n, low, axis):
         low = jax.lax.stop_gradient(low)  # the shift cancels in value and gradient
         return low - _log_sum_exp_nonpos(-self.beta * (r - low), mask, axis) / self.beta
+
+    def _aggregate_floats(self, values, total):
+        low, beta, exp = min(values), self.beta, math.exp
+        return low - math.log(sum([exp(-beta * (v - low)) for v in values])) / beta
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,6 +232,18 @@ class SoftMax(Semantics):
         den = jnp.sum(weight, axis=axis, keepdims=True)
         return jnp.where(low == 0, 0.0, num / _nonzero(den))
 
+    def _aggregate_floats(self, values, total):
+        low, nu, exp = min(values), self.nu, math.exp
+        if abs(low) < _SQRT_TINY_FLOAT64:  # as in _aggregate, in float64's range
+            return 0.0
+        # exp(-nu s) with s = (v - low) / low >= 0 (low > 0), exp((1 + nu) s) with s <= 0
+        # (low < 0): every exponent is <= 0, and an underflow to 0 drops the entry.
+        if low > 0:
+            weights = [exp(-nu * (v - low) / low) for v in values]
+            return sum([w * v for w, v in zip(weights, values)]) / sum(weights)
+        weights = [exp(nu * (v - low) / low) for v in values]
+        return low * sum([w * exp((v - low) / low) for w, v in zip(weights, values)]) / sum(weights)
+
 
 @dataclasses.dataclass(frozen=True)
 class AGM(Semantics):
@@ -207,6 +265,16 @@ class AGM(Semantics):
         positive = jnp.expm1(jnp.sum(jnp.where(mask, jnp.log1p(pos_safe), 0.0), axis=axis,
                                      keepdims=True) / count)
         return jnp.where(some_nonpositive, negative, positive)
+
+    def _single_float(self, x):
+        return min(max(x, -1.0), 1.0)
+
+    def _aggregate_floats(self, values, total):
+        clipped = [min(max(v, -1.0), 1.0) for v in values]
+        if min(clipped) <= 0:
+            return sum([min(v, 0.0) for v in clipped]) / len(clipped)
+        log1p = math.log1p
+        return math.expm1(sum([log1p(v) for v in clipped]) / len(clipped))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,6 +298,12 @@ class SSS(Semantics):
         count = jnp.maximum(n, 1).astype(r.dtype)
         total = jnp.sum(jnp.where(mask, r, 0.0), axis=axis, keepdims=True)
         return (total - spread * jax.scipy.special.erf(self.mu * spread)) / count
+
+    def _aggregate_floats(self, values, total):
+        low, high, eta, exp = min(values), max(values), self.eta, math.exp
+        spread = (high - low) + (math.log(sum([exp(eta * (v - high)) for v in values]))
+                                 + math.log(sum([exp(-eta * (v - low)) for v in values]))) / eta
+        return (total - spread * math.erf(self.mu * spread)) / len(values)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))

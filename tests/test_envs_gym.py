@@ -10,7 +10,7 @@ from hypothesis import given, settings
 
 import jaxstl
 from envs import ENV_SPECS, get_spec, normalised_for_agm
-from envs.gym import STLReward, mujoco_signals
+from envs.gym import MONITORS, STLReward, STLSignals, STLVectorReward, make_vec, mujoco_signals
 from tests.strategies import formulas, traces
 
 GYM_IDS = [s.gym_id for s in ENV_SPECS.values()]
@@ -31,20 +31,22 @@ def rollout(env, steps, seed=0):
     return trace, np.array(rewards), infos
 
 
+@pytest.mark.parametrize("monitor", MONITORS)
 @pytest.mark.parametrize("gym_id", GYM_IDS)
-def test_reward_is_the_online_robustness_of_the_recorded_signals(gym_id):
+def test_reward_is_the_online_robustness_of_the_recorded_signals(gym_id, monitor):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        env = STLReward(gym.make(gym_id), semantics="sss")
+        env = STLReward(gym.make(gym_id), semantics="sss", monitor=monitor)
     spec = get_spec(gym_id)
     trace, rewards, infos = rollout(env, 40)
     assert set(trace) == set(spec.signal_doc)
     # reset fed s0: the reward of step t is the online robustness at s_{t+1} over s_0..s_{t+1}
+    # (the host monitor computes in float64, the JAX reference in float32)
     online = np.asarray(jaxstl.Monitor(spec.spec, "sss").run(trace))
-    np.testing.assert_allclose(rewards, online[1:], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(rewards, online[1:], rtol=1e-5, atol=1e-5)
     if spec.safety is not None:
         safety = np.asarray(jaxstl.Monitor(spec.safety, "classical").run(trace))
-        np.testing.assert_allclose([i["stl_safety"] for i in infos], safety[1:], atol=1e-6)
+        np.testing.assert_allclose([i["stl_safety"] for i in infos], safety[1:], atol=1e-5)
     assert all("default_reward" in i for i in infos)
     # the torso x is gym v5's own x_position (Humanoid's x is the centre of mass; gym v5
     # reports its torso there)
@@ -98,8 +100,13 @@ def test_normalising_for_agm_keeps_signs(phi, sig):
 def test_bad_configuration_names_the_culprit():
     with pytest.raises(KeyError, match="'w' is not one of hopper's signals.*foot"):
         STLReward(gym.make("Hopper-v5"), spec="eventually[0,5](w > 0)")
-    with pytest.raises(ValueError, match="infinite right after a reset"):
+    with pytest.raises(ValueError, match="reward formula .* infinite right after a reset"):
         STLReward(gym.make("Hopper-v5"), spec="eventually[2,5](v > 0)")
+    # a safety part that is +inf after a reset would count as satisfied
+    with pytest.raises(ValueError, match="safety formula .* infinite right after a reset"):
+        STLReward(gym.make("Hopper-v5"), safety="always[1,3](z > 0.7)")
+    with pytest.raises(ValueError, match="unknown monitor 'numba'.*host, jax"):
+        STLReward(gym.make("Hopper-v5"), monitor="numba")
     with pytest.raises(ValueError, match="not one of the six benchmarks"):
         STLReward(gym.make("CartPole-v1"))
     with pytest.raises(ValueError, match="signals= is needed"):
@@ -120,7 +127,8 @@ def test_custom_env_custom_signals_and_nonfinite_signals():
     env = STLReward(gym.make("CartPole-v1"), spec="always[0,10](abs(theta) < 0.2)",
                     signals=cartpole, semantics="classical")
     trace, rewards, _ = rollout(env, 20)
-    np.testing.assert_allclose(rewards, np.asarray(env.monitor.run(trace))[1:], atol=1e-6)
+    reference = jaxstl.Monitor(env.formula, "classical").run(trace)
+    np.testing.assert_allclose(rewards, np.asarray(reference)[1:], atol=1e-6)
 
     broken = STLReward(gym.make("CartPole-v1"), spec="always[0,3](x < 1)",
                        signals=lambda env, obs, action: {"x": math.nan}, semantics="sss")
@@ -139,3 +147,113 @@ def test_spec_table():
     assert get_spec("hopper").formula == jaxstl.parse(
         "eventually[0,15](v>0.5) and always[0,20]((z>0.7) and (abs(a)<1))")
     assert get_spec("halfcheetah").safety is None
+
+
+# ---- the vector wrapper --------------------------------------------------------------------
+def _vector_reference(phi, sem, signals, restarts):
+    """Per sub-env, the JAX monitor stepped by hand with restarts (float32)."""
+    mon = jaxstl.Monitor(phi, sem)
+    n = len(restarts[0])
+    state, out = mon.init((n,)), []
+    for sig, restart in zip(signals, restarts):
+        state = mon.reset(state, where=np.asarray(restart))
+        state, value = mon.step(state, {k: np.asarray(v, np.float32) for k, v in sig.items()})
+        out.append(np.asarray(value))
+    return np.array(out)
+
+
+def _run_vector(env, steps, seed=0):
+    """(signals per step, reset-step flags per step, rewards, infos), step 0 = reset."""
+    obs, info = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    signals, restarts, rewards, infos = [info["stl_signals"]], [np.ones(env.num_envs, bool)], [], [info]
+    done = np.zeros(env.num_envs, bool)
+    for _ in range(steps):
+        obs, reward, term, trunc, info = env.step(env.action_space.sample())
+        signals.append(info["stl_signals"])
+        restarts.append(done.copy())      # NEXT_STEP: this step reset the ones done before
+        rewards.append(reward)
+        infos.append(info)
+        done = np.logical_or(term, trunc)
+    return signals, restarts, np.array(rewards), infos
+
+
+@pytest.mark.parametrize("monitor", MONITORS)
+def test_vector_wrapper_restarts_each_sub_env_at_its_autoreset(monitor):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        # episodes of 5 and 7 steps: several autoresets, out of step with each other
+        env = STLVectorReward(gym.vector.SyncVectorEnv(
+            [lambda n=n: STLSignals(gym.make("Hopper-v5", max_episode_steps=n)) for n in (5, 7, 7)]),
+            spec=get_spec("hopper").spec, safety=get_spec("hopper").safety, semantics="sss",
+            monitor=monitor)
+    signals, restarts, rewards, infos = _run_vector(env, 16)
+    assert np.sum(restarts[1:]) >= 5
+    reference = _vector_reference(env.formula, "sss",
+                                  [{k: s[k] for k in "avz"} for s in signals], restarts)
+    expected = np.where(np.array(restarts[1:]), 0.0, reference[1:])  # 0 on reset steps
+    np.testing.assert_allclose(rewards, expected, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(infos[0]["stl_robustness"], reference[0], rtol=1e-5, atol=1e-5)
+    assert all("default_reward" in i and "stl_safety" in i for i in infos[1:])
+    safety = _vector_reference(env.safety_formula, "classical",
+                               [{k: s[k] for k in "az"} for s in signals], restarts)
+    np.testing.assert_allclose([i["stl_safety"] for i in infos[1:]], safety[1:], atol=1e-5)
+
+
+def test_vector_wrapper_same_step_and_disabled_autoreset_modes():
+    def make(mode):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return STLVectorReward(gym.vector.SyncVectorEnv(
+                [lambda: STLSignals(gym.make("Hopper-v5", max_episode_steps=4))] * 2,
+                autoreset_mode=mode), spec="always[0,2](z > 1.2)", semantics="classical")
+
+    # SAME_STEP: the reward of an episode's last step is the robustness at its final state
+    env = make(gym.vector.AutoresetMode.SAME_STEP)
+    obs, info = env.reset(seed=1)
+    env.action_space.seed(1)
+    single = [STLReward(gym.make("Hopper-v5", max_episode_steps=4), spec="always[0,2](z > 1.2)",
+                        signals=mujoco_signals(get_spec("hopper")), semantics="classical")
+              for _ in range(2)]
+    for i, e in enumerate(single):
+        e.reset(seed=1 + i)  # SyncVectorEnv seeds sub-env i with seed + i
+    for t in range(9):
+        actions = env.action_space.sample()
+        _, reward, term, trunc, info = env.step(actions)
+        for i, e in enumerate(single):
+            _, r, te, tr, _ = e.step(actions[i])
+            assert reward[i] == pytest.approx(r, abs=1e-9), (t, i)
+            if te or tr:
+                e.reset()
+    # DISABLED: the user resets the done sub-envs with a mask; only those restart
+    env = make(gym.vector.AutoresetMode.DISABLED)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NEXT_STEP autoreset mode only"):
+        STLVectorReward(env.env, spec="always[0,2](z > 1.2)", monitor="jax")
+    for _ in range(4):
+        _, reward, term, trunc, _ = env.step(env.action_space.sample())
+    mask = np.logical_or(term, trunc)
+    assert mask.all()
+    _, info = env.reset(options={"reset_mask": np.array([True, False])})
+    assert np.isfinite(info["stl_robustness"][0]) and np.isnan(info["stl_robustness"][1])
+
+
+def test_make_vec_async_equals_sync_and_bad_setups_are_named():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sync = make_vec("Hopper-v5", 2, semantics="sss")
+        asynchronous = make_vec("Hopper-v5", 2, semantics="sss", vectorization_mode="async")
+    try:
+        out = []
+        for env in (sync, asynchronous):
+            env.reset(seed=3)
+            env.action_space.seed(3)
+            out.append([env.step(env.action_space.sample())[1] for _ in range(6)])
+        np.testing.assert_array_equal(out[0], out[1])
+    finally:
+        asynchronous.close()
+    with pytest.raises(KeyError, match="wrap each in envs.gym.STLSignals"):
+        env = STLVectorReward(gym.vector.SyncVectorEnv([lambda: gym.make("Hopper-v5")]))
+        env.reset(seed=0)
+    with pytest.raises(ValueError, match="not one of the six benchmarks: pass spec="):
+        STLVectorReward(gym.vector.SyncVectorEnv([lambda: gym.make("CartPole-v1")]))
