@@ -54,10 +54,9 @@ def _known_spec(env: gymnasium.Env) -> Optional[EnvSpec]:
 
 def mujoco_signals(spec: EnvSpec) -> Callable:
     """The signal map of one of the six benchmarks, read off a gymnasium MuJoCo env."""
+    import mujoco
 
     def read(env, obs, action) -> dict:
-        import mujoco
-
         base = env.unwrapped
         model, data = base.model, base.data
         com = com_vel = None
@@ -66,11 +65,15 @@ def mujoco_signals(spec: EnvSpec) -> Callable:
             com = (mass * data.xipos).sum(0) / mass.sum()
             mujoco.mj_subtreeVel(model, data)
             com_vel = data.subtree_linvel[1].copy()  # body 1 roots the whole robot
-        # body 1 is the torso (the first body after the world): see envs.specs._planar
-        values = spec.signals(np.asarray(data.qpos), np.asarray(data.qvel),
-                              np.asarray(action, np.float64), com, com_vel,
-                              float(data.xpos[1][2]))
-        return {k: float(v) for k, v in values.items()}
+        # Python floats for the coordinates: indexing and arithmetic on them cost a tenth
+        # of NumPy scalars', and this runs every env step. Body 1 is the torso (the first
+        # body after the world): see envs.specs._planar.
+        values = spec.signals(data.qpos.tolist(), data.qvel.tolist(),
+                              np.asarray(action, np.float64).ravel().tolist(), com, com_vel,
+                              float(data.xpos[1, 2]))
+        if spec.needs_com:
+            return {k: float(v) for k, v in values.items()}
+        return values
 
     return read
 
@@ -169,15 +172,6 @@ class _MonitorBank:
         return out[0], (out[1] if self.safety_monitor is not None else None)
 
 
-def _checked_signals(read: Callable, env, obs, action, names: Sequence[str]) -> dict:
-    sig = read(env, obs, action)
-    missing = [n for n in names if n not in sig]
-    if missing:
-        raise KeyError(f"the signals callable returned no {missing[0]!r}, which the spec "
-                       f"reads (it returned: {', '.join(sorted(sig))})")
-    return sig
-
-
 class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     """Replace an env's reward by the online robustness of an STL spec.
 
@@ -205,9 +199,12 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         phi, safety, sem = _resolve(known, spec, semantics, safety,
                                     known.signal_doc if signals is None else None)
         self.read_signals = mujoco_signals(known) if signals is None else signals
-        self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
-        self._restart = [True]
+        self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
+        if monitor == "host":
+            # one stream: its two monitors, called directly (no arrays on the way)
+            self._host = (self._bank.reward[0],
+                          self._bank.safety[0] if safety is not None else None)
         self._started = False
 
     @property
@@ -217,9 +214,23 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         return bank.reward[0] if bank.kind == "host" else bank.reward_monitor
 
     def _feed(self, obs, action, info: dict, restart: bool) -> float:
-        sig = _checked_signals(self.read_signals, self.env, obs, action, self._bank.names)
-        rho, safe = self._bank.step((sig,), (restart,))
+        sig = self.read_signals(self.env, obs, action)
         info["signals"] = sig
+        try:
+            if self._bank.kind == "host":
+                reward_monitor, safety_monitor = self._host
+                if restart:
+                    reward_monitor.reset()
+                    if safety_monitor is not None:
+                        safety_monitor.reset()
+                if safety_monitor is not None:
+                    info["stl_safety"] = safety_monitor.step(sig)
+                return reward_monitor.step(sig)
+            rho, safe = self._bank.step((sig,), (restart,))
+        except KeyError as err:  # checked only on failure: this runs every env step
+            missing = next(n for n in self._bank.names if n not in sig)
+            raise KeyError(f"the signals callable returned no {missing!r}, which the spec "
+                           f"reads (it returned: {', '.join(sorted(sig))})") from err
         if safe is not None:
             info["stl_safety"] = float(safe[0])
         return float(rho[0])

@@ -63,8 +63,11 @@ class EnvSpec:
 
 
 def _rms(action):
-    """Action magnitude: sqrt(mean_i u_i^2), the paper's CC_t."""
-    return ((action * action).sum() / action.shape[-1]) ** 0.5
+    """Action magnitude: sqrt(mean_i u_i^2), the paper's CC_t (one action vector: an
+    array, or a list of Python floats as the gymnasium wrapper passes it)."""
+    if isinstance(action, list):
+        return math.sqrt(sum([u * u for u in action]) / len(action))
+    return ((action @ action) / action.shape[-1]) ** 0.5
 
 
 def _planar(joints):

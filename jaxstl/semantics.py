@@ -270,11 +270,15 @@ class AGM(Semantics):
         return min(max(x, -1.0), 1.0)
 
     def _aggregate_floats(self, values, total):
-        clipped = [min(max(v, -1.0), 1.0) for v in values]
-        if min(clipped) <= 0:
-            return sum([min(v, 0.0) for v in clipped]) / len(clipped)
+        # min(clipped) <= 0 exactly when min(values) <= 0; clipping then only touches the
+        # entries below -1 (negative branch) or above 1 (positive branch).
+        n = len(values)
+        if min(values) <= 0:
+            return sum([v if v > -1.0 else -1.0 for v in values if v < 0.0]) / n
         log1p = math.log1p
-        return math.expm1(sum([log1p(v) for v in clipped]) / len(clipped))
+        if max(values) <= 1.0:
+            return math.expm1(sum(map(log1p, values)) / n)
+        return math.expm1(sum([log1p(v if v < 1.0 else 1.0) for v in values]) / n)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -301,8 +305,11 @@ class SSS(Semantics):
 
     def _aggregate_floats(self, values, total):
         low, high, eta, exp = min(values), max(values), self.eta, math.exp
-        spread = (high - low) + (math.log(sum([exp(eta * (v - high)) for v in values]))
-                                 + math.log(sum([exp(-eta * (v - low)) for v in values]))) / eta
+        above = below = 0.0  # sum e^{eta (v - high)}, sum e^{-eta (v - low)}: exponents <= 0
+        for v in values:
+            above += exp(eta * (v - high))
+            below += exp(eta * (low - v))
+        spread = (high - low) + (math.log(above) + math.log(below)) / eta
         return (total - spread * math.erf(self.mu * spread)) / len(values)
 
 
