@@ -261,10 +261,13 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
 class STLSignals(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     """Put the named signals of every state into ``info["stl_signals"]`` (at reset and
     at every step): what :class:`STLVectorReward` reads from each sub-env, which may live
-    in another process (``AsyncVectorEnv``). ``signals`` as in :class:`STLReward`."""
+    in another process (``AsyncVectorEnv``). ``signals`` as in :class:`STLReward`;
+    ``names``: report only these (default: all the callable returns). A vector env
+    stacks every reported name into its own array at every step, so fewer is faster."""
 
-    def __init__(self, env: gymnasium.Env, signals: Optional[Callable] = None):
-        gymnasium.utils.RecordConstructorArgs.__init__(self, signals=signals)
+    def __init__(self, env: gymnasium.Env, signals: Optional[Callable] = None,
+                 names: Optional[Sequence[str]] = None):
+        gymnasium.utils.RecordConstructorArgs.__init__(self, signals=signals, names=names)
         gymnasium.Wrapper.__init__(self, env)
         if signals is None:
             known = _known_spec(env)
@@ -272,16 +275,27 @@ class STLSignals(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
                 raise ValueError("signals= is needed for an env outside the six benchmarks")
             signals = mujoco_signals(known)
         self.read_signals = signals
+        self.names = None if names is None else tuple(names)
+
+    def _read(self, obs, action) -> dict:
+        sig = self.read_signals(self.env, obs, action)
+        if self.names is None:
+            return sig
+        try:
+            return {n: sig[n] for n in self.names}
+        except KeyError as err:
+            raise KeyError(f"the signals callable returned no {err.args[0]!r} (it returned: "
+                           f"{', '.join(sorted(sig))})") from None
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
         zero = np.zeros(self.action_space.shape, np.float64)
-        return obs, {**info, "stl_signals": self.read_signals(self.env, obs, zero)}
+        return obs, {**info, "stl_signals": self._read(obs, zero)}
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        signals = self.read_signals(self.env, obs, np.asarray(action))
-        return obs, reward, terminated, truncated, {**info, "stl_signals": signals}
+        return obs, reward, terminated, truncated, {**info,
+                                                    "stl_signals": self._read(obs, action)}
 
 
 def _per_stream(stacked: Mapping, names: Sequence[str], streams: int) -> list:
@@ -408,7 +422,16 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
              **kwargs) -> STLVectorReward:
     """``gymnasium.make_vec(env_id, num_envs, vectorization_mode)`` with every sub-env in
     :class:`STLSignals` and the vector env in :class:`STLVectorReward`."""
-    wrappers = [lambda e: STLSignals(e, signals)]
+    known = None
+    try:
+        known = get_spec(env_id)
+    except ValueError:
+        pass
+    phi, safety_formula, _ = _resolve(known, spec, semantics, safety,
+                                      known.signal_doc if known and signals is None else None)
+    names = sorted(set(phi.signals) | set(safety_formula.signals if safety_formula else ()))
+    wrappers = [lambda e: STLSignals(e, signals, names)]
     vec = gymnasium.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode,
                              wrappers=wrappers, **kwargs)
-    return STLVectorReward(vec, spec=spec, semantics=semantics, safety=safety, monitor=monitor)
+    return STLVectorReward(vec, spec=phi, semantics=semantics, safety=safety_formula,
+                           monitor=monitor)
