@@ -24,9 +24,12 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
+from jaxstl import SEMANTICS
+
 __all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAMES"]
 
-SEMANTICS_NAMES = ("classical", "agm", "lse", "softmax", "sss")
+SEMANTICS_NAMES = SEMANTICS
+"""The semantics a run may train on: jaxstl's own list."""
 
 
 class ConfigError(ValueError):

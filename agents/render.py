@@ -10,6 +10,7 @@ Without one, :class:`RenderUnavailable` says so, before any rollout.
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import tempfile
@@ -67,35 +68,23 @@ def renderer_for(mj_model, width: int, height: int):
             "MUJOCO_GL=egl|osmesa") from None
 
 
-def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str] = None,
-               seed_index: int = 0, steps: Optional[int] = None, deterministic: bool = True,
-               width: int = 320, height: int = 240, fps: int = 30) -> str:
-    """Render one episode of the run's policy; returns the GIF's path."""
+@functools.lru_cache(maxsize=8)
+def _episode_program(config, steps: int, deterministic: bool):
+    """``(env, jitted (actor_params, key) -> (qpos, reward, alive))`` for one episode of
+    ``steps``: the actor's parameters are an argument, so rendering another policy of
+    the same config does not compile again."""
     import jax.numpy as jnp
 
     import envs
     from agents import sac
-    from agents.evaluate import load_policy
 
-    config, meta, params = load_policy(run_dir)
-    semantics = semantics or meta["semantics"][0]
-    if semantics not in params:
-        raise ValueError(f"the run has no {semantics!r} policy; it has "
-                         f"{', '.join(params)}")
     env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
                     solver=config.solver or None)
-    mj_model = getattr(getattr(env.env, "sys", None), "mj_model", None)
-    if mj_model is None:
-        raise RenderUnavailable(f"{config.env} has no MuJoCo model to render")
-    renderer = renderer_for(mj_model, width, height)
-
-    actor = params[semantics][seed_index]
     nets = sac.make_networks(config, env.action_size)
-    steps = config.episode_length if steps is None else steps
 
     @jax.jit
-    def episode(key):
+    def episode(actor, key):
         reset_key, key = jax.random.split(key)
         state = env.reset(reset_key)
 
@@ -111,7 +100,28 @@ def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str]
                                                 jax.random.split(key, steps))
         return qpos, reward, alive
 
-    qpos, reward, alive = jax.device_get(episode(jax.random.PRNGKey(0)))
+    return env, episode
+
+
+def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str] = None,
+               seed_index: int = 0, steps: Optional[int] = None, deterministic: bool = True,
+               width: int = 320, height: int = 240, fps: int = 30) -> str:
+    """Render one episode of the run's policy; returns the GIF's path."""
+    from agents.evaluate import load_policy
+
+    config, meta, params = load_policy(run_dir)
+    semantics = semantics or meta["semantics"][0]
+    if semantics not in params:
+        raise ValueError(f"the run has no {semantics!r} policy; it has "
+                         f"{', '.join(params)}")
+    steps = config.episode_length if steps is None else steps
+    env, episode = _episode_program(config, steps, deterministic)
+    mj_model = getattr(getattr(env.env, "sys", None), "mj_model", None)
+    if mj_model is None:
+        raise RenderUnavailable(f"{config.env} has no MuJoCo model to render")
+    renderer = renderer_for(mj_model, width, height)
+    actor = params[semantics][seed_index]
+    qpos, reward, alive = jax.device_get(episode(actor, jax.random.PRNGKey(0)))
     length = int(np.sum(alive))
     qpos, reward = qpos[:length], reward[:length]
 

@@ -22,7 +22,6 @@ import platform
 import time
 import warnings
 
-import numpy as np
 
 from jaxstl.atomic import write_json
 from _common import ROOT, write_readme_section

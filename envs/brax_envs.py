@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 import jaxstl
-from envs.specs import SPEC_FORMS, EnvSpec, get_spec, normalised_for_agm
+from envs.specs import EnvSpec, get_spec, resolve_spec
 
 __all__ = ["make", "register", "default_formula", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
 
@@ -186,11 +186,7 @@ def register(name: str, factory: Callable, spec: str, signals: Callable,
     key = name.lower()
     if key in _REGISTERED:
         raise ValueError(f"an env named {name!r} is already registered")
-    formula = jaxstl.parse(spec)
-    missing = sorted(set(formula.signals) - set(signal_names))
-    if missing:
-        raise KeyError(f"{name}'s spec reads {missing[0]!r}, which is not among its signals "
-                       f"({', '.join(sorted(signal_names))})")
+    resolve_spec(name, "classical", spec, safety, signal_names=tuple(signal_names))  # checks
     _REGISTERED[key] = (factory, spec, signals, tuple(signal_names), safety)
 
 
@@ -221,25 +217,10 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
             raise ValueError(f"unknown env {name!r}; choose one of {known}") from None
         factory = signals = None
         names, default_spec, default_safety = tuple(bench.signal_doc), bench.spec, bench.safety
-    if spec_form not in SPEC_FORMS:
-        raise ValueError(f"unknown spec form {spec_form!r}; choose one of {', '.join(SPEC_FORMS)}")
-    if spec is None:
-        formula = (jaxstl.parse(default_spec) if bench is None
-                   else default_formula(bench.name, sem, spec_form))
-        safety = default_safety if safety is None else safety
-    else:
-        formula = jaxstl.parse(spec)
-    for what, phi in (("spec", formula), ("safety", safety)):
-        if phi is None:
-            continue
-        phi = jaxstl.parse(phi)
-        missing = [n for n in phi.signals if n not in names]
-        if missing:
-            raise KeyError(f"the {what} reads {missing[0]!r}, which {name} does not have; its "
-                           f"signals are: {', '.join(names)}")
-    if not jaxstl.Monitor(formula, sem).finite_from_start:
-        raise ValueError(f"the reward of {formula} can be infinite right after a reset (a "
-                         "window with a > 0, or a bare true/false); start every window at 0")
+    resolved = resolve_spec(name, sem, spec, safety, spec_form, bench=bench,
+                            default_spec=default_spec, default_safety=default_safety,
+                            signal_names=names)
+    formula, safety = resolved.formula, resolved.safety
     if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
         backend = "generalized" if bench is not None and bench.name == "swimmer" else "mjx"
     if backend not in BACKENDS:
@@ -293,11 +274,7 @@ def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
     key = name.lower()
     if key in _REGISTERED:
         return jaxstl.parse(_REGISTERED[key][1])
-    bench = get_spec(name)
-    formula = bench.formula_as(spec_form)
-    if jaxstl.semantics(semantics).name == "agm":
-        formula = normalised_for_agm(formula, bench.agm_scales)
-    return formula
+    return resolve_spec(name, semantics, spec_form=spec_form, bench=get_spec(name)).formula
 
 
 def _available():

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxstl
-from envs.specs import EnvSpec, get_spec, normalised_for_agm
+from envs.specs import EnvSpec, get_spec, resolve_spec
 
 __all__ = ["STLReward", "STLSignals", "STLVectorReward", "make_vec", "mujoco_signals",
            "MONITORS"]
@@ -78,34 +78,14 @@ def mujoco_signals(spec: EnvSpec) -> Callable:
     return read
 
 
-def _resolve(known: Optional[EnvSpec], spec, semantics, safety, signal_names=None):
-    """``(reward formula, safety formula or None, semantics)`` of a wrapper, checked."""
-    sem = jaxstl.semantics(semantics)
-    if spec is None:
-        if known is None:
-            raise ValueError("the env is not one of the six benchmarks: pass spec= and "
-                             "signals=")
-        phi = known.formula
-        if sem.name == "agm":
-            phi = normalised_for_agm(phi, known.agm_scales)
-        if safety is None and known.safety is not None:
-            safety = known.safety
-    else:
-        phi = jaxstl.parse(spec)
-    safety = None if safety is None else jaxstl.parse(safety)
-    if signal_names is not None:
-        available = set(signal_names)
-        for formula in (phi,) + ((safety,) if safety is not None else ()):
-            missing = [n for n in formula.signals if n not in available]
-            if missing:
-                raise KeyError(f"signal {missing[0]!r} is not one of {known.name}'s signals "
-                               f"({', '.join(sorted(available))})")
-    for what, formula in (("reward", phi), ("safety", safety)):
-        if formula is not None and not jaxstl.HostMonitor(formula).finite_from_start:
-            raise ValueError(f"the {what} formula {formula} can be infinite right after a "
-                             "reset (a window with a > 0, or a bare true/false); start "
-                             "every window at 0")
-    return phi, safety, sem
+def _resolve(known: Optional[EnvSpec], env, spec, semantics, safety, signal_names=None,
+             spec_form: str = "as-written"):
+    """``(reward formula, safety formula or None, semantics)`` of a wrapper, checked by
+    the one spec resolver, ``envs.specs.resolve_spec``."""
+    name = known.name if known is not None else repr(env)
+    resolved = resolve_spec(name, semantics, spec, safety, spec_form, bench=known,
+                            signal_names=None if signal_names is None else tuple(signal_names))
+    return resolved.formula, resolved.safety, resolved.semantics
 
 
 class _MonitorBank:
@@ -180,15 +160,18 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     ``semantics``: a semantics or its name. ``safety``: the formula whose classical online
     robustness goes to ``info["stl_safety"]`` (default: the benchmark's ``always`` part).
     With ``semantics="agm"`` and the default spec, the spec's normalised form is used.
-    ``monitor``: ``"host"`` (default) or ``"jax"`` (see :data:`MONITORS`).
+    ``monitor``: ``"host"`` (default) or ``"jax"`` (see :data:`MONITORS`). ``spec_form``:
+    the default spec as written or as the paper's code trained on it
+    (``envs.specs.SPEC_FORMS``).
     """
 
     def __init__(self, env: gymnasium.Env, spec=None, signals: Optional[Callable] = None,
-                 semantics="sss", safety=None, monitor: str = "host"):
+                 semantics="sss", safety=None, monitor: str = "host",
+                 spec_form: str = "as-written"):
         # recorded so that gymnasium can re-create the wrapped env (env_checker does)
         gymnasium.utils.RecordConstructorArgs.__init__(
             self, spec=spec, signals=signals, semantics=semantics, safety=safety,
-            monitor=monitor)
+            monitor=monitor, spec_form=spec_form)
         gymnasium.Wrapper.__init__(self, env)
         known = _known_spec(env)
         if spec is None and known is None:
@@ -196,8 +179,8 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
                              "signals=")
         if signals is None and known is None:
             raise ValueError("signals= is needed for an env outside the six benchmarks")
-        phi, safety, sem = _resolve(known, spec, semantics, safety,
-                                    known.signal_doc if signals is None else None)
+        phi, safety, sem = _resolve(known, env, spec, semantics, safety,
+                                    known.signal_doc if signals is None else None, spec_form)
         self.read_signals = mujoco_signals(known) if signals is None else signals
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
@@ -338,13 +321,11 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
     in :class:`STLReward`."""
 
     def __init__(self, env: gymnasium.vector.VectorEnv, spec=None, semantics="sss",
-                 safety=None, monitor: str = "host"):
+                 safety=None, monitor: str = "host", spec_form: str = "as-written"):
         super().__init__(env)
         known = _known_vector_spec(env)
-        if spec is None and known is None:
-            raise ValueError(f"{env!r} is not one of the six benchmarks: pass spec=")
-        phi, safety, sem = _resolve(known, spec, semantics, safety,
-                                    known.signal_doc if known is not None else None)
+        phi, safety, sem = _resolve(known, env, spec, semantics, safety,
+                                    known.signal_doc if known is not None else None, spec_form)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, self.num_envs, monitor)
         self._mode = gymnasium.vector.AutoresetMode(
@@ -419,7 +400,7 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
 
 def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None,
              vectorization_mode: str = "sync", monitor: str = "host", signals=None,
-             **kwargs) -> STLVectorReward:
+             spec_form: str = "as-written", **kwargs) -> STLVectorReward:
     """``gymnasium.make_vec(env_id, num_envs, vectorization_mode)`` with every sub-env in
     :class:`STLSignals` and the vector env in :class:`STLVectorReward`."""
     known = None
@@ -427,8 +408,9 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
         known = get_spec(env_id)
     except ValueError:
         pass
-    phi, safety_formula, _ = _resolve(known, spec, semantics, safety,
-                                      known.signal_doc if known and signals is None else None)
+    phi, safety_formula, _ = _resolve(known, env_id, spec, semantics, safety,
+                                      known.signal_doc if known and signals is None else None,
+                                      spec_form)
     names = sorted(set(phi.signals) | set(safety_formula.signals if safety_formula else ()))
     wrappers = [lambda e: STLSignals(e, signals, names)]
     vec = gymnasium.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode,

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Mapping, Optional
+from typing import Callable, Mapping, Optional, Sequence
 
+import jaxstl
 from jaxstl import parse
 from jaxstl import syntax as S
 
-__all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS"]
+__all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS",
+           "ResolvedSpec", "resolve_spec"]
 
 SPEC_FORMS = ("as-written", "as-coded")
 """How a two-part spec is read: as written, ``eventually[0,a](live) and always[0,b](safe)``
@@ -196,3 +198,63 @@ def normalised_for_agm(phi: S.Formula, scales: Mapping[str, float]) -> S.Formula
         return node
 
     return visit(phi)
+
+
+@dataclasses.dataclass(frozen=True)
+class ResolvedSpec:
+    """What an env's reward and SAT metric are computed from, checked."""
+
+    formula: S.Formula             # the reward formula (normalised for AGM when defaulted)
+    safety: Optional[S.Formula]    # the formula behind the SAT metric, or None
+    semantics: "jaxstl.Semantics"
+
+    @property
+    def signals(self) -> tuple[str, ...]:
+        """Every signal the two formulas read, sorted."""
+        return tuple(sorted(set(self.formula.signals)
+                            | set(self.safety.signals if self.safety is not None else ())))
+
+
+def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
+                 spec_form: str = "as-written", *, bench: Optional[EnvSpec] = None,
+                 default_spec=None, default_safety=None,
+                 signal_names: Optional[Sequence[str]] = None) -> ResolvedSpec:
+    """The one place where an env's reward spec is decided and checked (``envs.make``,
+    ``envs.gym.STLReward``, ``envs.gym.make_vec`` and the evaluation all come here).
+
+    ``spec=None`` takes the default: the benchmark's spec (``bench``) in ``spec_form``,
+    normalised for AGM, or a registered env's ``default_spec``; its safety part comes
+    along unless ``safety`` is given. Checks, each error naming the culprit: the spec
+    form, that both formulas read only ``signal_names`` (when given), and that both are
+    finite right after a reset (a ``+inf`` reward would be a useless reward, a ``+inf``
+    safety value would count as satisfied)."""
+    sem = jaxstl.semantics(semantics)
+    if spec_form not in SPEC_FORMS:
+        raise ValueError(f"unknown spec form {spec_form!r}; choose one of {', '.join(SPEC_FORMS)}")
+    if spec is None:
+        if bench is not None:
+            formula = bench.formula_as(spec_form)
+            if sem.name == "agm":
+                formula = normalised_for_agm(formula, bench.agm_scales)
+            default_safety = bench.safety
+        elif default_spec is not None:
+            formula = parse(default_spec)
+        else:
+            raise ValueError(f"{env} is not one of the six benchmarks: pass spec=")
+        if safety is None:
+            safety = default_safety
+    else:
+        formula = parse(spec)
+    safety = None if safety is None else parse(safety)
+    if signal_names is not None:
+        for what, phi in (("spec", formula), ("safety", safety)):
+            missing = [] if phi is None else [n for n in phi.signals if n not in signal_names]
+            if missing:
+                raise KeyError(f"the {what} reads {missing[0]!r}, which {env} does not have; "
+                               f"its signals are: {', '.join(signal_names)}")
+    for what, phi in (("reward", formula), ("safety", safety)):
+        if phi is not None and not jaxstl.HostMonitor(phi).finite_from_start:
+            raise ValueError(f"the {what} formula {phi} can be infinite right after a reset "
+                             "(a window with a > 0, or a bare true/false); start every "
+                             "window at 0")
+    return ResolvedSpec(formula, safety, sem)

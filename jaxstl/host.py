@@ -22,9 +22,7 @@ import operator
 from typing import Callable, Mapping
 
 from jaxstl import syntax as S
-from jaxstl.online import possible_infinities
-from jaxstl.parser import parse
-from jaxstl.semantics import Semantics, semantics as get_semantics
+from jaxstl.online import OnlineFormula
 
 __all__ = ["HostMonitor"]
 
@@ -61,7 +59,7 @@ def _compile_expr(e: S.Expr) -> Callable[[Mapping], float]:
     raise TypeError(f"not an expression: {e!r}")
 
 
-class HostMonitor:
+class HostMonitor(OnlineFormula):
     """Online robustness of ``phi`` under ``sem`` for one stream, one sample at a time.
 
     >>> mon = HostMonitor("eventually[0,15](v > 0.5)", "sss")
@@ -72,23 +70,9 @@ class HostMonitor:
     here); ``signals`` maps names to Python or NumPy scalars."""
 
     def __init__(self, phi, sem="classical"):
-        self.formula: S.Formula = parse(phi)
-        self.past_formula: S.Formula = S.to_past(self.formula)
-        self.semantics: Semantics = get_semantics(sem)
-        self.finite_from_start: bool = not possible_infinities(self.past_formula)
+        super().__init__(phi, sem)
         self._windows: list[collections.deque] = []
         self._evaluate = self._compile(self.past_formula)
-
-    @property
-    def signals(self) -> tuple[str, ...]:
-        return self.formula.signals
-
-    @property
-    def horizon(self) -> int:
-        return self.formula.horizon
-
-    def __repr__(self) -> str:
-        return f"HostMonitor({str(self.formula)!r}, {self.semantics})"
 
     def reset(self) -> None:
         """Start a new stream: every window forgets the samples before this call."""

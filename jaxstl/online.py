@@ -116,25 +116,16 @@ def possible_infinities(phi: S.Formula) -> frozenset:
     raise TypeError(f"not a past formula node: {phi!r}")
 
 
-class Monitor:
-    """Online robustness of ``phi`` under ``sem``, one sample at a time.
-
-    >>> mon = Monitor("eventually[0,15](v > 0.5)", "sss")
-    >>> state = mon.init(batch_shape=(8,))
-    >>> state, reward = mon.step(state, {"v": v_t})      # v_t: [8]
-    """
+class OnlineFormula:
+    """What every online monitor holds: the formula, its past form (future operators read
+    as their past twins), the semantics, and whether its value is finite from a reset."""
 
     def __init__(self, phi, sem="classical"):
         self.formula: S.Formula = parse(phi)
         self.past_formula: S.Formula = S.to_past(self.formula)
         self.semantics: Semantics = get_semantics(sem)
-        self._nodes = _temporal_nodes(self.past_formula)
-        self._monoid = window_monoid(self.semantics)
-        # `count` only needs to reach the longest window: older ages are never read.
-        self._count_cap = max((n.b + 1 for n in self._nodes), default=1)
         self.finite_from_start: bool = not possible_infinities(self.past_formula)
 
-    # ---- descriptive properties --------------------------------------------
     @property
     def signals(self) -> tuple[str, ...]:
         return self.formula.signals
@@ -144,7 +135,23 @@ class Monitor:
         return self.formula.horizon
 
     def __repr__(self) -> str:
-        return f"Monitor({str(self.formula)!r}, {self.semantics})"
+        return f"{type(self).__name__}({str(self.formula)!r}, {self.semantics})"
+
+
+class Monitor(OnlineFormula):
+    """Online robustness of ``phi`` under ``sem``, one sample at a time.
+
+    >>> mon = Monitor("eventually[0,15](v > 0.5)", "sss")
+    >>> state = mon.init(batch_shape=(8,))
+    >>> state, reward = mon.step(state, {"v": v_t})      # v_t: [8]
+    """
+
+    def __init__(self, phi, sem="classical"):
+        super().__init__(phi, sem)
+        self._nodes = _temporal_nodes(self.past_formula)
+        self._monoid = window_monoid(self.semantics)
+        # `count` only needs to reach the longest window: older ages are never read.
+        self._count_cap = max((n.b + 1 for n in self._nodes), default=1)
 
     def __eq__(self, other) -> bool:
         return (isinstance(other, Monitor) and self.formula == other.formula

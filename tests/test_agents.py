@@ -38,7 +38,7 @@ def test_soft_target_by_hand():
     np.testing.assert_allclose(y, [3.88, 2.0], rtol=1e-6)
 
 
-def test_truncation_bootstraps_termination_does_not():
+def test_soft_target_bootstraps_by_the_discount_it_is_given():
     args = (jnp.array([[2.0], [3.0]]), jnp.array([0.0]), jnp.array(1.0))
     truncated = losses.soft_target(jnp.array([1.0]), jnp.array([0.99]), *args)
     terminated = losses.soft_target(jnp.array([1.0]), jnp.array([0.0]), *args)
@@ -69,15 +69,20 @@ def test_critic_actor_alpha_losses_by_hand():
 def test_squashed_log_prob_matches_change_of_variables(mean, log_std, seed):
     mean, log_std = jnp.array(mean, jnp.float32), jnp.array(log_std, jnp.float32)
     action, log_prob = squashed_sample(jax.random.PRNGKey(seed), mean, log_std)
-    eps = jax.random.normal(jax.random.PRNGKey(seed), mean.shape)
-    u = np.float64(mean) + np.exp(np.float64(log_std)) * np.float64(eps)
+    assert np.isfinite(log_prob) and np.all(np.abs(np.asarray(action)) <= 1)
+    # The reference reads the pre-tanh sample back off the action (atanh, float64), so it
+    # does not share the implementation's noise draw: the density of a = tanh(u) with
+    # u ~ N(mean, std) is N(u; mean, std) / (1 - a^2). Where |a| nears 1 or std is tiny,
+    # atanh of a float32 action is too coarse for a reference, so those draws check only
+    # finiteness.
+    a = np.asarray(action, np.float64)
     std = np.exp(np.float64(log_std))
-    normal = -0.5 * ((u - np.float64(mean)) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)
-    ref = np.sum(normal - np.log1p(-np.tanh(u) ** 2 + 1e-300))
-    np.testing.assert_allclose(action, np.tanh(u), atol=1e-5)
-    if np.all(np.abs(u) < 8):  # beyond, float64's 1 - tanh^2 itself loses digits
+    if np.all(np.abs(a) < 0.99) and np.all(std > 0.13):
+        u = np.arctanh(a)
+        normal = (-0.5 * ((u - np.float64(mean)) / std) ** 2 - np.log(std)
+                  - 0.5 * math.log(2 * math.pi))
+        ref = np.sum(normal - np.log1p(-a ** 2))
         np.testing.assert_allclose(log_prob, ref, rtol=1e-4, atol=1e-3)
-    assert np.isfinite(log_prob)
 
 
 def test_squashed_log_prob_finite_far_in_the_tails():
@@ -307,6 +312,41 @@ def test_agent_learns_the_point_mass_spec(trainer2):
     first = history[0][1]["stl_return"][0] / history[0][1]["episodes"][0]
     last = history[-1][1]["stl_return"][0] / history[-1][1]["episodes"][0]
     assert last > first
+
+
+def test_trainer_stores_true_next_states_and_cuts_bootstraps_only_at_terminations():
+    """The trainer's own wiring, on a point mass that terminates at |x| > 0.3 and truncates
+    every 5 steps: in the replay buffer, next_obs is the physics step from (obs, action),
+    also at episode ends (the terminal state, not the reset one), and discount is
+    gamma^m, 0 exactly at terminations and gamma at truncations."""
+    import envs
+    from agents.train import prepare
+    from tests.toy_env import POINT_SPEC, PointMass, point_signals
+
+    if "point_tight" not in envs.brax_envs._REGISTERED:
+        envs.register("point_tight", lambda: PointMass(limit=0.3), POINT_SPEC, point_signals,
+                      ("x", "v", "u"))
+    config = config_from("quick", "point_tight", total_steps=400, learning_starts=200,
+                         log_every=200, num_envs=4, updates_per_step=1, hidden_sizes=(8, 8),
+                         batch_size=16, episode_length=5, buffer_size=1000, gamma=0.9)
+    trainer = prepare(config)
+    runs, _ = trainer.chunk(trainer.init(), False)
+    buffer = jax.device_get(runs[0].buffer)
+    size = int(buffer.size[0])
+    data = jax.tree.map(lambda x: np.asarray(x)[0, :size], buffer.data)
+    assert size == 200
+    x, v = data.obs[:, 0], data.obs[:, 1]
+    dt = 0.1
+    v_next = v + dt * data.action[:, 0]
+    np.testing.assert_allclose(data.next_obs[:, 1], v_next, atol=1e-6)
+    np.testing.assert_allclose(data.next_obs[:, 0], x + dt * v_next, atol=1e-6)
+    terminated = np.abs(data.next_obs[:, 0]) > 0.3
+    assert 5 < terminated.sum() < size - 50   # both kinds of episode end occur
+    np.testing.assert_array_equal(data.discount[terminated], 0.0)
+    np.testing.assert_allclose(data.discount[~terminated], 0.9, rtol=1e-6)
+    # the episodes are at most 5 steps long: truncations did happen, and bootstrap
+    starts = np.abs(data.obs[:, 1]) == 0.0   # a reset state has zero velocity
+    assert starts.sum() >= size // 5
 
 
 def test_checkpoint_tree_with_zero_size_leaves(tmp_path):

@@ -65,13 +65,18 @@ def test_reward_auto_reset_and_truncation(name):
     done = terminated | truncated
     mon = jaxstl.Monitor(POINT_SPEC, name)
     safe_mon = jaxstl.Monitor("always[0,5](abs(x) < 1.5)", "classical")
+    compared = []
     for i, steps, seq in episodes(first, obs, term_obs, done, np.asarray(actions)):
+        compared.append(len(steps))
         sig = to_signals(seq)
         # the reward of the step into s_{t+1} is the online robustness over s_0..s_{t+1}
         np.testing.assert_allclose(reward[steps, i], np.asarray(mon.run(sig))[1:], rtol=1e-5,
                                    atol=1e-6)
         np.testing.assert_allclose(safety[steps, i], np.asarray(safe_mon.run(sig))[1:],
                                    atol=1e-6)
+    # every step of every stream was compared: 3 streams x 20 steps, in episodes of 6
+    # steps (the last one cut by the end of the rollout)
+    assert sum(compared) == 3 * T and sorted(set(compared)) == [2, 6] and len(compared) == 12
     # each reset re-samples the initial state with a fresh key
     starts = [seq[0][0][0] for _, _, seq in episodes(first, obs, term_obs, done,
                                                      np.asarray(actions))]
@@ -153,7 +158,7 @@ def test_configuration_errors_come_before_any_compile():
         envs.make("hopper", semantics="fuzzy")
     with pytest.raises(ValueError, match="already registered"):
         envs.register("point", PointMass, POINT_SPEC, point_signals, ("x", "v", "u"))
-    with pytest.raises(KeyError, match="not among its signals"):
+    with pytest.raises(KeyError, match="'y', which point2 does not have"):
         envs.register("point2", PointMass, "always[0,2](y > 0)", point_signals, ("x", "v"))
     with pytest.raises(ValueError, match="unknown solver option 'tolerance'"):
         envs.make("hopper", solver={"tolerance": 1e-3})
@@ -220,7 +225,9 @@ def test_every_benchmark_resets_and_steps_batched_under_jit(name):
         lambda s: jax.lax.scan(body, s, None, length=3))(state)
     assert np.isfinite(np.asarray(reward)).all() and np.asarray(valid).all()
     assert np.isfinite(np.asarray(default)).all()
-    assert env.monitor.horizon == spec.formula.horizon
+    # the reward reads the paper's windows (Table 3): 10, 10, 20, 20 and 5 samples back
+    horizons = {"halfcheetah": 10, "ant": 10, "walker2d": 20, "swimmer": 20, "humanoid": 5}
+    assert env.monitor.horizon == horizons[name]
 
 
 @pytest.mark.parametrize("name", ["walker2d", "point"])

@@ -48,11 +48,10 @@ def test_reward_is_the_online_robustness_of_the_recorded_signals(gym_id, monitor
         safety = np.asarray(jaxstl.Monitor(spec.safety, "classical").run(trace))
         np.testing.assert_allclose([i["stl_safety"] for i in infos], safety[1:], atol=1e-5)
     assert all("default_reward" in i for i in infos)
-    # the torso x is gym v5's own x_position (Humanoid's x is the centre of mass; gym v5
-    # reports its torso there)
+    # the torso x is gym v5's own x_position, which every v5 env reports (Humanoid's x
+    # is the centre of mass; gym v5 reports its torso there)
     x = trace["torso_x" if spec.name == "humanoid" else "x"]
-    if "x_position" in infos[0]:
-        np.testing.assert_allclose(x[1:], [i["x_position"] for i in infos], atol=1e-9)
+    np.testing.assert_allclose(x[1:], [i["x_position"] for i in infos], atol=1e-9)
 
 
 def test_humanoid_com_velocity_matches_com_displacement():
@@ -98,7 +97,7 @@ def test_normalising_for_agm_keeps_signs(phi, sig):
 
 
 def test_bad_configuration_names_the_culprit():
-    with pytest.raises(KeyError, match="'w' is not one of hopper's signals.*foot"):
+    with pytest.raises(KeyError, match="'w', which hopper does not have.*foot"):
         STLReward(gym.make("Hopper-v5"), spec="eventually[0,5](w > 0)")
     with pytest.raises(ValueError, match="reward formula .* infinite right after a reset"):
         STLReward(gym.make("Hopper-v5"), spec="eventually[2,5](v > 0)")
@@ -143,10 +142,27 @@ def test_spec_table():
         phi = spec.formula
         assert set(phi.signals) <= set(spec.signal_doc), spec.name
         assert jaxstl.Monitor(phi).finite_from_start
-    assert get_spec("Hopper-v5").formula.horizon == 20
-    assert get_spec("hopper").formula == jaxstl.parse(
-        "eventually[0,15](v>0.5) and always[0,20]((z>0.7) and (abs(a)<1))")
-    assert get_spec("halfcheetah").safety is None
+    # the paper's Table 3 as docs/paper.md records it (typeset bounds where code differs)
+    table = {
+        "halfcheetah": ("eventually[0,10](v > 0.1)", None, 10),
+        "hopper": ("eventually[0,15](v > 0.5)", "always[0,20]((z > 0.7) and (abs(a) < 1))", 20),
+        "ant": ("eventually[0,5](vx > 0.2)", "always[0,10]((z < 1) and (z > 0.2))", 10),
+        "walker2d": ("eventually[0,15](vx > 0.5)",
+                     "always[0,20]((z > 0.8) and (z < 2) and (abs(a) < 1))", 20),
+        "swimmer": ("eventually[0,15](vx > 0.1)",
+                    "always[0,20]((abs(a1) < 1) and (abs(a2) < 1) and (abs(a3) < 1))", 20),
+        "humanoid": ("eventually[0,5](vx > 0.5)", "always[0,5]((z > 1) and (z < 2))", 5),
+    }
+    for name, (liveness, safety, horizon) in table.items():
+        spec = get_spec(name)
+        assert jaxstl.parse(spec.liveness) == jaxstl.parse(liveness), name
+        assert spec.formula.horizon == horizon, name
+        if safety is None:
+            assert spec.safety is None and spec.formula == jaxstl.parse(liveness)
+        else:
+            assert jaxstl.parse(spec.safety) == jaxstl.parse(safety), name
+            assert spec.formula == jaxstl.parse(f"({liveness}) and ({safety})"), name
+    assert get_spec("Hopper-v5") is get_spec("hopper")
 
 
 # ---- the vector wrapper --------------------------------------------------------------------

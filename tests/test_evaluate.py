@@ -165,10 +165,30 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     write_json(_os.path.join(run, "config.json"), config.to_dict())
     save_policy(run, trainer, trainer.init())
     assert _json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())["obs_size"] == 11
+    # whether MuJoCo can render here, probed on its own (a subprocess per GL platform)
+    import subprocess as _subprocess
+
+    from agents.render import _PROBE, _episode_program
+
+    can_render = any(_subprocess.run(
+        [sys.executable, "-c", _PROBE], capture_output=True, timeout=120,
+        env={**_os.environ, "MUJOCO_GL": gl, "PYOPENGL_PLATFORM": gl}).returncode == 0
+        for gl in ("egl", "osmesa"))
+    _episode_program.cache_clear()
     code = main(["render", run, "--steps", "5", "--out", str(tmp_path / "ep.gif")])
-    if code == 0:
+    if can_render:
         from PIL import Image
 
-        assert Image.open(tmp_path / "ep.gif").n_frames == 5
+        assert code == 0 and Image.open(tmp_path / "ep.gif").n_frames == 5
     else:
         assert code == 2 and "libosmesa6" in capsys.readouterr().err
+        assert not (tmp_path / "ep.gif").exists()
+    # a second policy of the same config reuses the episode program (its parameters are
+    # an argument, not constants baked into a new compile)
+    other = str(tmp_path / "other")
+    _os.makedirs(other)
+    write_json(_os.path.join(other, "config.json"), config.to_dict())
+    save_policy(other, trainer, trainer.init())
+    assert main(["render", other, "--steps", "5", "--out", str(tmp_path / "b.gif")]) == code
+    info = _episode_program.cache_info()
+    assert info.misses == 1 and info.hits == 1, info

@@ -88,7 +88,7 @@ def test_builder_builds_the_parsers_trees():
                                     ">", 0.0)),
     ("abs(x - 0.6) < 0.4", S.Predicate(S.Abs(S.BinOp("-", x, S.Const(0.6))), "<", 0.4)),
     ("-x >= 0", S.Predicate(S.Neg(x), ">=", 0.0)),
-    ("x_1.5 > 0" if False else "x_1 > 0", S.Predicate(S.Var("x_1"), ">", 0.0)),
+    ("x_1 > 0", S.Predicate(S.Var("x_1"), ">", 0.0)),
 ])
 def test_expressions_and_numbers(text, expected):
     assert parse(text) == expected
