@@ -5,7 +5,10 @@ For each episode of ``T`` steps (up to and including the terminal one), with act
 
 - ``CC`` = (1/T) sum_t CC_t^2 with CC_t = sqrt(mean_i u_{t,i}^2) (the paper's definition:
   the mean over steps of mean_i u^2; at most 1 for actions in [-1, 1]);
-- ``cc_code`` = sum_t (sum_i u_{t,i}^2)^2, what the paper's code reported as CC in Table 4;
+- ``cc_code`` = sum_t (sum_i u_{t,i}^2)^2, what the paper's code reported as CC in Table 4,
+  on the actions in the units of the gymnasium env the paper's code stepped (Humanoid-v5's
+  are bounded by 0.4, so there u is the policy's action times 0.4; every other env acts in
+  [-1, 1]), so that it compares with the paper's column;
 - ``DC`` = the final x position (torso; Humanoid: centre of mass; Ant: the xy distance from
   the origin), read from the env's signals;
 - ``MoS`` = mean over steps of the spec's online robustness under classical semantics;
@@ -48,12 +51,14 @@ METRICS = ("CC", "cc_code", "DC", "MoS", "SAT", "DR", "length", "stl_return", "n
 
 def episode_metrics(actions: chex.Array, robustness: chex.Array, safety: chex.Array,
                     distance: chex.Array, default_reward: chex.Array, own_reward: chex.Array,
-                    alive: chex.Array, has_safety: bool = True) -> dict:
+                    alive: chex.Array, has_safety: bool = True,
+                    cc_code_scale: float = 1.0) -> dict:
     """The metrics of one episode from per-step arrays of a fixed-length rollout.
 
     ``actions`` [S, m]; the others [S]; ``alive[t]`` marks the steps of the episode (the
     first ``T`` steps, the terminal one included). ``distance[t]`` is the DC signal after
-    step t."""
+    step t. An episode with no counted step (its first step broke the physics; the
+    rollout flags it ``nonfinite``) has length 0 and CC = MoS = 0, not 0/0."""
     chex.assert_rank(actions, 2)
     chex.assert_equal_shape([robustness, safety, distance, default_reward, alive])
     mask = alive.astype(jnp.float32)
@@ -63,16 +68,25 @@ def episode_metrics(actions: chex.Array, robustness: chex.Array, safety: chex.Ar
     per_step_sq = jnp.mean(actions ** 2, axis=-1)          # CC_t^2 = mean_i u_i^2
     last = jnp.maximum(length.astype(jnp.int32) - 1, 0)
     safe_everywhere = jnp.all(jnp.where(alive, safety > 0, True))
+    steps = jnp.maximum(length, 1.0)  # sums over no step are 0, and so are their means
     return {
-        "CC": jnp.sum(live(per_step_sq)) / length,
-        "cc_code": jnp.sum(live(jnp.sum(actions ** 2, axis=-1) ** 2)),
+        "CC": jnp.sum(live(per_step_sq)) / steps,
+        "cc_code": jnp.sum(live(jnp.sum((cc_code_scale * actions) ** 2, axis=-1) ** 2)),
         "DC": distance[last],
-        "MoS": jnp.sum(live(robustness)) / length,
+        "MoS": jnp.sum(live(robustness)) / steps,
         "SAT": safe_everywhere.astype(jnp.float32) if has_safety else jnp.nan,
         "DR": jnp.sum(live(default_reward)),
         "length": length,
         "stl_return": jnp.sum(live(own_reward)),
     }
+
+
+def _gym_action_high(env_name: str) -> float:
+    """The action bound of the gymnasium env behind a benchmark (1 for registered envs)."""
+    try:
+        return envs.get_spec(env_name).gym_action_high
+    except ValueError:
+        return 1.0
 
 
 def _distance(env_name: str, signals: dict) -> jax.Array:
@@ -107,6 +121,7 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
                          semantics)
     has_safety = env.safety_monitor is not None
     nets = sac.make_networks(config, env.action_size)
+    cc_code_scale = _gym_action_high(config.env)
 
     def act(actor_params, obs, k):
         if random:
@@ -140,7 +155,8 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
                                 jax.random.split(k, steps))
         metrics = episode_metrics(trace["action"], trace["robustness"], trace["safety"],
                                   trace["distance"], trace["default_reward"],
-                                  trace["own_reward"], trace["alive"], has_safety)
+                                  trace["own_reward"], trace["alive"], has_safety,
+                                  cc_code_scale)
         metrics["nonfinite"] = jnp.any(trace["broke"]).astype(jnp.float32)
         return metrics, {"robustness": trace["robustness"], "alive": trace["alive"]}
 

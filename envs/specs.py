@@ -45,6 +45,8 @@ class EnvSpec:
     signals: Callable               # (qpos, qvel, action, com, com_vel, height) -> {name: value}
     agm_scales: Mapping[str, float]  # per signal: predicate margins are divided by this
     needs_com: bool = False
+    gym_action_high: float = 1.0    # gymnasium's action bound (Humanoid-v5: 0.4); the
+                                    # policy acts in [-1, 1] and the env scales (docs/paper.md)
 
     @property
     def spec(self) -> str:
@@ -157,7 +159,7 @@ ENV_SPECS: dict[str, EnvSpec] = {s.name: s for s in [
              "y": "centre-of-mass y (m)", "vy": "centre-of-mass y velocity (m/s)",
              "z": "torso height (m)", "torso_x": "torso x (m)",
              "torso_vx": "torso x velocity (m/s)", "u": "action magnitude sqrt(mean u_i^2)"},
-            _humanoid, {"vx": 2.0, "z": 1.0}, needs_com=True),
+            _humanoid, {"vx": 2.0, "z": 1.0}, needs_com=True, gym_action_high=0.4),
 ]}
 
 

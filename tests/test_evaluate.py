@@ -42,6 +42,21 @@ def test_metrics_by_hand():
     assert m["stl_return"] == pytest.approx(1.0)
 
 
+def test_cc_code_in_the_gym_envs_action_units():
+    # Humanoid-v5 bounds its actions by 0.4: cc_code (the paper's code's CC) scales by 0.4^4
+    args = (jnp.full((2, 3), 0.5), jnp.ones(2), jnp.ones(2), jnp.ones(2), jnp.ones(2),
+            jnp.ones(2), jnp.ones(2, bool))
+    plain = episode_metrics(*args)
+    scaled = episode_metrics(*args, cc_code_scale=0.4)
+    assert float(plain["cc_code"]) == pytest.approx(2 * 0.75 ** 2)
+    assert float(scaled["cc_code"]) == pytest.approx(0.4 ** 4 * float(plain["cc_code"]))
+    assert float(scaled["CC"]) == float(plain["CC"])   # CC stays on the policy's actions
+    from agents.evaluate import _gym_action_high
+
+    assert _gym_action_high("humanoid") == 0.4 and _gym_action_high("hopper") == 1.0
+    assert _gym_action_high("point") == 1.0
+
+
 def test_sat_is_strict_and_optional():
     assert _metrics(safety=jnp.array([0.3, 0.0, 1.0]))["SAT"] == 0.0   # 0 is not > 0
     assert _metrics(safety=jnp.array([0.3, -0.2, 1.0]))["SAT"] == 0.0
@@ -54,6 +69,13 @@ def test_steps_after_the_episode_may_be_nan():
     m = _metrics(robustness=jnp.array([0.5, -0.1, jnp.nan]),
                  default_reward=jnp.array([1.0, 2.0, jnp.inf]))
     assert m["MoS"] == pytest.approx(0.2) and m["DR"] == pytest.approx(3.0)
+
+
+def test_an_episode_broken_at_its_first_step_has_finite_metrics():
+    m = _metrics(alive=jnp.array([False, False, False]),
+                 robustness=jnp.array([jnp.nan, jnp.nan, jnp.nan]))
+    assert m["length"] == 0 and m["CC"] == 0.0 and m["MoS"] == 0.0
+    assert all(np.isfinite(float(m[k])) for k in ("CC", "cc_code", "DC", "MoS", "DR"))
 
 
 def test_full_episode_counts_every_step():
