@@ -21,26 +21,13 @@ from jaxstl.cli import CliError, add_monitor_command, run_command
 __all__ = ["main", "build_parser", "add_train_arguments", "fields_given"]
 
 # ---- command line ---------------------------------------------------------------------------
-_FIELD_HELP = {}
 
 
 def _field_docs() -> dict:
-    """Each config field's one-line docstring (read from the source of SACConfig)."""
-    if _FIELD_HELP:
-        return _FIELD_HELP
-    import inspect
+    """Each config field's one-line help (``SACConfig``'s field metadata)."""
+    from agents.config import SACConfig
 
-    from agents import config as config_module
-
-    lines = inspect.getsource(config_module.SACConfig).splitlines()
-    for i, line in enumerate(lines[:-1]):
-        stripped = line.strip()
-        if ":" in stripped and not stripped.startswith(("\"", "def", "@", "class", "return")):
-            name = stripped.split(":")[0].strip()
-            doc = lines[i + 1].strip()
-            if doc.startswith('"""'):
-                _FIELD_HELP[name] = doc.strip('"')
-    return _FIELD_HELP
+    return {f.name: f.metadata.get("help", "") for f in dataclasses.fields(SACConfig)}
 
 
 def _parse_field(field: dataclasses.Field, text: str):

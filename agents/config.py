@@ -32,84 +32,86 @@ SEMANTICS_NAMES = SEMANTICS
 """The semantics a run may train on: jaxstl's own list."""
 
 
+def _field(default, help: str):
+    """A config field with its one-line help, which the CLI shows for its flag."""
+    return dataclasses.field(default=default, metadata={"help": help})
+
+
 class ConfigError(ValueError):
     """A bad hyperparameter; the message names the field."""
 
 
 @dataclass(frozen=True)
 class SACConfig:
-    env: str = "hopper"
-    """Env name (one of envs.ENV_SPECS or a registered one)."""
-    semantics: tuple = ("sss",)
-    """STL semantics of the reward; several train side by side in one compiled program."""
-    seeds: int = 1
-    """Independent runs per semantics, vmapped in one program (seed0, seed0+1, ...)."""
-    seed: int = 0
-    """First seed."""
-    total_steps: int = 200_000
-    """Env steps per run (all of its parallel envs together)."""
-    num_envs: int = 4
-    """Parallel envs per run; each iteration steps all of them once."""
-    updates_per_step: int = 4
-    """Gradient updates per iteration (one step of all num_envs envs): UTD = this / num_envs."""
-    learning_starts: int = 5_000
-    """Env steps with uniform random actions (and no updates) before learning starts."""
-    buffer_size: int = 100_000
-    """Replay capacity in transitions, preallocated on the device."""
-    batch_size: int = 128
-    """Transitions per gradient update."""
-    algorithm: str = "sac"
-    """Learner: 'sac' (target critics, the paper's) or 'crossq' (batch renorm, no targets)."""
-    hidden_sizes: tuple = (128, 128)
-    """Hidden layer widths of the actor (and of each critic unless critic_hidden_sizes)."""
-    critic_hidden_sizes: tuple = ()
-    """Hidden layer widths of each critic; empty means hidden_sizes."""
-    actor_lr: float = 3e-4
-    """Adam learning rate of the actor."""
-    critic_lr: float = 3e-4
-    """Adam learning rate of the twin critics."""
-    alpha_lr: float = 3e-4
-    """Adam learning rate of the log-temperature."""
-    adam_beta1: float = 0.9
-    """Adam's first-moment decay for all three optimisers (CrossQ: 0.5)."""
-    policy_delay: int = 1
-    """Critic updates per actor (and temperature) update."""
-    n_step: int = 1
-    """Steps of reward summed before bootstrapping (cut at episode ends)."""
-    renorm_momentum: float = 0.99
-    """CrossQ: momentum of the batch-renorm running statistics."""
-    renorm_warmup: int = 100_000
-    """CrossQ: training calls of each batch-renorm layer before renorm corrections start."""
-    gamma: float = 0.99
-    """Discount (the paper's Swimmer: 0.9999)."""
-    tau: float = 0.005
-    """Polyak averaging rate of the target critics (every update)."""
-    init_alpha: float = 1.0
-    """Initial temperature (SB3's 'auto' starts at 1)."""
-    target_entropy: Optional[float] = None
-    """Target policy entropy; None means -|A|."""
-    episode_length: int = 1000
-    """Steps before an episode is truncated (bootstrapped, not terminated)."""
-    backend: str = "auto"
-    """Physics backend of the Brax env: 'auto' (the env's own: mjx; Swimmer: generalized)."""
-    terminate_when_unhealthy: bool = True
-    """Gym's termination on unhealthy states (the paper keeps it on)."""
-    solver_iterations: int = 0
-    """MJX solver iterations (0: the env's own; benchmarks/mjx_solver.py measures 1)."""
-    ls_iterations: int = 0
-    """MJX solver line-search iterations (0: the env's own)."""
-    log_every: int = 5_000
-    """Env steps between host syncs (metrics, progress bar); a multiple of num_envs."""
-    checkpoint_every: int = 25_000
-    """Env steps between checkpoints (rounded to log points); 0 = only at the end."""
-    driver: str = "scan"
-    """Env driver between syncs: 'scan' (one jitted lax.scan) or 'loop' (Python loop)."""
-    spec_form: str = "as-written"
-    """Reward spec: 'as-written' (liveness and safety) or 'as-coded' (the paper's code)."""
-    eval_every: int = 0
-    """Env steps between evaluations during training (at the next log point; 0 = none)."""
-    eval_episodes: int = 10
-    """Stochastic episodes per evaluation during training."""
+    env: str = _field("hopper", "Env name (one of envs.ENV_SPECS or a registered one).")
+    semantics: tuple = _field(
+        ("sss",),
+        "STL semantics of the reward; several train side by side in one compiled program.")
+    seeds: int = _field(
+        1, "Independent runs per semantics, vmapped in one program (seed0, seed0+1, ...).")
+    seed: int = _field(0, "First seed.")
+    total_steps: int = _field(200_000, "Env steps per run (all of its parallel envs together).")
+    num_envs: int = _field(4, "Parallel envs per run; each iteration steps all of them once.")
+    updates_per_step: int = _field(
+        4,
+        "Gradient updates per iteration (one step of all num_envs envs): UTD = this / "
+        "num_envs.")
+    learning_starts: int = _field(
+        5_000, "Env steps with uniform random actions (and no updates) before learning starts.")
+    buffer_size: int = _field(
+        100_000, "Replay capacity in transitions, preallocated on the device.")
+    batch_size: int = _field(128, "Transitions per gradient update.")
+    algorithm: str = _field(
+        "sac",
+        "Learner: 'sac' (target critics, the paper's) or 'crossq' (batch renorm, no "
+        "targets).")
+    hidden_sizes: tuple = _field(
+        (128, 128),
+        "Hidden layer widths of the actor (and of each critic unless "
+        "critic_hidden_sizes).")
+    critic_hidden_sizes: tuple = _field(
+        (), "Hidden layer widths of each critic; empty means hidden_sizes.")
+    actor_lr: float = _field(3e-4, "Adam learning rate of the actor.")
+    critic_lr: float = _field(3e-4, "Adam learning rate of the twin critics.")
+    alpha_lr: float = _field(3e-4, "Adam learning rate of the log-temperature.")
+    adam_beta1: float = _field(
+        0.9, "Adam's first-moment decay for all three optimisers (CrossQ: 0.5).")
+    policy_delay: int = _field(1, "Critic updates per actor (and temperature) update.")
+    n_step: int = _field(1, "Steps of reward summed before bootstrapping (cut at episode ends).")
+    renorm_momentum: float = _field(
+        0.99, "CrossQ: momentum of the batch-renorm running statistics.")
+    renorm_warmup: int = _field(
+        100_000,
+        "CrossQ: training calls of each batch-renorm layer before renorm corrections "
+        "start.")
+    gamma: float = _field(0.99, "Discount (the paper's Swimmer: 0.9999).")
+    tau: float = _field(0.005, "Polyak averaging rate of the target critics (every update).")
+    init_alpha: float = _field(1.0, "Initial temperature (SB3's 'auto' starts at 1).")
+    target_entropy: Optional[float] = _field(None, "Target policy entropy; None means -|A|.")
+    episode_length: int = _field(
+        1000, "Steps before an episode is truncated (bootstrapped, not terminated).")
+    backend: str = _field(
+        "auto",
+        "Physics backend of the Brax env: 'auto' (the env's own: mjx; Swimmer: "
+        "generalized).")
+    terminate_when_unhealthy: bool = _field(
+        True, "Gym's termination on unhealthy states (the paper keeps it on).")
+    solver_iterations: int = _field(
+        0, "MJX solver iterations (0: the env's own; benchmarks/mjx_solver.py measures 1).")
+    ls_iterations: int = _field(0, "MJX solver line-search iterations (0: the env's own).")
+    log_every: int = _field(
+        5_000, "Env steps between host syncs (metrics, progress bar); a multiple of num_envs.")
+    checkpoint_every: int = _field(
+        25_000, "Env steps between checkpoints (rounded to log points); 0 = only at the end.")
+    driver: str = _field(
+        "scan", "Env driver between syncs: 'scan' (one jitted lax.scan) or 'loop' (Python loop).")
+    spec_form: str = _field(
+        "as-written",
+        "Reward spec: 'as-written' (liveness and safety) or 'as-coded' (the paper's "
+        "code).")
+    eval_every: int = _field(
+        0, "Env steps between evaluations during training (at the next log point; 0 = none).")
+    eval_episodes: int = _field(10, "Stochastic episodes per evaluation during training.")
 
     @property
     def iterations_per_log(self) -> int:
