@@ -179,27 +179,17 @@ def normalised_for_agm(phi: S.Formula, scales: Mapping[str, float]) -> S.Formula
     ``s`` the largest scale of the signals the predicate reads (1 when none is given).
     Signs, and so Boolean satisfaction, are unchanged."""
 
-    def visit(node):
-        if isinstance(node, S.Predicate):
-            names = sorted(set(node.lhs.signals) | set(node.rhs.signals))
-            scale = max((scales.get(n, 1.0) for n in names), default=1.0)
-            if not (math.isfinite(scale) and scale > 0):
-                raise ValueError(f"AGM scale for {names} must be positive, got {scale}")
-            margin = S.BinOp("-", node.lhs, node.rhs)
-            return S.Predicate(S.BinOp("/", margin, S.Const(scale)), node.op, S.Const(0.0))
-        if isinstance(node, S.Not):
-            return S.Not(visit(node.child))
-        if isinstance(node, (S.And, S.Or)):
-            return type(node)(tuple(visit(c) for c in node.children_))
-        if isinstance(node, S.Implies):
-            return S.Implies(visit(node.lhs), visit(node.rhs))
-        if isinstance(node, (S.Eventually, S.Always, S.Once, S.Historically)):
-            return type(node)(visit(node.child), node.a, node.b)
-        if isinstance(node, (S.Until, S.Since)):
-            return type(node)(visit(node.lhs), visit(node.rhs), node.a, node.b)
-        return node
+    def scaled(node):
+        if not isinstance(node, S.Predicate):
+            return node
+        names = sorted(set(node.lhs.signals) | set(node.rhs.signals))
+        scale = max((scales.get(n, 1.0) for n in names), default=1.0)
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"AGM scale for {names} must be positive, got {scale}")
+        margin = S.BinOp("-", node.lhs, node.rhs)
+        return S.Predicate(S.BinOp("/", margin, S.Const(scale)), node.op, S.Const(0.0))
 
-    return visit(phi)
+    return S.transform(phi, scaled)
 
 
 @dataclasses.dataclass(frozen=True)

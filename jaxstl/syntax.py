@@ -201,6 +201,12 @@ class Formula:
     def children(self) -> tuple["Formula", ...]:
         return ()
 
+    def with_children(self, children: tuple["Formula", ...]) -> "Formula":
+        """The same node (kind, bounds, comparison) over other children."""
+        if children:
+            raise ValueError(f"{type(self).__name__} has no children")
+        return self
+
     @property
     def signals(self) -> tuple[str, ...]:
         """The signal names the formula reads, sorted."""
@@ -266,6 +272,10 @@ class Not(Formula):
     def children(self):
         return (self.child,)
 
+    def with_children(self, children):
+        (child,) = children
+        return dataclasses.replace(self, child=child)
+
     def __str__(self) -> str:
         return f"(not {self.child})"
 
@@ -290,6 +300,9 @@ class _NaryBool(Formula):
 
     def children(self):
         return self.children_
+
+    def with_children(self, children):
+        return type(self)(tuple(children))
 
     def __str__(self) -> str:
         return "(" + f" {self._word} ".join(str(c) for c in self.children_) + ")"
@@ -318,6 +331,10 @@ class Implies(Formula):
 
     def children(self):
         return (self.lhs, self.rhs)
+
+    def with_children(self, children):
+        lhs, rhs = children
+        return dataclasses.replace(self, lhs=lhs, rhs=rhs)
 
     def __str__(self) -> str:
         return f"({self.lhs} implies {self.rhs})"
@@ -352,6 +369,10 @@ class _Unary(Formula):
     def children(self):
         return (self.child,)
 
+    def with_children(self, children):
+        (child,) = children
+        return dataclasses.replace(self, child=child)
+
     def __str__(self) -> str:
         return f"({self._word}[{self.a},{self.b}] {self.child})"
 
@@ -371,6 +392,10 @@ class _Binary(Formula):
 
     def children(self):
         return (self.lhs, self.rhs)
+
+    def with_children(self, children):
+        lhs, rhs = children
+        return dataclasses.replace(self, lhs=lhs, rhs=rhs)
 
     def __str__(self) -> str:
         return f"({self.lhs} {self._word}[{self.a},{self.b}] {self.rhs})"
@@ -462,25 +487,30 @@ def _horizon(phi: Formula) -> int:
     return max((_horizon(c) for c in children), default=0)
 
 
-_PAST_TWIN = {Eventually: Once, Always: Historically}
+def transform(phi: FormulaLike, rewrite: Callable[[Formula], Formula]) -> Formula:
+    """Rebuild ``phi`` bottom-up: every node, its children already transformed, goes
+    through ``rewrite`` (which returns it, or what replaces it). The one structural
+    recursion that rewrites of a formula share (``to_past``, AGM's normalisation)."""
+    phi = as_formula(phi)
+    children = phi.children()
+    if children:
+        phi = phi.with_children(tuple(transform(c, rewrite) for c in children))
+    return rewrite(phi)
+
+
+def _past_twin(node: Formula) -> Formula:
+    if isinstance(node, Eventually):
+        return Once(node.child, node.a, node.b)
+    if isinstance(node, Always):
+        return Historically(node.child, node.a, node.b)
+    if isinstance(node, Until):
+        return Since(node.lhs, node.rhs, node.a, node.b)
+    return node
 
 
 def to_past(phi: FormulaLike) -> Formula:
     """``phi`` with every future operator replaced by its past twin (docs/semantics.md §5)."""
-    phi = as_formula(phi)
-    if isinstance(phi, (Eventually, Always)):
-        return _PAST_TWIN[type(phi)](to_past(phi.child), phi.a, phi.b)
-    if isinstance(phi, (Once, Historically)):
-        return type(phi)(to_past(phi.child), phi.a, phi.b)
-    if isinstance(phi, (Until, Since)):
-        return Since(to_past(phi.lhs), to_past(phi.rhs), phi.a, phi.b)
-    if isinstance(phi, Not):
-        return Not(to_past(phi.child))
-    if isinstance(phi, (And, Or)):
-        return type(phi)(tuple(to_past(c) for c in phi.children_))
-    if isinstance(phi, Implies):
-        return Implies(to_past(phi.lhs), to_past(phi.rhs))
-    return phi
+    return transform(phi, _past_twin)
 
 
 # --------------------------------------------------------------------------
