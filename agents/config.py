@@ -8,7 +8,9 @@
   one env, one gradient update per env step.
 - ``crossq``: the CLI default. CrossQ (Bhatt et al. 2024) with 256-wide nets, one env,
   UTD 1, 3-step returns, actor every 3rd update, Adam(1e-3, beta1 0.5), 150k env steps,
-  an evaluation every 25k steps; gym's unhealthy termination off.
+  an evaluation every 25k steps; gym's unhealthy termination off; the reward spec in the
+  form the paper's code trained on (``spec_form="as-coded"``; evaluation scores the spec
+  as written).
 - ``quick``: the SAC baseline sized sized so that ``jaxstl train --env hopper`` finishes in
   about 15 minutes on a 2-core CPU: [128, 128] nets, batch 128, 100k buffer, 4 envs
   with 4 updates per batched step (UTD 1), 5k learning starts, 200k env steps, and gym's
@@ -162,11 +164,16 @@ def _crossq(env: str) -> dict:
     # (results/satisfy/README.md, the screening runs).
     # 150k env steps: the Hopper run took 11.3 min for 100k here and kept improving, so
     # 150k fits the 20-minute budget (results/satisfy/README.md).
+    # The reward in the form the paper's code trained on (eventually[0,a]((live) and
+    # always[0,b](safe)), envs.specs.SPEC_FORMS): on Hopper, seed 2 never satisfied the
+    # spec as written in 150k steps (SAT 0/100) and did as coded (100/100); seeds 0 and 1
+    # reached SAT 10/10 by 50k and 100k as coded, against 125k and 100k as written
+    # (results/satisfy/README.md). Evaluation always scores the spec as written.
     return dict(_quick(env), algorithm="crossq", n_step=3, total_steps=150_000, num_envs=1,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
                 alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,
-                checkpoint_every=25_000, eval_every=25_000)
+                checkpoint_every=25_000, eval_every=25_000, spec_form="as-coded")
 
 
 PRESETS = {"paper": _paper, "quick": _quick, "crossq": _crossq}

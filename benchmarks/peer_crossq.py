@@ -35,10 +35,10 @@ from jaxstl.atomic import write_json
 
 def run_ours(env: str, episodes: int, run_dir: str) -> dict:
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "agents.train", "--env", env, "--preset", "crossq",
+    subprocess.run([sys.executable, "-m", "agents", "train", "--env", env, "--preset", "crossq",
                     "--run-dir", run_dir, "--no-progress"], check=True, cwd=ROOT)
     wall = time.perf_counter() - start
-    subprocess.run([sys.executable, "-m", "agents.cli", "evaluate", run_dir, "--policy",
+    subprocess.run([sys.executable, "-m", "agents", "evaluate", run_dir, "--policy",
                     "best", "--episodes", str(episodes)], check=True, cwd=ROOT)
     with open(os.path.join(run_dir, "evaluation.json")) as fh:
         results = json.load(fh)["results"]

@@ -257,6 +257,9 @@ def test_crossq_preset():
     assert (cfg.num_envs, cfg.updates_per_step, cfg.hidden_sizes, cfg.batch_size) == \
         (1, 1, (256, 256), 256)
     assert cfg.terminate_when_unhealthy is False
+    # trained on the spec as the paper's code read it; the other presets keep it as written
+    assert cfg.spec_form == "as-coded"
+    assert config_from("quick", "hopper").spec_form == "as-written"
     # every env on its own backend by default (Brax's Swimmer: generalized only)
     assert config_from("crossq", "swimmer").env_backend is None
 
