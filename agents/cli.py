@@ -9,6 +9,7 @@ built from the dataclass's fields and their one-line docs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import sys
@@ -102,6 +103,22 @@ def config_from_args(args) -> tuple[SACConfig, str, bool]:
     run_dir = args.run_dir or os.path.join(
         "runs", f"{config.env}-{'-'.join(config.semantics)}-{time.strftime('%Y%m%d-%H%M%S')}")
     return config, run_dir, False
+
+
+@contextlib.contextmanager
+def _user_errors(*kinds):
+    """Turn the errors a user's input causes (``kinds``) into a CliError: a message on
+    stderr and exit status 2, not a traceback. A KeyError's message is its argument."""
+    try:
+        yield
+    except kinds as err:
+        text = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
+        raise CliError(text) from None
+
+
+def _check_episodes(args) -> None:
+    if args.episodes < 1:
+        raise CliError(f"--episodes must be positive, got {args.episodes}")
 
 
 def cmd_train(args) -> int:
@@ -219,23 +236,20 @@ def cmd_render(args) -> int:
         choose_gl_platform()
     from agents.render import render_run
 
-    try:
+    with _user_errors(RenderUnavailable, ValueError, IndexError):
         path = render_run(args.run_dir, out=args.out, semantics=args.semantics,
                           seed_index=args.seed_index, steps=args.steps,
                           deterministic=not args.stochastic)
-    except (RenderUnavailable, ValueError, IndexError) as err:
-        raise CliError(str(err)) from None
     print(f"wrote {path}")
     return 0
 
 
 def cmd_compare(args) -> int:
-    if args.episodes < 1:
-        raise CliError(f"--episodes must be positive, got {args.episodes}")
+    _check_episodes(args)
     from agents.compare import compare
-    from agents.config import SEMANTICS_NAMES, ConfigError
+    from agents.config import SEMANTICS_NAMES
 
-    try:
+    with _user_errors(KeyError, ConfigError, ValueError):
         given = fields_given(args)
         env = given.pop("env", "hopper")
         semantics = given.pop("semantics", SEMANTICS_NAMES)
@@ -245,10 +259,6 @@ def cmd_compare(args) -> int:
         compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
                 preset=args.preset, deterministic=args.deterministic,
                 progress=not args.no_progress, **given)
-    except KeyError as err:
-        raise CliError(err.args[0] if err.args else str(err)) from None
-    except (ConfigError, ValueError) as err:
-        raise CliError(str(err)) from None
     with open(os.path.join(run_dir, "table.md")) as fh:
         print(fh.read())
     print(f"table, plots and per-episode metrics in {run_dir}")
@@ -256,19 +266,15 @@ def cmd_compare(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    if args.episodes < 1:
-        raise CliError(f"--episodes must be positive, got {args.episodes}")
-    from agents.config import ConfigError
+    _check_episodes(args)
     from agents.evaluate import METRICS, evaluate
 
-    try:
+    with _user_errors(ConfigError, FileNotFoundError):
         summary = evaluate(args.run_dir, episodes=args.episodes,
                            deterministic=args.deterministic, seed=args.seed, out=args.out,
                            which=args.policy,
                            terminate_when_unhealthy={"run": None, "on": True,
                                                      "off": False}[args.termination])
-    except (ConfigError, FileNotFoundError) as err:
-        raise CliError(str(err)) from None
     from rich.console import Console
     from rich.table import Table
 
