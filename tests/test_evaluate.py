@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -188,29 +189,35 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     save_policy(run, trainer, trainer.init())
     assert _json.loads((tmp_path / "run" / "policy" / "policy.json").read_text())["obs_size"] == 11
     # whether MuJoCo can render here, probed on its own (a subprocess per GL platform)
-    import subprocess as _subprocess
-
     from agents.render import _PROBE, _episode_program
 
-    can_render = any(_subprocess.run(
+    can_render = any(subprocess.run(
         [sys.executable, "-c", _PROBE], capture_output=True, timeout=120,
         env={**_os.environ, "MUJOCO_GL": gl, "PYOPENGL_PLATFORM": gl}).returncode == 0
         for gl in ("egl", "osmesa"))
-    _episode_program.cache_clear()
-    code = main(["render", run, "--steps", "5", "--out", str(tmp_path / "ep.gif")])
+    # The command in a fresh process, as a user runs it: MuJoCo binds its GL platform when
+    # first imported, which this test process did long ago.
+    cache = {"JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir} \
+        if jax.config.jax_compilation_cache_dir else {}
+    env = {k: v for k, v in _os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    proc = subprocess.run([sys.executable, "-m", "agents", "render", run, "--steps", "5",
+                           "--out", str(tmp_path / "ep.gif")], capture_output=True, text=True,
+                          timeout=900, env={**env, **cache})
     if can_render:
         from PIL import Image
 
-        assert code == 0 and Image.open(tmp_path / "ep.gif").n_frames == 5
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert Image.open(tmp_path / "ep.gif").n_frames == 5
     else:
-        assert code == 2 and "libosmesa6" in capsys.readouterr().err
+        assert proc.returncode == 2 and "libosmesa6" in proc.stderr, proc.stderr[-2000:]
         assert not (tmp_path / "ep.gif").exists()
-    # a second policy of the same config reuses the episode program (its parameters are
-    # an argument, not constants baked into a new compile)
-    other = str(tmp_path / "other")
-    _os.makedirs(other)
-    write_json(_os.path.join(other, "config.json"), config.to_dict())
-    save_policy(other, trainer, trainer.init())
-    assert main(["render", other, "--steps", "5", "--out", str(tmp_path / "b.gif")]) == code
-    info = _episode_program.cache_info()
-    assert info.misses == 1 and info.hits == 1, info
+    # Another policy of the same config reuses the compiled episode: the actor's parameters
+    # are an argument of the jitted program, not constants baked into a new compile.
+    _, episode = _episode_program(config, 5, True)
+    actor = jax.tree.map(np.asarray, trainer.init()[0].learner.actor_params)
+    first = jax.tree.map(lambda x: x[0], actor)
+    other = jax.tree.map(lambda x: x[0] + 0.01, actor)
+    a = episode(first, jax.random.PRNGKey(0))
+    b = episode(other, jax.random.PRNGKey(0))
+    assert episode._cache_size() == 1
+    assert not np.allclose(np.asarray(a[1]), np.asarray(b[1]))   # it did use the parameters
