@@ -408,12 +408,12 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
         known = get_spec(env_id)
     except ValueError:
         pass
-    phi, safety_formula, _ = _resolve(known, env_id, spec, semantics, safety,
-                                      known.signal_doc if known and signals is None else None,
-                                      spec_form)
-    names = sorted(set(phi.signals) | set(safety_formula.signals if safety_formula else ()))
-    wrappers = [lambda e: STLSignals(e, signals, names)]
+    resolved = resolve_spec(known.name if known is not None else env_id, semantics, spec,
+                            safety, spec_form, bench=known,
+                            signal_names=tuple(known.signal_doc) if known and signals is None
+                            else None)
+    wrappers = [lambda e: STLSignals(e, signals, resolved.signals)]
     vec = gymnasium.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode,
                              wrappers=wrappers, **kwargs)
-    return STLVectorReward(vec, spec=phi, semantics=semantics, safety=safety_formula,
-                           monitor=monitor)
+    return STLVectorReward(vec, spec=resolved.formula, semantics=resolved.semantics,
+                           safety=resolved.safety, monitor=monitor)

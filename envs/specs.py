@@ -20,6 +20,7 @@ from typing import Callable, Mapping, Optional, Sequence
 
 import jaxstl
 from jaxstl import parse
+from jaxstl.online import OnlineFormula
 from jaxstl import syntax as S
 
 __all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS",
@@ -245,7 +246,7 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
                 raise KeyError(f"the {what} reads {missing[0]!r}, which {env} does not have; "
                                f"its signals are: {', '.join(signal_names)}")
     for what, phi in (("reward", formula), ("safety", safety)):
-        if phi is not None and not jaxstl.HostMonitor(phi).finite_from_start:
+        if phi is not None and not OnlineFormula(phi).finite_from_start:
             raise ValueError(f"the {what} formula {phi} can be infinite right after a reset "
                              "(a window with a > 0, or a bare true/false); start every "
                              "window at 0")
