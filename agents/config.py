@@ -53,6 +53,10 @@ class SACConfig:
         1, "Independent runs per semantics, vmapped in one program (seed0, seed0+1, ...).")
     seed: int = _field(0, "First seed.")
     total_steps: int = _field(200_000, "Env steps per run (all of its parallel envs together).")
+    time_budget_min: float = _field(
+        0.0,
+        "Wall-clock minutes (the run's own clock, compile included) after which training "
+        "stops at the next log point, evaluated and saved as at total_steps; 0 = no limit.")
     num_envs: int = _field(4, "Parallel envs per run; each iteration steps all of them once.")
     updates_per_step: int = _field(
         4,
@@ -112,7 +116,8 @@ class SACConfig:
         "Reward spec: 'as-written' (liveness and safety) or 'as-coded' (the paper's "
         "code).")
     eval_every: int = _field(
-        0, "Env steps between evaluations during training (at the next log point; 0 = none).")
+        0, "Env steps between evaluations during training (at the next log point, with gym's "
+           "unhealthy termination off; 0 = none).")
     eval_episodes: int = _field(10, "Stochastic episodes per evaluation during training.")
 
     @property
@@ -156,6 +161,17 @@ def _quick(env: str) -> dict:
     return dict(gamma=0.9999 if env == "swimmer" else 0.99, terminate_when_unhealthy=False)
 
 
+def _health_is_safety(env: str) -> bool:
+    from envs.specs import ENV_SPECS  # here, not at import: the CLI parses before the rl check
+
+    return env in ENV_SPECS and ENV_SPECS[env].health_is_safety
+
+
+_CROSSQ_STEPS = {"walker2d": 100_000, "halfcheetah": 100_000}
+"""The crossq preset's env steps where 150k would not fit 20 minutes here: Walker2d's 100k
+took 19.6 min (150k: about 26), HalfCheetah's 14.6 (results/satisfy/README.md)."""
+
+
 def _crossq(env: str) -> dict:
     # CrossQ as published (Bhatt et al. 2024; sbx's defaults) at the widths this CPU affords:
     # 256-wide actor and critics, batch 256, one env, one update per env step, actor every
@@ -169,7 +185,15 @@ def _crossq(env: str) -> dict:
     # spec as written in 150k steps (SAT 0/100) and did as coded (100/100); seeds 0 and 1
     # reached SAT 10/10 by 50k and 100k as coded, against 125k and 100k as written
     # (results/satisfy/README.md). Evaluation always scores the spec as written.
-    return dict(_quick(env), algorithm="crossq", n_step=3, total_steps=150_000, num_envs=1,
+    # Gym's unhealthy termination on where it is the spec's own safety part (Walker2d, Ant,
+    # Humanoid: envs.specs.EnvSpec.health_is_safety), so that a violation ends the
+    # episode's positive rewards; off elsewhere (Hopper's health check is tighter than its
+    # spec). On Walker2d with it off, SSS's shadow lifting paid for a crouch below the
+    # spec's 0.8 m (SAT 0/100 as written and as coded); with it on, seed 0 reached SAT
+    # 100/100 (DC 16.0 m) in 100k steps (results/satisfy/README.md).
+    return dict(_quick(env), terminate_when_unhealthy=_health_is_safety(env),
+                algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 150_000),
+                num_envs=1,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
                 alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,
@@ -198,6 +222,10 @@ def validate(config: SACConfig) -> SACConfig:
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             _fail(name, value, "must be a non-negative integer")
+    budget = config.time_budget_min
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not budget >= 0 \
+            or budget == float("inf"):
+        _fail("time_budget_min", budget, "must be a finite number of minutes >= 0 (0: none)")
     for name in ("actor_lr", "critic_lr", "alpha_lr", "init_alpha"):
         value = getattr(config, name)
         if not isinstance(value, (int, float)) or not value > 0 or value != value:

@@ -56,7 +56,7 @@ def load_config(run_dir: str) -> SACConfig:
     return validate(SACConfig(**values))
 
 
-RESUMABLE_FIELDS = ("total_steps", "checkpoint_every", "driver")
+RESUMABLE_FIELDS = ("total_steps", "time_budget_min", "checkpoint_every", "driver")
 """What a resumed run may change: anything else would no longer continue the same run."""
 
 
@@ -165,9 +165,10 @@ def write_policy(final: str, trainer, actors, extra: Optional[dict] = None) -> N
     shutil.rmtree(backup, ignore_errors=True)
 
 
-def save_policy(run_dir: str, trainer, runs) -> None:
+def save_policy(run_dir: str, trainer, runs, env_steps: Optional[int] = None) -> None:
     """The last actors (all semantics and seeds) in ``policy/`` (``policy/best/``, kept by
-    :class:`BestPolicies`, is carried over)."""
+    :class:`BestPolicies`, is carried over); ``env_steps``: how far they trained (default
+    total_steps; less where a time budget stopped the run)."""
     final = os.path.join(run_dir, "policy")
     best = os.path.join(final, "best")
     keep = None
@@ -175,7 +176,8 @@ def save_policy(run_dir: str, trainer, runs) -> None:
         keep = final + ".best"
         shutil.rmtree(keep, ignore_errors=True)
         os.replace(best, keep)
-    write_policy(final, trainer, [run.learner.actor_params for run in runs])
+    write_policy(final, trainer, [run.learner.actor_params for run in runs],
+                 None if env_steps is None else {"env_steps": int(env_steps)})
     if keep is not None:
         os.replace(keep, best)
 

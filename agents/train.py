@@ -100,8 +100,11 @@ class BestPolicies:
         cfg = self.trainer.config
         key = jax.random.PRNGKey(cfg.seed * 1_000_003 + env_steps)
         out, improved = [], False
+        # gym's unhealthy termination off whatever the training used: a fall is then a
+        # violation the spec sees, not an early exit (the protocol of results/satisfy/)
+        protocol = cfg.replace(terminate_when_unhealthy=False)
         for s, (name, run) in enumerate(zip(cfg.semantics, runs)):
-            program = rollout_program(cfg, name, cfg.eval_episodes, cfg.episode_length,
+            program = rollout_program(protocol, name, cfg.eval_episodes, cfg.episode_length,
                                       over_seeds=True)
             metrics, _ = program(run.learner.actor_params, key)
             metrics = jax.device_get(metrics)
@@ -179,8 +182,14 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
     bar = _ProgressBar(config.total_steps, done_steps, enabled=progress)
     start = time.perf_counter()
     last_checkpoint = done_steps
+    budget_s = 60.0 * config.time_budget_min
+
+    def out_of_time(wall: float) -> bool:
+        return budget_s > 0 and wall >= budget_s
+
+    final = done_steps >= config.total_steps or out_of_time(wall_before)
     try:
-        while done_steps < config.total_steps:
+        while not final:
             learning = done_steps >= config.learning_starts
             chunk_start = time.perf_counter()
             runs, accs = trainer.chunk(runs, learning, done_steps)
@@ -188,6 +197,9 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
             seconds = time.perf_counter() - chunk_start
             done_steps += per_chunk
             wall = wall_before + time.perf_counter() - start
+            # the last chunk: total_steps reached or the time budget spent (its evaluation,
+            # checkpoint and policy are written as at total_steps)
+            final = done_steps >= config.total_steps or out_of_time(wall)
             rows = []
             for name, acc in zip(config.semantics, accs):
                 for i in range(config.seeds):
@@ -198,7 +210,7 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
             # at the first log point on or after each multiple of eval_every, and at the end
             evaluate_now = best is not None and learning and (
                 done_steps // config.eval_every > (done_steps - per_chunk) // config.eval_every
-                or done_steps >= config.total_steps)
+                or final)
             if evaluate_now:
                 results = best.evaluate(runs, done_steps)
                 flat = [r for per_seed in results for r in per_seed]
@@ -214,7 +226,7 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
                 on_chunk(done_steps, rows)
             due = config.checkpoint_every and done_steps - last_checkpoint >= \
                 config.checkpoint_every
-            if manager is not None and (due or done_steps >= config.total_steps):
+            if manager is not None and (due or final):
                 rundir.save(manager, done_steps, runs, {"env_steps": done_steps, "wall_s": wall})
                 last_checkpoint = done_steps
     finally:
@@ -222,7 +234,7 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
         if logs is not None:
             logs.close()
     if run_dir is not None:
-        rundir.save_policy(run_dir, trainer, runs)
+        rundir.save_policy(run_dir, trainer, runs, done_steps)
     return trainer, runs
 
 

@@ -48,6 +48,10 @@ class EnvSpec:
     needs_com: bool = False
     gym_action_high: float = 1.0    # gymnasium's action bound (Humanoid-v5: 0.4); the
                                     # policy acts in [-1, 1] and the env scales (docs/paper.md)
+    health_is_safety: bool = False  # gym's (and Brax's) unhealthy termination fires exactly
+                                    # when the safety part's state formula is violated
+                                    # (Walker2d, Ant, Humanoid); Hopper's check is tighter
+                                    # (|angle| < 0.2 rad against the spec's 1 rad)
 
     @property
     def spec(self) -> str:
@@ -139,13 +143,13 @@ ENV_SPECS: dict[str, EnvSpec] = {s.name: s for s in [
              "vz": "torso vertical velocity (m/s)", "dist": "xy distance from the origin (m)",
              "u": "action magnitude sqrt(mean u_i^2)",
              **{f"{j}_{k}": f"{j} {k} angle (rad)" for j in ("hip", "ankle") for k in range(1, 5)}},
-            _ant, {"vx": 2.0, "z": 1.0}),
+            _ant, {"vx": 2.0, "z": 1.0}, health_is_safety=True),
     EnvSpec("walker2d", "Walker2d-v5", "walker2d",
             "eventually[0,15](vx > 0.5)", "always[0,20]((z > 0.8) and (z < 2) and (abs(a) < 1))",
             {**_PLANAR_DOC, **{j: f"{j} joint angle (rad)" for j in
                                ("thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left")}},
             _planar(("thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left")),
-            {"v": 2.0, "vx": 2.0, "z": 1.0, "a": 1.0}),
+            {"v": 2.0, "vx": 2.0, "z": 1.0, "a": 1.0}, health_is_safety=True),
     EnvSpec("swimmer", "Swimmer-v5", "swimmer",
             "eventually[0,15](vx > 0.1)",
             "always[0,20]((abs(a1) < 1) and (abs(a2) < 1) and (abs(a3) < 1))",
@@ -160,7 +164,8 @@ ENV_SPECS: dict[str, EnvSpec] = {s.name: s for s in [
              "y": "centre-of-mass y (m)", "vy": "centre-of-mass y velocity (m/s)",
              "z": "torso height (m)", "torso_x": "torso x (m)",
              "torso_vx": "torso x velocity (m/s)", "u": "action magnitude sqrt(mean u_i^2)"},
-            _humanoid, {"vx": 2.0, "z": 1.0}, needs_com=True, gym_action_high=0.4),
+            _humanoid, {"vx": 2.0, "z": 1.0}, needs_com=True, gym_action_high=0.4,
+            health_is_safety=True),
 ]}
 
 

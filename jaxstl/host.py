@@ -59,6 +59,13 @@ def _compile_expr(e: S.Expr) -> Callable[[Mapping], float]:
     raise TypeError(f"not an expression: {e!r}")
 
 
+def _compile_predicate(phi: S.Predicate) -> Callable[[Mapping], float]:
+    lhs, rhs = _compile_expr(phi.lhs), _compile_expr(phi.rhs)
+    if phi.op in (">", ">="):
+        return lambda sig: float(lhs(sig) - rhs(sig))
+    return lambda sig: float(rhs(sig) - lhs(sig))
+
+
 class HostMonitor(OnlineFormula):
     """Online robustness of ``phi`` under ``sem`` for one stream, one sample at a time.
 
@@ -95,53 +102,49 @@ class HostMonitor(OnlineFormula):
         return window
 
     def _compile(self, phi: S.Formula) -> Callable[[Mapping], float]:
-        sem = self.semantics
-        conj, disj = sem.conj_floats, sem.disj_floats
-        if isinstance(phi, S.TrueF):
-            return lambda sig: math.inf
-        if isinstance(phi, S.FalseF):
-            return lambda sig: -math.inf
-        if isinstance(phi, S.Predicate):
-            lhs, rhs = _compile_expr(phi.lhs), _compile_expr(phi.rhs)
-            if phi.op in (">", ">="):
-                return lambda sig: float(lhs(sig) - rhs(sig))
-            return lambda sig: float(rhs(sig) - lhs(sig))
-        if isinstance(phi, S.Not):
-            child = self._compile(phi.child)
-            return lambda sig: -child(sig)
-        if isinstance(phi, (S.And, S.Or)):
-            parts = [self._compile(c) for c in phi.children_]
-            agg = conj if isinstance(phi, S.And) else disj
-            return lambda sig: agg([part(sig) for part in parts])
-        if isinstance(phi, S.Implies):
-            lhs, rhs = self._compile(phi.lhs), self._compile(phi.rhs)
-            return lambda sig: disj([-lhs(sig), rhs(sig)])
-        if isinstance(phi, (S.Once, S.Historically)):
-            # The deque holds the child's values since the reset, newest first, so the
-            # window [a, b] is the slice from index a on (its length caps the ages at b).
-            child, a = self._compile(phi.child), phi.a
-            window = self._deque(phi.b + 1)
-            agg, empty = (disj, -math.inf) if isinstance(phi, S.Once) else (conj, math.inf)
+        conj, disj = self.semantics.conj_floats, self.semantics.disj_floats
+        rules = {
+            S.TrueF: lambda node: lambda sig: math.inf,
+            S.FalseF: lambda node: lambda sig: -math.inf,
+            S.Predicate: _compile_predicate,
+            S.Not: lambda node, child: lambda sig: -child(sig),
+            S.And: lambda node, *parts: lambda sig: conj([part(sig) for part in parts]),
+            S.Or: lambda node, *parts: lambda sig: disj([part(sig) for part in parts]),
+            S.Implies: lambda node, lhs, rhs: lambda sig: disj([-lhs(sig), rhs(sig)]),
+            S.Once: self._compile_window,
+            S.Historically: self._compile_window,
+            S.Since: self._compile_since,
+        }
+        return S.fold(phi, rules, "past formula")
 
-            def temporal(sig):
-                window.appendleft(child(sig))
-                if len(window) <= a:
-                    return empty
-                return agg(list(itertools.islice(window, a, None)) if a else list(window))
+    def _compile_window(self, phi, child) -> Callable[[Mapping], float]:
+        # The deque holds the child's values since the reset, newest first, so the window
+        # [a, b] is the slice from index a on (its length caps the ages at b).
+        a, window = phi.a, self._deque(phi.b + 1)
+        if isinstance(phi, S.Once):
+            agg, empty = self.semantics.disj_floats, -math.inf
+        else:
+            agg, empty = self.semantics.conj_floats, math.inf
 
-            return temporal
-        if isinstance(phi, S.Since):
-            # lhs since[a,b] rhs: disj over ages d in [a, b] of conj(rhs_d, conj(lhs_0..d)).
-            lhs, rhs, a = self._compile(phi.lhs), self._compile(phi.rhs), phi.a
-            lhs_window, rhs_window = self._deque(phi.b + 1), self._deque(phi.b + 1)
+        def temporal(sig):
+            window.appendleft(child(sig))
+            if len(window) <= a:
+                return empty
+            return agg(list(itertools.islice(window, a, None)) if a else list(window))
 
-            def since(sig):
-                lhs_window.appendleft(lhs(sig))
-                rhs_window.appendleft(rhs(sig))
-                lhs_values = list(lhs_window)
-                entries = [conj([rhs_window[d], conj(lhs_values[:d + 1])])
-                           for d in range(a, len(lhs_values))]
-                return disj(entries) if entries else -math.inf
+        return temporal
 
-            return since
-        raise TypeError(f"not a past formula node: {phi!r}")
+    def _compile_since(self, phi, lhs, rhs) -> Callable[[Mapping], float]:
+        # lhs since[a,b] rhs: disj over ages d in [a, b] of conj(rhs_d, conj(lhs_0..d)).
+        conj, disj, a = self.semantics.conj_floats, self.semantics.disj_floats, phi.a
+        lhs_window, rhs_window = self._deque(phi.b + 1), self._deque(phi.b + 1)
+
+        def since(sig):
+            lhs_window.appendleft(lhs(sig))
+            rhs_window.appendleft(rhs(sig))
+            lhs_values = list(lhs_window)
+            entries = [conj([rhs_window[d], conj(lhs_values[:d + 1])])
+                       for d in range(a, len(lhs_values))]
+            return disj(entries) if entries else -math.inf
+
+        return since

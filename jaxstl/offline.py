@@ -83,27 +83,21 @@ def _until_since(node, lhs: jax.Array, rhs: jax.Array, sem: Semantics) -> jax.Ar
 
 def evaluate(phi: S.Formula, sem: Semantics, sig: Mapping[str, jax.Array], shape) -> jax.Array:
     """rho(phi, t) for every t of signals already prepared to ``shape`` ([..., T])."""
-    if isinstance(phi, S.TrueF):
-        return jnp.full(shape, jnp.inf, sem_dtype(sig))
-    if isinstance(phi, S.FalseF):
-        return jnp.full(shape, -jnp.inf, sem_dtype(sig))
-    if isinstance(phi, S.Predicate):
-        return predicate_margin(phi, sig, shape)
-    if isinstance(phi, S.Not):
-        return -evaluate(phi.child, sem, sig, shape)
-    if isinstance(phi, (S.And, S.Or)):
-        parts = jnp.stack([evaluate(c, sem, sig, shape) for c in phi.children_])
-        return sem.conj(parts, axis=0) if isinstance(phi, S.And) else sem.disj(parts, axis=0)
-    if isinstance(phi, S.Implies):
-        parts = jnp.stack([-evaluate(phi.lhs, sem, sig, shape),
-                           evaluate(phi.rhs, sem, sig, shape)])
-        return sem.disj(parts, axis=0)
-    if isinstance(phi, (S.Eventually, S.Always, S.Once, S.Historically)):
-        return _window(phi, evaluate(phi.child, sem, sig, shape), sem)
-    if isinstance(phi, (S.Until, S.Since)):
-        return _until_since(phi, evaluate(phi.lhs, sem, sig, shape),
-                            evaluate(phi.rhs, sem, sig, shape), sem)
-    raise TypeError(f"not a formula: {phi!r}")
+    dtype = sem_dtype(sig)
+    rules = {
+        S.TrueF: lambda node: jnp.full(shape, jnp.inf, dtype),
+        S.FalseF: lambda node: jnp.full(shape, -jnp.inf, dtype),
+        S.Predicate: lambda node: predicate_margin(node, sig, shape),
+        S.Not: lambda node, child: -child,
+        S.And: lambda node, *parts: sem.conj(jnp.stack(parts), axis=0),
+        S.Or: lambda node, *parts: sem.disj(jnp.stack(parts), axis=0),
+        S.Implies: lambda node, lhs, rhs: sem.disj(jnp.stack([-lhs, rhs]), axis=0),
+        **{op: lambda node, child: _window(node, child, sem)
+           for op in (S.Eventually, S.Always, S.Once, S.Historically)},
+        **{op: lambda node, lhs, rhs: _until_since(node, lhs, rhs, sem)
+           for op in (S.Until, S.Since)},
+    }
+    return S.fold(phi, rules)
 
 
 def sem_dtype(sig: Mapping[str, jax.Array]):

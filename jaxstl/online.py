@@ -44,7 +44,7 @@ __all__ = ["Monitor", "MonitorState"]
 @dataclasses.dataclass(frozen=True)
 class MonitorState:
     """``count``: samples since the last reset, per stream (saturates at the longest
-    window). ``nodes``: per temporal node (pre-order), a dict of its arrays:
+    window). ``nodes``: per temporal node (post-order), a dict of its arrays:
 
     - a ring node (``since``; SoftMax windows): ``head`` (ring slot of the newest sample,
       shared by the streams) and ``rings``, one ``[b+1, *batch]`` ring per child;
@@ -67,53 +67,62 @@ SLIDING_MIN_STREAMS = 128
 
 
 def _temporal_nodes(phi: S.Formula) -> list:
-    """The temporal nodes of a past formula, in the (pre-)order `step` visits them."""
-    return [n for n in phi.walk() if isinstance(n, _PAST)]
+    """The temporal nodes of a past formula in the order `step` claims their state: the
+    post-order of :func:`jaxstl.syntax.fold`, which `step` evaluates by."""
+    def collect(node, *children):
+        return [n for nodes in children for n in nodes] + ([node] if isinstance(node, _PAST)
+                                                           else [])
+    return S.fold(phi, {S.Formula: collect})
 
 
 # Which infinite values a node can take at some step after a reset (for finite signals).
+_INF, _NINF = "+inf", "-inf"
+
+
+def _flip(values: frozenset) -> frozenset:
+    return frozenset({_INF: _NINF, _NINF: _INF}[v] for v in values)
+
+
+def _conj_infinities(*parts: frozenset) -> frozenset:
+    """-inf if any part can be; +inf only if every part can be."""
+    out = set()
+    if any(_NINF in p for p in parts):
+        out.add(_NINF)
+    if all(_INF in p for p in parts):
+        out.add(_INF)
+    return frozenset(out)
+
+
+def _disj_infinities(*parts: frozenset) -> frozenset:
+    return _flip(_conj_infinities(*map(_flip, parts)))
+
+
+def _window_infinities(node, child: frozenset) -> frozenset:
+    # the window is empty for the first a samples after a reset: the aggregation's identity
+    empty = {_NINF if isinstance(node, S.Once) else _INF} if node.a > 0 else set()
+    return frozenset(child | empty)
+
+
+_INFINITY_RULES = {
+    S.TrueF: lambda node: frozenset({_INF}),
+    S.FalseF: lambda node: frozenset({_NINF}),
+    S.Predicate: lambda node: frozenset(),
+    S.Not: lambda node, child: _flip(child),
+    S.And: lambda node, *parts: _conj_infinities(*parts),
+    S.Or: lambda node, *parts: _disj_infinities(*parts),
+    S.Implies: lambda node, lhs, rhs: _disj_infinities(_flip(lhs), rhs),
+    S.Once: _window_infinities,
+    S.Historically: _window_infinities,
+    # an empty window (the first a samples) is the disjunction's identity, -inf
+    S.Since: lambda node, lhs, rhs: _conj_infinities(rhs, lhs) | (
+        {_NINF} if node.a > 0 else frozenset()),
+}
+
+
 def possible_infinities(phi: S.Formula) -> frozenset:
-    INF, NINF = "+inf", "-inf"
-
-    def flip(s):
-        return frozenset({INF: NINF, NINF: INF}[v] for v in s)
-
-    def conj(parts):  # -inf if any part can be; +inf only if every part can be
-        out = set()
-        if any(NINF in p for p in parts):
-            out.add(NINF)
-        if all(INF in p for p in parts):
-            out.add(INF)
-        return frozenset(out)
-
-    def disj(parts):
-        return flip(conj([flip(p) for p in parts]))
-
-    if isinstance(phi, S.TrueF):
-        return frozenset({INF})
-    if isinstance(phi, S.FalseF):
-        return frozenset({NINF})
-    if isinstance(phi, S.Predicate):
-        return frozenset()
-    if isinstance(phi, S.Not):
-        return flip(possible_infinities(phi.child))
-    if isinstance(phi, S.And):
-        return conj([possible_infinities(c) for c in phi.children_])
-    if isinstance(phi, S.Or):
-        return disj([possible_infinities(c) for c in phi.children_])
-    if isinstance(phi, S.Implies):
-        return disj([flip(possible_infinities(phi.lhs)), possible_infinities(phi.rhs)])
-    if isinstance(phi, (S.Once, S.Historically)):
-        child = set(possible_infinities(phi.child))
-        if phi.a > 0:  # the window is empty for the first a samples after a reset
-            child.add(NINF if isinstance(phi, S.Once) else INF)
-        return frozenset(child)
-    if isinstance(phi, S.Since):
-        pair = set(conj([possible_infinities(phi.rhs), possible_infinities(phi.lhs)]))
-        if phi.a > 0:
-            pair.add(NINF)
-        return frozenset(pair)
-    raise TypeError(f"not a past formula node: {phi!r}")
+    """Which infinite values (``"+inf"``, ``"-inf"``) the past formula ``phi`` can take at
+    some step after a reset, for finite signals."""
+    return S.fold(phi, _INFINITY_RULES, "past formula")
 
 
 class OnlineFormula:
@@ -245,7 +254,7 @@ def _run(monitor: Monitor, sliding: Optional[bool], sig: dict) -> jax.Array:
 
 
 class _Step:
-    """One step's evaluation: visits the past formula in the order `_temporal_nodes` does."""
+    """One step's evaluation: folds the past formula in the order `_temporal_nodes` lists."""
 
     def __init__(self, monitor: Monitor, sig, state, count, batch_shape):
         self.monitor, self.sem, self.sig, self.state = monitor, monitor.semantics, sig, state
@@ -254,44 +263,43 @@ class _Step:
 
     def eval(self, phi: S.Formula) -> jax.Array:
         sem, shape = self.sem, self.batch_shape
-        if isinstance(phi, S.TrueF):
-            return jnp.full(shape, jnp.inf, float_dtype())
-        if isinstance(phi, S.FalseF):
-            return jnp.full(shape, -jnp.inf, float_dtype())
-        if isinstance(phi, S.Predicate):
-            return predicate_margin(phi, self.sig, shape)
-        if isinstance(phi, S.Not):
-            return -self.eval(phi.child)
-        if isinstance(phi, (S.And, S.Or)):
-            parts = jnp.stack([self.eval(c) for c in phi.children_])
-            return sem.conj(parts, axis=0) if isinstance(phi, S.And) else sem.disj(parts, axis=0)
-        if isinstance(phi, S.Implies):
-            parts = jnp.stack([-self.eval(phi.lhs), self.eval(phi.rhs)])
-            return sem.disj(parts, axis=0)
-        if isinstance(phi, (S.Once, S.Historically)):
-            slot = self._claim_slot()
-            child = self.eval(phi.child)
-            if "block" in self.state.nodes[slot]:  # init chose sliding statistics
-                return self._sliding_window(phi, slot, child)
-            (ring,), ages = self._write(slot, phi.b + 1, (child,))
-            in_window = self._column(ages >= phi.a) & self._seen(ages)  # [L, *batch]
-            if isinstance(phi, S.Once):
-                return sem.disj(ring, axis=0, where=in_window)
-            return sem.conj(ring, axis=0, where=in_window)
-        if isinstance(phi, S.Since):
-            slot = self._claim_slot()
-            lhs, rhs = self.eval(phi.lhs), self.eval(phi.rhs)
-            (lhs_ring, rhs_ring), ages = self._write(slot, phi.b + 1, (lhs, rhs))
-            seen = self._seen(ages)                                  # [L, *batch]
-            in_window = self._column(ages >= phi.a) & seen
-            # Inner conjunction for the window entry of age d: lhs over ages 0..d.
-            between = ages[None, :] <= ages[:, None]                 # [L(entry), L(inner)]
-            inner_mask = self._column(between) & seen[None]
-            inner_vals = jnp.broadcast_to(lhs_ring[None], inner_mask.shape)
-            lhs_conj = sem.conj(inner_vals, axis=1, where=inner_mask)  # [L, *batch]
-            pair = sem.conj(jnp.stack([rhs_ring, lhs_conj]), axis=0)
-            return sem.disj(pair, axis=0, where=in_window)
-        raise TypeError(f"not a past formula node: {phi!r}")
+        rules = {
+            S.TrueF: lambda node: jnp.full(shape, jnp.inf, float_dtype()),
+            S.FalseF: lambda node: jnp.full(shape, -jnp.inf, float_dtype()),
+            S.Predicate: lambda node: predicate_margin(node, self.sig, shape),
+            S.Not: lambda node, child: -child,
+            S.And: lambda node, *parts: sem.conj(jnp.stack(parts), axis=0),
+            S.Or: lambda node, *parts: sem.disj(jnp.stack(parts), axis=0),
+            S.Implies: lambda node, lhs, rhs: sem.disj(jnp.stack([-lhs, rhs]), axis=0),
+            S.Once: self._window,
+            S.Historically: self._window,
+            S.Since: self._since,
+        }
+        return S.fold(phi, rules, "past formula")
+
+    def _window(self, phi, child: jax.Array) -> jax.Array:
+        slot = self._claim_slot()
+        if "block" in self.state.nodes[slot]:  # init chose sliding statistics
+            return self._sliding_window(phi, slot, child)
+        (ring,), ages = self._write(slot, phi.b + 1, (child,))
+        in_window = self._column(ages >= phi.a) & self._seen(ages)  # [L, *batch]
+        if isinstance(phi, S.Once):
+            return self.sem.disj(ring, axis=0, where=in_window)
+        return self.sem.conj(ring, axis=0, where=in_window)
+
+    def _since(self, phi, lhs: jax.Array, rhs: jax.Array) -> jax.Array:
+        sem = self.sem
+        slot = self._claim_slot()
+        (lhs_ring, rhs_ring), ages = self._write(slot, phi.b + 1, (lhs, rhs))
+        seen = self._seen(ages)                                  # [L, *batch]
+        in_window = self._column(ages >= phi.a) & seen
+        # Inner conjunction for the window entry of age d: lhs over ages 0..d.
+        between = ages[None, :] <= ages[:, None]                 # [L(entry), L(inner)]
+        inner_mask = self._column(between) & seen[None]
+        inner_vals = jnp.broadcast_to(lhs_ring[None], inner_mask.shape)
+        lhs_conj = sem.conj(inner_vals, axis=1, where=inner_mask)  # [L, *batch]
+        pair = sem.conj(jnp.stack([rhs_ring, lhs_conj]), axis=0)
+        return sem.disj(pair, axis=0, where=in_window)
 
     # ---- sliding windows (O(1) amortised per step; see jaxstl/sliding.py) -----------
     def _sliding_window(self, phi, slot: int, child: jax.Array) -> jax.Array:
@@ -343,7 +351,7 @@ class _Step:
 
     # ---- rings (since; SoftMax windows) --------------------------------------------
     def _claim_slot(self) -> int:
-        # Claimed before the children are evaluated: pre-order, as _temporal_nodes.
+        # Claimed after the children are evaluated (fold's post-order), as _temporal_nodes.
         self.nodes.append(None)
         return len(self.nodes) - 1
 

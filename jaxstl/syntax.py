@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Iterator, Union
+from typing import Callable, Iterator, Mapping, Union
 
 __all__ = [
     "Expr", "Const", "Var", "BinOp", "Neg", "Abs",
     "Formula", "TrueF", "FalseF", "Predicate", "Not", "And", "Or", "Implies",
     "Eventually", "Always", "Until", "Once", "Historically", "Since",
-    "to_past", "F",
+    "to_past", "transform", "fold", "F",
 ]
 
 ExprLike = Union["Expr", float, int, str]
@@ -478,24 +478,40 @@ def _formula_names(phi: Formula) -> Iterator[str]:
             yield from _expr_names(node.rhs)
 
 
+def fold(phi: Formula, rules: Mapping[type, Callable], what: str = "formula"):
+    """Evaluate ``phi`` bottom-up: a node's value is ``rule(node, *values of its
+    children)`` (children in ``children()`` order, so post-order), where ``rule`` is the
+    entry of ``rules`` for the node's class or its nearest base class (``_Unary`` covers
+    the four windows, ``Formula`` every node). The one recursion that every reader of a
+    formula shares: the horizon, ``transform`` (``to_past``, AGM's normalisation), the
+    offline robustness, the online step, the host monitor's compiler and the infinity
+    analysis; each is a table of small rules. A node without a rule raises TypeError
+    naming it and ``what`` the table is for."""
+    values = [fold(c, rules, what) for c in phi.children()]
+    for cls in type(phi).__mro__:
+        rule = rules.get(cls)
+        if rule is not None:
+            return rule(phi, *values)
+    raise TypeError(f"not a {what} node: {phi!r}")
+
+
+_HORIZON_RULES = {
+    _Unary: lambda node, child: node.b + child,
+    _Binary: lambda node, lhs, rhs: node.b + max(lhs, rhs),
+    Formula: lambda node, *children: max(children, default=0),
+}
+
+
 def _horizon(phi: Formula) -> int:
-    if isinstance(phi, (_Unary,)):
-        return phi.b + _horizon(phi.child)
-    if isinstance(phi, _Binary):
-        return phi.b + max(_horizon(phi.lhs), _horizon(phi.rhs))
-    children = phi.children()
-    return max((_horizon(c) for c in children), default=0)
+    return fold(phi, _HORIZON_RULES)
 
 
 def transform(phi: FormulaLike, rewrite: Callable[[Formula], Formula]) -> Formula:
     """Rebuild ``phi`` bottom-up: every node, its children already transformed, goes
-    through ``rewrite`` (which returns it, or what replaces it). The one structural
-    recursion that rewrites of a formula share (``to_past``, AGM's normalisation)."""
-    phi = as_formula(phi)
-    children = phi.children()
-    if children:
-        phi = phi.with_children(tuple(transform(c, rewrite) for c in children))
-    return rewrite(phi)
+    through ``rewrite`` (which returns it, or what replaces it): the :func:`fold` whose
+    values are formulas (``to_past``, AGM's normalisation)."""
+    return fold(as_formula(phi), {Formula: lambda node, *children: rewrite(
+        node.with_children(children) if children else node)})
 
 
 def _past_twin(node: Formula) -> Formula:

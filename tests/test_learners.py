@@ -5,6 +5,8 @@ loss, the policy delay against the updates it must skip, and the trainer's wirin
 point mass (CrossQ + n-step + delay: vmapped seeds == separate runs, resume == uninterrupted)."""
 
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -244,6 +246,7 @@ def test_sac_polyak_averages_the_target_critics():
     ("algorithm", "td3", "algorithm"), ("n_step", 0, "n_step"),
     ("policy_delay", 0, "policy_delay"), ("adam_beta1", 1.0, "adam_beta1"),
     ("spec_form", "rtamt", "spec_form"), ("eval_every", -1, "eval_every"),
+    ("time_budget_min", -1.0, "time_budget_min"), ("time_budget_min", float("nan"), "minutes"),
     ("critic_hidden_sizes", (0,), "critic_hidden_sizes")])
 def test_new_config_errors_name_the_field(field, value, words):
     with pytest.raises(ConfigError, match=words):
@@ -257,6 +260,14 @@ def test_crossq_preset():
     assert (cfg.num_envs, cfg.updates_per_step, cfg.hidden_sizes, cfg.batch_size) == \
         (1, 1, (256, 256), 256)
     assert cfg.terminate_when_unhealthy is False
+    # on where gym's health check is the spec's safety part (EnvSpec.health_is_safety)
+    assert [config_from("crossq", e).terminate_when_unhealthy
+            for e in ("walker2d", "ant", "humanoid", "halfcheetah", "swimmer")] == \
+        [True, True, True, False, False]
+    assert config_from("crossq", "point").terminate_when_unhealthy is False
+    # sized for 20 minutes here: Walker2d's and HalfCheetah's physics cost more per step
+    assert [config_from("crossq", e).total_steps for e in ("hopper", "walker2d", "halfcheetah")] \
+        == [150_000, 100_000, 100_000]
     # trained on the spec as the paper's code read it; the other presets keep it as written
     assert cfg.spec_form == "as-coded"
     assert config_from("quick", "hopper").spec_form == "as-written"
@@ -336,6 +347,49 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     assert (tmp_path / "full" / "policy" / "policy.json").is_file()
     assert not any(p.name.endswith((".tmp", ".old", ".best"))
                    for p in (tmp_path / "full" / "policy").iterdir())
+
+
+def test_time_budget_stops_at_the_next_log_point_and_resumes(crossq2, tmp_path, monkeypatch):
+    """A spent time budget ends the run at the next log point as total_steps would (its
+    evaluation, checkpoint and policy written); resumed without a budget, the run equals the
+    uninterrupted one. The clock is faked: 1 s per chunk, until the budget is spent."""
+    import csv
+    import json
+    import types
+
+    from agents import train as train_module
+
+    clock = types.SimpleNamespace(now=0.0)
+    monkeypatch.setattr(train_module, "time",
+                        types.SimpleNamespace(perf_counter=lambda: clock.now))
+
+    def tick(done_steps, rows):  # after the log point at 800 steps the budget is spent
+        clock.now += 1.0 if done_steps < 800 else 3600.0
+
+    cfg = crossq2.config.replace(eval_every=700, eval_episodes=3)
+    _, full = train_module.train(cfg, str(tmp_path / "full"), progress=False, trainer=crossq2)
+    cut = str(tmp_path / "cut")
+    train_module.train(cfg.replace(time_budget_min=1.0), cut, progress=False, trainer=crossq2,
+                       on_chunk=tick)
+    with open(os.path.join(cut, "metrics.csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    assert sorted({int(r["env_steps"]) for r in rows}) == [400, 800, 1200]
+    # evaluated at 800 (eval_every) and at the stop (1200), as at a run's end
+    assert sorted({int(r["env_steps"]) for r in rows if r["eval_MoS"] != ""}) == [800, 1200]
+    meta = json.loads((tmp_path / "cut" / "policy" / "policy.json").read_text())
+    assert meta["env_steps"] == 1200
+    assert (tmp_path / "cut" / "checkpoints" / "1200").is_dir()
+    # a budget already spent: nothing more runs
+    stopped = train_module.train(cfg.replace(time_budget_min=1.0), cut, resume=True,
+                                 progress=False, trainer=crossq2)[1]
+    with open(os.path.join(cut, "metrics.csv")) as fh:
+        assert len(list(csv.DictReader(fh))) == len(rows)
+    _, resumed = train_module.train(cfg, cut, resume=True, progress=False, trainer=crossq2,
+                                    on_chunk=tick)
+    for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(resumed)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert not all(np.array_equal(np.asarray(x), np.asarray(y))
+                   for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(stopped)))
 
 
 def test_one_resume_check_for_train_and_compare():

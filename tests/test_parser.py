@@ -104,6 +104,20 @@ def test_horizon_and_signals():
     assert parse("true").signals == ()
 
 
+def test_fold_is_post_order_by_nearest_base_class_and_names_a_missing_rule():
+    """The one traversal every reader of a formula shares (jaxstl.syntax.fold)."""
+    phi = parse("(x > 0 since[1,3] y > 0) and not once[0,2] z > 0")
+    order = S.fold(phi, {S.Formula: lambda node, *kids: [n for k in kids for n in k]
+                         + [type(node).__name__]})
+    assert order == ["Predicate", "Predicate", "Since", "Predicate", "Once", "Not", "And"]
+    # a rule for a base class covers its subclasses; the nearest class wins
+    depth = {S._Unary: lambda node, child: child + 1, S.Once: lambda node, child: child + 10,
+             S.Formula: lambda node, *kids: max(kids, default=0)}
+    assert S.fold(parse("always[0,1] once[0,1] eventually[0,1] x > 0"), depth) == 12
+    with pytest.raises(TypeError, match="not a past formula node: .*Eventually"):
+        S.fold(parse("eventually[0,1] x > 0"), {S.Predicate: lambda node: 0}, "past formula")
+
+
 def test_parse_accepts_formula_objects():
     phi = parse("x > 0")
     assert parse(phi) is phi

@@ -51,3 +51,36 @@ def test_unknown_form_names_it():
         ENV_SPECS["hopper"].formula_as("rtamt")
     with pytest.raises(ValueError, match="'rtamt'"):
         envs.make("hopper", spec_form="rtamt")
+
+
+# ---- gym's health check against the safety part ---------------------------------------------
+def _brax_healthy(env, z: float, angle: float) -> bool:
+    low, high = env._healthy_z_range
+    healthy = low < z < high
+    if hasattr(env, "_healthy_angle_range"):
+        a_low, a_high = env._healthy_angle_range
+        healthy = healthy and a_low < angle < a_high
+    return healthy
+
+
+@pytest.mark.parametrize("name", ["hopper", "walker2d", "ant", "humanoid"])
+def test_health_is_safety_as_declared(name):
+    """``EnvSpec.health_is_safety`` (the crossq preset terminates on it) against Brax's own
+    healthy ranges: on a grid of torso heights and angles the safety part's state formula
+    is positive exactly where Brax calls the state healthy, and for Hopper (declared
+    False) somewhere it is not. Nothing is compiled: the ranges are the env's attributes."""
+    import brax.envs
+
+    spec = ENV_SPECS[name]
+    env = brax.envs.get_environment(spec.brax_name, backend="mjx")
+    state_formula = jaxstl.parse(spec.safety).child   # always[0,b](state formula)
+    monitor = jaxstl.HostMonitor(state_formula, "classical")
+    agree = []
+    for z in np.linspace(-0.45, 2.55, 61):
+        for angle in np.linspace(-1.55, 1.55, 63):
+            monitor.reset()
+            values = {s: 0.0 for s in state_formula.signals}
+            values.update({k: v for k, v in (("z", z), ("a", angle)) if k in values})
+            agree.append((monitor.step(values) > 0) == _brax_healthy(env, z, angle))
+    assert all(agree) == spec.health_is_safety
+    assert sum(agree) > len(agree) // 2      # the grid covers healthy states too
