@@ -5,7 +5,8 @@ minutes (the run's own clock, compile included) and against env steps.
     python benchmarks/learning_curves.py --out results/satisfy/hopper-curves \\
         "CrossQ 256=results/satisfy/hopper" "SAC quick=results/satisfy/hopper-sac" ...
 
-Each argument is ``label=run_dir``; a run with several seeds draws one line per seed.
+Each argument is ``label=run_dir``; a run with several seeds draws one line per seed, and
+arguments with the same label (seeds run apart) share its colour and legend entry.
 Writes ``OUT.png`` and ``OUT.svg``.
 """
 
@@ -62,9 +63,13 @@ def main() -> None:
 
     fig, axes = plt.subplots(2, len(METRICS), figsize=(4.2 * len(METRICS), 7), squeeze=False)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, (label, curves) in enumerate(runs):
+    labels: dict = {}   # one colour and one legend entry per label (runs of several seeds)
+    for label, curves in runs:
+        first = label not in labels
+        k = labels.setdefault(label, len(labels))
         for n, ((semantics, seed), c) in enumerate(sorted(curves.items())):
-            name = label if n == 0 else None
+            name = label if n == 0 and first else None
+            n += 0 if first else 1
             for row, x in enumerate(("minutes", "env_steps")):
                 for col, (m, _) in enumerate(METRICS):
                     axes[row][col].plot(c[x], c[m], marker="o", ms=3,

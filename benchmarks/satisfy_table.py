@@ -41,7 +41,8 @@ def row(item: str) -> list[str]:
         sat_text = "–" if sat["mean"] is None else f"{sat['count']}/{ev['episodes']}"
         out.append([cfg["env"], f"`{os.path.relpath(eval_dir, ROOT)}`", label,
                     f"{cfg['algorithm']} {cfg['hidden_sizes']} n={cfg.get('n_step', 1)}, "
-                    f"spec {cfg.get('spec_form', 'as-written')}",
+                    f"spec {cfg.get('spec_form', 'as-written')}"
+                    + (", termination on" if cfg.get("terminate_when_unhealthy") else ""),
                     f"{max(int(r['env_steps']) for r in rows):,}", f"{wall / 60:.1f}" + (f" ({seeds} seeds)" if seeds > 1 else ""),
                     ev.get("policy", "last") + ("" if ev.get("terminate_when_unhealthy") is False
                                                 else ", termination on"), sat_text,

@@ -352,7 +352,7 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
 def test_time_budget_stops_at_the_next_log_point_and_resumes(crossq2, tmp_path, monkeypatch):
     """A spent time budget ends the run at the next log point as total_steps would (its
     evaluation, checkpoint and policy written); resumed without a budget, the run equals the
-    uninterrupted one. The clock is faked: 1 s per chunk, until the budget is spent."""
+    uninterrupted one. The clock is faked: about 1 s per chunk, until the budget is spent."""
     import csv
     import json
     import types
@@ -360,8 +360,12 @@ def test_time_budget_stops_at_the_next_log_point_and_resumes(crossq2, tmp_path, 
     from agents import train as train_module
 
     clock = types.SimpleNamespace(now=0.0)
-    monkeypatch.setattr(train_module, "time",
-                        types.SimpleNamespace(perf_counter=lambda: clock.now))
+
+    def perf_counter():  # a millisecond per reading; the budget is spent only by `tick`
+        clock.now += 1e-3
+        return clock.now
+
+    monkeypatch.setattr(train_module, "time", types.SimpleNamespace(perf_counter=perf_counter))
 
     def tick(done_steps, rows):  # after the log point at 800 steps the budget is spent
         clock.now += 1.0 if done_steps < 800 else 3600.0
@@ -401,4 +405,5 @@ def test_one_resume_check_for_train_and_compare():
         resume_config(saved, {"total_steps": 3200, "batch_size": 32}, "d")
     with pytest.raises(ConfigError, match="'n_step'"):
         resume_config(saved, saved.replace(n_step=3).to_dict(), "d")
-    assert set(RESUMABLE_FIELDS) == {"total_steps", "checkpoint_every", "driver"}
+    assert set(RESUMABLE_FIELDS) == {"total_steps", "time_budget_min", "checkpoint_every", "driver"}
+    assert resume_config(saved, {"time_budget_min": 20.0}, "d").time_budget_min == 20.0
