@@ -2,8 +2,8 @@
 (``eval_SAT``, ``eval_MoS``, ``eval_DC`` in each run's ``metrics.csv``) against wall-clock
 minutes (the run's own clock, compile included) and against env steps.
 
-    python benchmarks/learning_curves.py --out results/satisfy/hopper-curves \\
-        "CrossQ 256=results/satisfy/hopper" "SAC quick=results/satisfy/hopper-sac" ...
+    python benchmarks/learning_curves.py --out results/satisfy/hopper-learners \\
+        "CrossQ 256=results/satisfy/curves/crossq-256" "SAC=results/satisfy/curves/sac-quick" ...
 
 Each argument is ``label=run_dir``; a run with several seeds draws one line per seed, and
 arguments with the same label (seeds run apart) share its colour and legend entry.
