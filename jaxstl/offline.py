@@ -21,7 +21,7 @@ import numpy as np
 from jaxstl import syntax as S
 from jaxstl.parser import parse
 from jaxstl.semantics import Classical, Semantics, semantics as get_semantics
-from jaxstl.signals import predicate_margin, prepare_signals
+from jaxstl.signals import prepare_signals, state_rules
 
 __all__ = ["robustness"]
 
@@ -83,15 +83,8 @@ def _until_since(node, lhs: jax.Array, rhs: jax.Array, sem: Semantics) -> jax.Ar
 
 def evaluate(phi: S.Formula, sem: Semantics, sig: Mapping[str, jax.Array], shape) -> jax.Array:
     """rho(phi, t) for every t of signals already prepared to ``shape`` ([..., T])."""
-    dtype = sem_dtype(sig)
     rules = {
-        S.TrueF: lambda node: jnp.full(shape, jnp.inf, dtype),
-        S.FalseF: lambda node: jnp.full(shape, -jnp.inf, dtype),
-        S.Predicate: lambda node: predicate_margin(node, sig, shape),
-        S.Not: lambda node, child: -child,
-        S.And: lambda node, *parts: sem.conj(jnp.stack(parts), axis=0),
-        S.Or: lambda node, *parts: sem.disj(jnp.stack(parts), axis=0),
-        S.Implies: lambda node, lhs, rhs: sem.disj(jnp.stack([-lhs, rhs]), axis=0),
+        **state_rules(sem, sig, shape, sem_dtype(sig)),
         **{op: lambda node, child: _window(node, child, sem)
            for op in (S.Eventually, S.Always, S.Once, S.Historically)},
         **{op: lambda node, lhs, rhs: _until_since(node, lhs, rhs, sem)

@@ -33,7 +33,7 @@ import numpy as np
 from jaxstl import syntax as S
 from jaxstl.parser import parse
 from jaxstl.semantics import Semantics, float_dtype, semantics as get_semantics
-from jaxstl.signals import predicate_margin, prepare_signals
+from jaxstl.signals import prepare_signals, state_rules
 from jaxstl.sliding import tree_where, window_monoid
 
 __all__ = ["Monitor", "MonitorState"]
@@ -262,15 +262,8 @@ class _Step:
         self.nodes: list = []
 
     def eval(self, phi: S.Formula) -> jax.Array:
-        sem, shape = self.sem, self.batch_shape
         rules = {
-            S.TrueF: lambda node: jnp.full(shape, jnp.inf, float_dtype()),
-            S.FalseF: lambda node: jnp.full(shape, -jnp.inf, float_dtype()),
-            S.Predicate: lambda node: predicate_margin(node, self.sig, shape),
-            S.Not: lambda node, child: -child,
-            S.And: lambda node, *parts: sem.conj(jnp.stack(parts), axis=0),
-            S.Or: lambda node, *parts: sem.disj(jnp.stack(parts), axis=0),
-            S.Implies: lambda node, lhs, rhs: sem.disj(jnp.stack([-lhs, rhs]), axis=0),
+            **state_rules(self.sem, self.sig, self.batch_shape, float_dtype()),
             S.Once: self._window,
             S.Historically: self._window,
             S.Since: self._since,

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 from jaxstl import syntax as S
 from jaxstl.semantics import float_dtype
 
-__all__ = ["prepare_signals", "predicate_margin"]
+__all__ = ["prepare_signals", "predicate_margin", "state_rules"]
 
 
 def prepare_signals(phi: S.Formula, signals: Mapping, *, what: str = "signals") -> dict:
@@ -79,3 +79,18 @@ def predicate_margin(pred: S.Predicate, sig: Mapping[str, jax.Array], shape) -> 
     lhs, rhs = _expr_value(pred.lhs, sig), _expr_value(pred.rhs, sig)
     margin = lhs - rhs if pred.op in (">", ">=") else rhs - lhs
     return jnp.broadcast_to(jnp.asarray(margin, float_dtype()), shape)
+
+
+def state_rules(sem, sig: Mapping[str, jax.Array], shape, dtype) -> dict:
+    """The :func:`jaxstl.syntax.fold` rules of the non-temporal nodes over arrays of
+    ``shape``: constants, predicate margins and the Boolean connectives under ``sem``.
+    The offline robustness and the online step share them and add their temporal rules."""
+    return {
+        S.TrueF: lambda node: jnp.full(shape, jnp.inf, dtype),
+        S.FalseF: lambda node: jnp.full(shape, -jnp.inf, dtype),
+        S.Predicate: lambda node: predicate_margin(node, sig, shape),
+        S.Not: lambda node, child: -child,
+        S.And: lambda node, *parts: sem.conj(jnp.stack(parts), axis=0),
+        S.Or: lambda node, *parts: sem.disj(jnp.stack(parts), axis=0),
+        S.Implies: lambda node, lhs, rhs: sem.disj(jnp.stack([-lhs, rhs]), axis=0),
+    }
