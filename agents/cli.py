@@ -136,7 +136,10 @@ def cmd_train(args) -> int:
     except ValueError as err:
         raise ConfigError(str(err)) from None
     print(f"training {config.env} with {', '.join(config.semantics)} x {config.seeds} seed(s), "
-          f"{config.total_steps:,} env steps each, on {jax.devices()[0].platform}; "
+          f"{config.total_steps:,} env steps each"
+          + (f" or {config.time_budget_min:g} minutes each, whichever ends first"
+             if config.time_budget_min else "")
+          + f", on {jax.devices()[0].platform}; "
           f"run directory {run_dir}", file=sys.stderr)
     train(config, run_dir, resume=resume, progress=not args.no_progress, trainer=trainer)
     print(f"done: policy in {os.path.join(run_dir, 'policy')}, metrics in "

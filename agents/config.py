@@ -55,8 +55,9 @@ class SACConfig:
     total_steps: int = _field(200_000, "Env steps per run (all of its parallel envs together).")
     time_budget_min: float = _field(
         0.0,
-        "Wall-clock minutes (the run's own clock, compile included) after which training "
-        "stops at the next log point, evaluated and saved as at total_steps; 0 = no limit.")
+        "Wall-clock minutes per run (its own clock, compile and evaluations included) to "
+        "finish within: training ends at the last log point from which another chunk would "
+        "not fit, evaluated and saved as at total_steps; 0 = no limit.")
     num_envs: int = _field(4, "Parallel envs per run; each iteration steps all of them once.")
     updates_per_step: int = _field(
         4,
@@ -168,8 +169,9 @@ def _health_is_safety(env: str) -> bool:
 
 
 _CROSSQ_STEPS = {"walker2d": 100_000, "halfcheetah": 100_000}
-"""The crossq preset's env steps where 150k would not fit 20 minutes here: Walker2d's 100k
-took 19.6 min (150k: about 26), HalfCheetah's 14.6 (results/satisfy/README.md)."""
+"""The crossq preset's step limits where a shorter run met its targets: Walker2d's 100k took
+17-19 min, HalfCheetah's 14.6 (results/satisfy/README.md). Elsewhere the 20-minute budget
+ends the run (300k steps, the limit, is more than this CPU makes in 20 minutes)."""
 
 
 def _crossq(env: str) -> dict:
@@ -178,8 +180,11 @@ def _crossq(env: str) -> dict:
     # 3rd update, Adam(lr 1e-3, beta1 0.5). Measured against quick in results/satisfy/.
     # n-step returns (n = 3) learned faster than 1-step on Hopper at the same budget
     # (results/satisfy/README.md, the screening runs).
-    # 150k env steps: the Hopper run took 11.3 min for 100k here and kept improving, so
-    # 150k fits the 20-minute budget (results/satisfy/README.md).
+    # 20 minutes per run, the budget of issue 9's targets: the run trains as many env
+    # steps as fit (Hopper: about 150-200k here, depending on the load) and ends within
+    # it. With 150k fixed steps, Hopper seed 2 first satisfied the spec at 150k, its last
+    # step, with DC 14.5 m (results/satisfy/README.md). Evaluated every 10k steps, so that
+    # the best policy is chosen from more of a swinging learner's points.
     # The reward in the form the paper's code trained on (eventually[0,a]((live) and
     # always[0,b](safe)), envs.specs.SPEC_FORMS): on Hopper, seed 2 never satisfied the
     # spec as written in 150k steps (SAT 0/100) and did as coded (100/100); seeds 0 and 1
@@ -192,12 +197,13 @@ def _crossq(env: str) -> dict:
     # spec's 0.8 m (SAT 0/100 as written and as coded); with it on, seed 0 reached SAT
     # 100/100 (DC 16.0 m) in 100k steps (results/satisfy/README.md).
     return dict(_quick(env), terminate_when_unhealthy=_health_is_safety(env),
-                algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 150_000),
+                algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 300_000),
+                time_budget_min=20.0,
                 num_envs=1,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
                 alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,
-                checkpoint_every=25_000, eval_every=25_000, spec_form="as-coded")
+                checkpoint_every=25_000, eval_every=10_000, spec_form="as-coded")
 
 
 PRESETS = {"paper": _paper, "quick": _quick, "crossq": _crossq}

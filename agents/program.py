@@ -195,6 +195,14 @@ class Trainer:
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds))
         return self.place(keys)
 
+    @property
+    def runs_in_turn(self) -> int:
+        """How many runs each device computes one after another: every semantics, and its
+        seeds (or, sharded, the seeds of one device's share). A per-run time budget is this
+        many times the program's."""
+        devices = 1 if self.seed_sharding is None else self.seed_sharding.mesh.size
+        return len(self.envs) * (self.config.seeds // devices)
+
     def place(self, tree):
         """Put a tree with a leading seed axis on the devices (sharded when several)."""
         if self.seed_sharding is None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from typing import Optional
 
 import jax
@@ -179,15 +180,28 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
     best = BestPolicies(trainer, run_dir) if config.eval_every else None
 
     per_chunk = config.iterations_per_log * config.num_envs
-    bar = _ProgressBar(config.total_steps, done_steps, enabled=progress)
+    bar = _ProgressBar(config.total_steps, done_steps, enabled=progress,
+                       budget_min=config.time_budget_min * trainer.runs_in_turn)
     start = time.perf_counter()
     last_checkpoint = done_steps
-    budget_s = 60.0 * config.time_budget_min
+    # the budget is per run; the runs of one device take their turns (Trainer.runs_in_turn)
+    budget_s = 60.0 * config.time_budget_min * trainer.runs_in_turn
+    # the latest durations of a chunk, an evaluation and a checkpoint: the estimates of the
+    # next ones, so that the run ends within its budget rather than one chunk after it
+    took = {"chunk": 0.0, "evaluate": 0.0, "save": 0.0}
 
-    def out_of_time(wall: float) -> bool:
-        return budget_s > 0 and wall >= budget_s
+    def out_of_time(wall: float, evaluating_now: bool = False) -> bool:
+        if budget_s <= 0:
+            return False
+        left = budget_s - wall - (took["evaluate"] if evaluating_now else 0.0)
+        return left < took["chunk"] + took["evaluate"] + took["save"]
 
     final = done_steps >= config.total_steps or out_of_time(wall_before)
+    if final and done_steps < config.total_steps:
+        warnings.warn(f"the run's time budget ({config.time_budget_min:g} min per run) is "
+                      f"spent at {done_steps:,} env steps ({wall_before / 60:.1f} min by its "
+                      "clock): nothing more trains; resume with a larger --time-budget-min "
+                      "(it counts the run's whole clock) or 0 (no limit)", stacklevel=2)
     try:
         while not final:
             learning = done_steps >= config.learning_starts
@@ -195,11 +209,16 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
             runs, accs = trainer.chunk(runs, learning, done_steps)
             accs = jax.device_get(accs)
             seconds = time.perf_counter() - chunk_start
+            took["chunk"] = seconds
             done_steps += per_chunk
             wall = wall_before + time.perf_counter() - start
-            # the last chunk: total_steps reached or the time budget spent (its evaluation,
-            # checkpoint and policy are written as at total_steps)
-            final = done_steps >= config.total_steps or out_of_time(wall)
+            # at the first log point on or after each multiple of eval_every, and at the end
+            eval_due = best is not None and learning and (
+                done_steps // config.eval_every > (done_steps - per_chunk) // config.eval_every)
+            # the last chunk: total_steps reached, or another chunk (with this evaluation, the
+            # last one and its checkpoint) would not fit the time budget. It is evaluated,
+            # checkpointed and saved as at total_steps.
+            final = done_steps >= config.total_steps or out_of_time(wall, eval_due)
             rows = []
             for name, acc in zip(config.semantics, accs):
                 for i in range(config.seeds):
@@ -207,12 +226,10 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
                     row.update(env_steps=done_steps, semantics=name, seed=config.seed + i,
                                steps_per_s=per_chunk / seconds, wall_s=wall)
                     rows.append(row)
-            # at the first log point on or after each multiple of eval_every, and at the end
-            evaluate_now = best is not None and learning and (
-                done_steps // config.eval_every > (done_steps - per_chunk) // config.eval_every
-                or final)
-            if evaluate_now:
+            if eval_due or (final and best is not None and learning):
+                eval_start = time.perf_counter()
                 results = best.evaluate(runs, done_steps)
+                took["evaluate"] = time.perf_counter() - eval_start
                 flat = [r for per_seed in results for r in per_seed]
                 wall = wall_before + time.perf_counter() - start
                 for row, result in zip(rows, flat):
@@ -227,7 +244,9 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
             due = config.checkpoint_every and done_steps - last_checkpoint >= \
                 config.checkpoint_every
             if manager is not None and (due or final):
+                save_start = time.perf_counter()
                 rundir.save(manager, done_steps, runs, {"env_steps": done_steps, "wall_s": wall})
+                took["save"] = time.perf_counter() - save_start
                 last_checkpoint = done_steps
     finally:
         bar.close()
@@ -241,7 +260,7 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
 class _ProgressBar:
     """A rich progress bar: steps, steps/s, ETA, the latest mean returns."""
 
-    def __init__(self, total: int, done: int, enabled: bool):
+    def __init__(self, total: int, done: int, enabled: bool, budget_min: float = 0.0):
         self.progress = None
         if not enabled:
             return
@@ -251,6 +270,9 @@ class _ProgressBar:
         self.progress = Progress(TextColumn("train"), BarColumn(), MofNCompleteColumn(),
                                  TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
                                  TextColumn("ETA"), TimeRemainingColumn(),
+                                 # the step-based ETA, unless the time budget ends it first
+                                 TextColumn(f"(budget {budget_min:g} min)" if budget_min
+                                            else ""),
                                  TextColumn("{task.fields[returns]}"))
         self.task = self.progress.add_task("train", total=total, completed=done,
                                            rate="", returns="")

@@ -265,9 +265,11 @@ def test_crossq_preset():
             for e in ("walker2d", "ant", "humanoid", "halfcheetah", "swimmer")] == \
         [True, True, True, False, False]
     assert config_from("crossq", "point").terminate_when_unhealthy is False
-    # sized for 20 minutes here: Walker2d's and HalfCheetah's physics cost more per step
+    # 20 minutes per run; Walker2d and HalfCheetah stop at the 100k that met their targets
     assert [config_from("crossq", e).total_steps for e in ("hopper", "walker2d", "halfcheetah")] \
-        == [150_000, 100_000, 100_000]
+        == [300_000, 100_000, 100_000]
+    assert (cfg.time_budget_min, cfg.eval_every) == (20.0, 10_000)
+    assert config_from("quick", "hopper").time_budget_min == 0
     # trained on the spec as the paper's code read it; the other presets keep it as written
     assert cfg.spec_form == "as-coded"
     assert config_from("quick", "hopper").spec_form == "as-written"
@@ -383,9 +385,10 @@ def test_time_budget_stops_at_the_next_log_point_and_resumes(crossq2, tmp_path, 
     meta = json.loads((tmp_path / "cut" / "policy" / "policy.json").read_text())
     assert meta["env_steps"] == 1200
     assert (tmp_path / "cut" / "checkpoints" / "1200").is_dir()
-    # a budget already spent: nothing more runs
-    stopped = train_module.train(cfg.replace(time_budget_min=1.0), cut, resume=True,
-                                 progress=False, trainer=crossq2)[1]
+    # a budget already spent: nothing more runs, and the user is told why
+    with pytest.warns(UserWarning, match="time budget .* is spent at 1,200 env steps"):
+        stopped = train_module.train(cfg.replace(time_budget_min=1.0), cut, resume=True,
+                                     progress=False, trainer=crossq2)[1]
     with open(os.path.join(cut, "metrics.csv")) as fh:
         assert len(list(csv.DictReader(fh))) == len(rows)
     _, resumed = train_module.train(cfg, cut, resume=True, progress=False, trainer=crossq2,
@@ -394,6 +397,35 @@ def test_time_budget_stops_at_the_next_log_point_and_resumes(crossq2, tmp_path, 
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert not all(np.array_equal(np.asarray(x), np.asarray(y))
                    for x, y in zip(jax.tree.leaves(full), jax.tree.leaves(stopped)))
+
+
+def test_time_budget_ends_the_run_within_it(crossq2, tmp_path, monkeypatch):
+    """The run ends at the last log point from which another chunk would not fit: with
+    chunks of 50 s (fake clock) and 1 minute per run (two seeds in turn: 120 s), it stops at
+    the second chunk (100 s), not after the budget; its last row's clock is within it."""
+    import csv
+    import types
+
+    from agents import train as train_module
+
+    clock = types.SimpleNamespace(now=0.0)
+    monkeypatch.setattr(train_module, "time",
+                        types.SimpleNamespace(perf_counter=lambda: clock.now))
+    chunk = crossq2.chunk
+
+    def slow_chunk(*args):
+        clock.now += 50.0
+        return chunk(*args)
+
+    monkeypatch.setattr(crossq2, "chunk", slow_chunk)
+    assert crossq2.runs_in_turn == 2
+    cfg = crossq2.config.replace(time_budget_min=1.0)
+    train_module.train(cfg, str(tmp_path), progress=False, trainer=crossq2)
+    with open(os.path.join(tmp_path, "metrics.csv")) as fh:
+        rows = list(csv.DictReader(fh))
+    assert sorted({int(r["env_steps"]) for r in rows}) == [400, 800]
+    assert max(float(r["wall_s"]) for r in rows) <= 120.0
+    assert (tmp_path / "checkpoints" / "800").is_dir()
 
 
 def test_one_resume_check_for_train_and_compare():
