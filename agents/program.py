@@ -162,9 +162,10 @@ class Trainer:
     # ---- all runs: semantics unrolled, seeds mapped --------------------------------
     def _over_seeds(self, fn, *args):
         """``fn`` over the leading seed axis of ``args``. On one device the seeds run one
-        after another (``lax.map``; one seed: called directly): a ``jax.vmap``-ed update
-        ran 1.6-1.8x slower per seed on this CPU than the same update unbatched
-        (``benchmarks/seed_batching.py``). Sharded over several devices they are vmapped,
+        after another (``lax.map``; one seed: called directly): on a 2-core CPU no
+        batching of the seeds made an update cheaper per seed (``jax.vmap``-ed CrossQ: 1.16x
+        one unbatched seed's time, ``benchmarks/seed_batching.py``), and mapping keeps the
+        memory of one seed's intermediates. Sharded over several devices they are vmapped,
         so that each device takes its share."""
         if self.seed_sharding is not None:
             return jax.vmap(fn)(*args)
