@@ -17,6 +17,7 @@ import time
 from typing import Optional, Sequence
 
 from agents.config import PRESETS, ConfigError, SACConfig, config_from
+from jaxstl import compile_cache
 from jaxstl.cli import CliError, add_monitor_command, run_command
 
 __all__ = ["main", "build_parser", "add_train_arguments", "fields_given"]
@@ -314,6 +315,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
         def needing_rl(a):
             _need_rl(a.command)
+            # these compile MJX envs and trainers: keep the compiles for the next run
+            compile_cache.enable()
             return command(a)
 
         args.func = needing_rl
