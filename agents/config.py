@@ -169,9 +169,9 @@ def _health_is_safety(env: str) -> bool:
 
 
 _CROSSQ_STEPS = {"walker2d": 100_000, "halfcheetah": 100_000}
-"""The crossq preset's step limits where a shorter run met its targets: Walker2d's 100k took
-17-19 min, HalfCheetah's 14.6 (results/satisfy/README.md). Elsewhere the 20-minute budget
-ends the run (300k steps, the limit, is more than this CPU makes in 20 minutes)."""
+"""The crossq preset's env steps where 150k would not fit 20 minutes on the AMD machine of
+the earlier runs: Walker2d's 100k took 17-19 min (150k: about 26), HalfCheetah's 14.6
+(results/satisfy/README.md)."""
 
 
 def _crossq(env: str) -> dict:
@@ -180,11 +180,12 @@ def _crossq(env: str) -> dict:
     # 3rd update, Adam(lr 1e-3, beta1 0.5). Measured against quick in results/satisfy/.
     # n-step returns (n = 3) learned faster than 1-step on Hopper at the same budget
     # (results/satisfy/README.md, the screening runs).
-    # 20 minutes per run, the budget of issue 9's targets: the run trains as many env
-    # steps as fit (Hopper: about 150-200k here, depending on the load) and ends within
-    # it. With 150k fixed steps, Hopper seed 2 first satisfied the spec at 150k, its last
-    # step, with DC 14.5 m (results/satisfy/README.md). Evaluated every 10k steps, so that
-    # the best policy is chosen from more of a swinging learner's points.
+    # A fixed number of env steps, not a time budget: what a run learns should not depend on
+    # the machine or its load. 150k env steps took 19.9 min on the AMD machine of the
+    # earlier runs; on the slower Intel machine of 2026-12-15, 20 minutes made only 85-110k,
+    # too few for Hopper seeds 1 and 2 (results/satisfy/README.md); --time-budget-min bounds
+    # a run's time instead. Evaluated every 10k steps (a few seconds each), so that the best
+    # policy is chosen from more of a swinging learner's points.
     # The reward in the form the paper's code trained on (eventually[0,a]((live) and
     # always[0,b](safe)), envs.specs.SPEC_FORMS): on Hopper, seed 2 never satisfied the
     # spec as written in 150k steps (SAT 0/100) and did as coded (100/100); seeds 0 and 1
@@ -197,8 +198,7 @@ def _crossq(env: str) -> dict:
     # spec's 0.8 m (SAT 0/100 as written and as coded); with it on, seed 0 reached SAT
     # 100/100 (DC 16.0 m) in 100k steps (results/satisfy/README.md).
     return dict(_quick(env), terminate_when_unhealthy=_health_is_safety(env),
-                algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 300_000),
-                time_budget_min=20.0,
+                algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 150_000),
                 num_envs=1,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,

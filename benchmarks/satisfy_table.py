@@ -42,7 +42,9 @@ def row(item: str) -> list[str]:
         out.append([cfg["env"], f"`{os.path.relpath(eval_dir, ROOT)}`", label,
                     f"{cfg['algorithm']} {cfg['hidden_sizes']} n={cfg.get('n_step', 1)}, "
                     f"spec {cfg.get('spec_form', 'as-written')}"
-                    + (", termination on" if cfg.get("terminate_when_unhealthy") else ""),
+                    + (", termination on" if cfg.get("terminate_when_unhealthy") else "")
+                    + (f", {cfg['time_budget_min']:g}-min budget"
+                       if cfg.get("time_budget_min") else ""),
                     f"{max(int(r['env_steps']) for r in rows):,}", f"{wall / 60:.1f}" + (f" ({seeds} seeds)" if seeds > 1 else ""),
                     ev.get("policy", "last") + ("" if ev.get("terminate_when_unhealthy") is False
                                                 else ", termination on"), sat_text,

@@ -265,11 +265,10 @@ def test_crossq_preset():
             for e in ("walker2d", "ant", "humanoid", "halfcheetah", "swimmer")] == \
         [True, True, True, False, False]
     assert config_from("crossq", "point").terminate_when_unhealthy is False
-    # 20 minutes per run; Walker2d and HalfCheetah stop at the 100k that met their targets
+    # fixed env steps (no time budget): Walker2d's and HalfCheetah's physics cost more per step
     assert [config_from("crossq", e).total_steps for e in ("hopper", "walker2d", "halfcheetah")] \
-        == [300_000, 100_000, 100_000]
-    assert (cfg.time_budget_min, cfg.eval_every) == (20.0, 10_000)
-    assert config_from("quick", "hopper").time_budget_min == 0
+        == [150_000, 100_000, 100_000]
+    assert (cfg.time_budget_min, cfg.eval_every) == (0.0, 10_000)
     # trained on the spec as the paper's code read it; the other presets keep it as written
     assert cfg.spec_form == "as-coded"
     assert config_from("quick", "hopper").spec_form == "as-written"
