@@ -180,12 +180,12 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
     best = BestPolicies(trainer, run_dir) if config.eval_every else None
 
     per_chunk = config.iterations_per_log * config.num_envs
-    bar = _ProgressBar(config.total_steps, done_steps, enabled=progress,
-                       budget_min=config.time_budget_min * trainer.runs_in_turn)
+    # the budget is per run; the runs of one device take their turns (Trainer.runs_in_turn)
+    budget_min = config.time_budget_min * trainer.runs_in_turn
+    budget_s = 60.0 * budget_min
+    bar = _ProgressBar(config.total_steps, done_steps, enabled=progress, budget_min=budget_min)
     start = time.perf_counter()
     last_checkpoint = done_steps
-    # the budget is per run; the runs of one device take their turns (Trainer.runs_in_turn)
-    budget_s = 60.0 * config.time_budget_min * trainer.runs_in_turn
     # the latest durations of a chunk, an evaluation and a checkpoint: the estimates of the
     # next ones, so that the run ends within its budget rather than one chunk after it
     took = {"chunk": 0.0, "evaluate": 0.0, "save": 0.0}

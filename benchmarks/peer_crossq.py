@@ -2,7 +2,8 @@
 budget, in one run on this machine.
 
 - **ours**: ``jaxstl train --env ENV --preset crossq --time-budget-min MINUTES`` (MJX
-  env, the whole loop in one ``jit``; the run ends within the budget by its own clock), then ``jaxstl evaluate --policy best`` over ``--episodes`` stochastic episodes.
+  env, the whole loop in one ``jit``; the run ends within the budget by its own clock),
+  then ``jaxstl evaluate --policy best`` over ``--episodes`` stochastic episodes.
 - **peer**: sbx's ``CrossQ`` (256-wide actor and critics, its other defaults) on gymnasium's
   ``ENV-v5`` (C MuJoCo) with our ``envs.gym.STLReward(..., semantics="sss")`` as its reward,
   trained until the same wall-clock budget, then the same number of stochastic episodes.

@@ -25,7 +25,7 @@ import time
 import jax
 
 from _common import ROOT
-from agents.config import config_from
+from agents.config import ConfigError, config_from
 from agents.train import prepare
 from jaxstl.atomic import write_json
 
@@ -44,9 +44,13 @@ def parse_variant(text: str) -> dict:
         raise SystemExit(f"variant {text!r}: {err}") from None
 
 
-def measure(overrides: dict, chunk: int, repeats: int) -> dict:
-    config = config_from("crossq", "hopper", log_every=chunk, learning_starts=chunk,
-                         time_budget_min=0.0, **overrides)
+def variant_config(overrides: dict, chunk: int):
+    """The preset with ``overrides``; a bad field or value raises ConfigError naming it."""
+    return config_from("crossq", "hopper", log_every=chunk, learning_starts=chunk,
+                       time_budget_min=0.0, **overrides)
+
+
+def measure(config, overrides: dict, chunk: int, repeats: int) -> dict:
     trainer = prepare(config)
     runs = trainer.init()
 
@@ -73,10 +77,14 @@ def main() -> None:
     parser.add_argument("--chunk", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    variants = [{}] + [parse_variant(v) for v in args.variants]   # bad input fails here
+    variants = [{}] + [parse_variant(v) for v in args.variants]
+    try:   # every variant's config before anything compiles, so that bad input fails first
+        configs = [variant_config(v, args.chunk) for v in variants]
+    except ConfigError as err:
+        raise SystemExit(f"step_cost: {err}") from None
     rows = []
-    for overrides in variants:
-        row = measure(overrides, args.chunk, args.repeats)
+    for config, overrides in zip(configs, variants):
+        row = measure(config, overrides, args.chunk, args.repeats)
         rows.append(row)
         print(f"{row['overrides'] or 'crossq preset'}: env {row['env_ms_per_step']:.2f} ms, "
               f"train {row['train_ms_per_step']:.2f} ms per env step", flush=True)
