@@ -6,9 +6,11 @@
   settings): lr 3e-4, batch 256, buffer 1e6, tau 0.005, gamma 0.99 (Swimmer 0.9999),
   10k learning starts, [256, 256] nets, target entropy -|A|, 1e6 steps (Humanoid 2e6),
   one env, one gradient update per env step.
-- ``crossq``: the CLI default. CrossQ (Bhatt et al. 2024) with 256-wide nets, one env,
-  UTD 1, 3-step returns, actor every 3rd update, Adam(1e-3, beta1 0.5), 150k env steps,
-  an evaluation every 25k steps; gym's unhealthy termination off; the reward spec in the
+- ``crossq``: the CLI default. CrossQ (Bhatt et al. 2024) with 256-wide nets, two envs
+  and one update per step of both (UTD 0.5), 3-step returns, actor every 3rd update,
+  Adam(1e-3, beta1 0.5), 200k env steps (Walker2d, HalfCheetah: ``_CROSSQ_STEPS``),
+  an evaluation every 10k steps; gym's unhealthy termination off where it is not the spec's
+  safety part; the reward spec in the
   form the paper's code trained on (``spec_form="as-coded"``; evaluation scores the spec
   as written).
 - ``quick``: the SAC baseline sized sized so that ``jaxstl train --env hopper`` finishes in
@@ -168,24 +170,29 @@ def _health_is_safety(env: str) -> bool:
     return env in ENV_SPECS and ENV_SPECS[env].health_is_safety
 
 
-_CROSSQ_STEPS = {"walker2d": 100_000, "halfcheetah": 100_000}
-"""The crossq preset's env steps where 150k would not fit 20 minutes on the AMD machine of
-the earlier runs: Walker2d's 100k took 17-19 min (150k: about 26), HalfCheetah's 14.6
-(results/satisfy/README.md)."""
+_CROSSQ_STEPS = {"walker2d": 150_000, "halfcheetah": 150_000}
+"""The crossq preset's env steps where Hopper's 200k would not fit about 20 minutes: the
+physics of Walker2d and HalfCheetah cost more per step (results/satisfy/README.md)."""
 
 
 def _crossq(env: str) -> dict:
     # CrossQ as published (Bhatt et al. 2024; sbx's defaults) at the widths this CPU affords:
-    # 256-wide actor and critics, batch 256, one env, one update per env step, actor every
-    # 3rd update, Adam(lr 1e-3, beta1 0.5). Measured against quick in results/satisfy/.
+    # 256-wide actor and critics, batch 256, actor every 3rd update, Adam(lr 1e-3, beta1
+    # 0.5). Measured against quick in results/satisfy/.
+    # Two envs and one update per step of both (UTD 0.5, where the paper's and sbx's SAC
+    # take UTD 1): on this CPU an update costs 10-15x an env step (benchmarks/step_cost.py),
+    # so halving the updates per env step about doubles the env steps per minute, and on
+    # Hopper the learner got more out of a minute that way: with a 20-minute budget on the
+    # Intel machine of 2026-12-15, seeds 0, 1, 2 at UTD 1 (85-110k steps) reached SAT 96,
+    # 100 and 0 of 100 with DC 16.0, 12.6 and 16.3 m; at UTD 0.5 (155-235k steps), SAT
+    # 100/100 each with DC >= 15 m (results/satisfy/README.md).
     # n-step returns (n = 3) learned faster than 1-step on Hopper at the same budget
     # (results/satisfy/README.md, the screening runs).
     # A fixed number of env steps, not a time budget: what a run learns should not depend on
-    # the machine or its load. 150k env steps took 19.9 min on the AMD machine of the
-    # earlier runs; on the slower Intel machine of 2026-12-15, 20 minutes made only 85-110k,
-    # too few for Hopper seeds 1 and 2 (results/satisfy/README.md); --time-budget-min bounds
-    # a run's time instead. Evaluated every 10k steps (a few seconds each), so that the best
-    # policy is chosen from more of a swinging learner's points.
+    # the machine or its load; --time-budget-min bounds a run's time instead (the headline
+    # runs in results/satisfy/ use it: --time-budget-min 20). Evaluated every 10k steps (a
+    # few seconds each), so that the best policy is chosen from more of a swinging learner's
+    # points.
     # The reward in the form the paper's code trained on (eventually[0,a]((live) and
     # always[0,b](safe)), envs.specs.SPEC_FORMS): on Hopper, seed 2 never satisfied the
     # spec as written in 150k steps (SAT 0/100) and did as coded (100/100); seeds 0 and 1
@@ -198,8 +205,8 @@ def _crossq(env: str) -> dict:
     # spec's 0.8 m (SAT 0/100 as written and as coded); with it on, seed 0 reached SAT
     # 100/100 (DC 16.0 m) in 100k steps (results/satisfy/README.md).
     return dict(_quick(env), terminate_when_unhealthy=_health_is_safety(env),
-                algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 150_000),
-                num_envs=1,
+                algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 200_000),
+                num_envs=2,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
                 alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,

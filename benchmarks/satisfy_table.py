@@ -39,9 +39,10 @@ def row(item: str) -> list[str]:
         seeds = cfg["seeds"]
         sat = r["SAT"]
         sat_text = "–" if sat["mean"] is None else f"{sat['count']}/{ev['episodes']}"
+        utd = cfg["updates_per_step"] / cfg["num_envs"]
         out.append([cfg["env"], f"`{os.path.relpath(eval_dir, ROOT)}`", label,
                     f"{cfg['algorithm']} {cfg['hidden_sizes']} n={cfg.get('n_step', 1)}, "
-                    f"spec {cfg.get('spec_form', 'as-written')}"
+                    f"UTD {utd:g}, spec {cfg.get('spec_form', 'as-written')}"
                     + (", termination on" if cfg.get("terminate_when_unhealthy") else "")
                     + (f", {cfg['time_budget_min']:g}-min budget"
                        if cfg.get("time_budget_min") else ""),

@@ -29,7 +29,10 @@ from agents.config import ConfigError, config_from
 from agents.train import prepare
 from jaxstl.atomic import write_json
 
-DEFAULT_VARIANTS = ("policy_delay=1000000", "batch_size=128", "hidden_sizes=(128,128)")
+DEFAULT_VARIANTS = ("num_envs=1", "policy_delay=1000000", "batch_size=128",
+                    "hidden_sizes=(128,128)")
+"""``num_envs=1`` is the preset at UTD 1 (one env step per update), as it was before UTD 0.5;
+the others shrink the update."""
 
 
 def parse_variant(text: str) -> dict:

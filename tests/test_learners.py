@@ -257,8 +257,9 @@ def test_crossq_preset():
     cfg = config_from("crossq", "hopper")
     assert (cfg.algorithm, cfg.policy_delay, cfg.adam_beta1, cfg.actor_lr, cfg.critic_lr) == \
         ("crossq", 3, 0.5, 1e-3, 1e-3)
-    assert (cfg.num_envs, cfg.updates_per_step, cfg.hidden_sizes, cfg.batch_size) == \
-        (1, 1, (256, 256), 256)
+    # two envs, one update per step of both: UTD 0.5 (results/satisfy/README.md)
+    assert (cfg.num_envs, cfg.updates_per_step, cfg.utd, cfg.hidden_sizes, cfg.batch_size) == \
+        (2, 1, 0.5, (256, 256), 256)
     assert cfg.terminate_when_unhealthy is False
     # on where gym's health check is the spec's safety part (EnvSpec.health_is_safety)
     assert [config_from("crossq", e).terminate_when_unhealthy
@@ -267,7 +268,7 @@ def test_crossq_preset():
     assert config_from("crossq", "point").terminate_when_unhealthy is False
     # fixed env steps (no time budget): Walker2d's and HalfCheetah's physics cost more per step
     assert [config_from("crossq", e).total_steps for e in ("hopper", "walker2d", "halfcheetah")] \
-        == [150_000, 100_000, 100_000]
+        == [200_000, 150_000, 150_000]
     assert (cfg.time_budget_min, cfg.eval_every) == (0.0, 10_000)
     # trained on the spec as the paper's code read it; the other presets keep it as written
     assert cfg.spec_form == "as-coded"
