@@ -172,20 +172,21 @@ def _health_is_safety(env: str) -> bool:
 
 _CROSSQ_STEPS = {"walker2d": 150_000, "halfcheetah": 150_000}
 """The crossq preset's env steps where Hopper's 200k would not fit about 20 minutes: the
-physics of Walker2d and HalfCheetah cost more per step (results/satisfy/README.md)."""
+physics of Walker2d and HalfCheetah cost more per step. On the Intel machine of 2026-12-15,
+150k took 17.6 and 17.7 min, Hopper seed 2's 200k 16.7 (results/satisfy/README.md)."""
 
 
 def _crossq(env: str) -> dict:
     # CrossQ as published (Bhatt et al. 2024; sbx's defaults) at the widths this CPU affords:
     # 256-wide actor and critics, batch 256, actor every 3rd update, Adam(lr 1e-3, beta1
     # 0.5). Measured against quick in results/satisfy/.
-    # Two envs and one update per step of both (UTD 0.5, where the paper's and sbx's SAC
-    # take UTD 1): on this CPU an update costs 10-15x an env step (benchmarks/step_cost.py),
+    # Two envs and one update per step of both (UTD 0.5, where the paper's SAC and sbx's
+    # CrossQ take UTD 1): on this CPU an update costs 10-15x an env step (benchmarks/step_cost.py),
     # so halving the updates per env step about doubles the env steps per minute, and on
     # Hopper the learner got more out of a minute that way: with a 20-minute budget on the
     # Intel machine of 2026-12-15, seeds 0, 1, 2 at UTD 1 (85-110k steps) reached SAT 96,
-    # 100 and 0 of 100 with DC 16.0, 12.6 and 16.3 m; at UTD 0.5 (155-235k steps), SAT
-    # 100/100 each with DC >= 15 m (results/satisfy/README.md).
+    # 100 and 0 of 100 with DC 16.0, 12.6 and 16.3 m; at UTD 0.5 (155-235k steps), SAT 99,
+    # 100 and 100 with DC 17.3, 17.5 and 15.0 m (results/satisfy/README.md).
     # n-step returns (n = 3) learned faster than 1-step on Hopper at the same budget
     # (results/satisfy/README.md, the screening runs).
     # A fixed number of env steps, not a time budget: what a run learns should not depend on
