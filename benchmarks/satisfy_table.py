@@ -17,6 +17,8 @@ import json
 import os
 
 from _common import ROOT
+from agents.config import ConfigError
+from agents.rundir import load_config
 from jaxstl.atomic import write_text
 
 
@@ -24,8 +26,7 @@ def row(item: str) -> list[str]:
     """``RUN_DIR`` or ``RUN_DIR@EVAL_DIR`` (an evaluation written elsewhere with ``--out``)."""
     run_dir, _, eval_dir = item.partition("@")
     eval_dir = eval_dir or run_dir
-    with open(os.path.join(run_dir, "config.json")) as fh:
-        cfg = json.load(fh)
+    cfg = load_config(run_dir)   # the trainer's own reader: defaults for older runs' fields
     with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
         rows = list(csv.DictReader(fh))
     wall = max(float(r["wall_s"]) for r in rows)
@@ -36,17 +37,15 @@ def row(item: str) -> list[str]:
     for label, r in ev["results"].items():
         if label == "random":
             continue
-        seeds = cfg["seeds"]
         sat = r["SAT"]
         sat_text = "–" if sat["mean"] is None else f"{sat['count']}/{ev['episodes']}"
-        utd = cfg["updates_per_step"] / cfg["num_envs"]
-        out.append([cfg["env"], f"`{os.path.relpath(eval_dir, ROOT)}`", label,
-                    f"{cfg['algorithm']} {cfg['hidden_sizes']} n={cfg.get('n_step', 1)}, "
-                    f"UTD {utd:g}, spec {cfg.get('spec_form', 'as-written')}"
-                    + (", termination on" if cfg.get("terminate_when_unhealthy") else "")
-                    + (f", {cfg['time_budget_min']:g}-min budget"
-                       if cfg.get("time_budget_min") else ""),
-                    f"{max(int(r['env_steps']) for r in rows):,}", f"{wall / 60:.1f}" + (f" ({seeds} seeds)" if seeds > 1 else ""),
+        out.append([cfg.env, f"`{os.path.relpath(eval_dir, ROOT)}`", label,
+                    f"{cfg.algorithm} {list(cfg.hidden_sizes)} n={cfg.n_step}, "
+                    f"UTD {cfg.utd:g}, spec {cfg.spec_form}"
+                    + (", termination on" if cfg.terminate_when_unhealthy else "")
+                    + (f", {cfg.time_budget_min:g}-min budget" if cfg.time_budget_min else ""),
+                    f"{max(int(r['env_steps']) for r in rows):,}",
+                    f"{wall / 60:.1f}" + (f" ({cfg.seeds} seeds)" if cfg.seeds > 1 else ""),
                     ev.get("policy", "last") + ("" if ev.get("terminate_when_unhealthy") is False
                                                 else ", termination on"), sat_text,
                     f"{r['DC']['mean']:.2f} ± {r['DC']['std']:.2f}",
@@ -63,7 +62,10 @@ def main() -> None:
               "SAT", "DC (m)", "MoS"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for run_dir in args.runs:
-        lines += ["| " + " | ".join(r) + " |" for r in row(run_dir)]
+        try:
+            lines += ["| " + " | ".join(r) + " |" for r in row(run_dir)]
+        except ConfigError as err:   # not a run directory, or a config.json that is not one
+            raise SystemExit(f"satisfy_table: {err}") from None
     text = "\n".join(lines)
     print(text)
     if args.write:
