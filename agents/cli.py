@@ -64,14 +64,19 @@ def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) 
                              "quick: SAC at the same scale; paper: the paper's SAC)")
     if compare:
         parser.add_argument("--run-dir", help="where the experiment writes (default: "
-                                              "results/ENV); an existing one is resumed")
+                                              "results/ENV)")
     else:
         parser.add_argument("--run-dir", help="where the run writes (default: runs/ENV-"
                                               "SEMANTICS-TIME); with --resume, the run to "
                                               "continue")
-        parser.add_argument("--resume", action="store_true",
-                            help="continue the run in --run-dir from its latest checkpoint "
-                                 "(its config.json; --steps may extend it)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --run-dir from its latest checkpoint (its "
+                             "config.json; --steps and --time-budget-min may extend it); "
+                             "without it, a --run-dir that holds a run is refused")
+    parser.add_argument("--resume-or-start", action="store_true",
+                        help="like --resume, but a run directory with no run, or with no "
+                             "checkpoint yet, starts from scratch (for job schedulers that "
+                             "rerun the same command)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--steps", dest="total_steps", metavar="N",
                         help="alias of --total-steps")
@@ -91,10 +96,14 @@ def fields_given(args) -> dict:
 
 
 def config_from_args(args) -> tuple[SACConfig, str, bool]:
+    """``(config, run_dir, resume)``: a resumed run's config is its config.json with the
+    resumable fields given on the command line (any other differing field is refused)."""
     given = fields_given(args)
-    if args.resume:
-        if not args.run_dir:
-            raise ConfigError("--resume needs --run-dir (the run to continue)")
+    resume = args.resume or args.resume_or_start
+    if resume and not args.run_dir:
+        flag = "--resume" if args.resume else "--resume-or-start"
+        raise ConfigError(f"{flag} needs --run-dir (the run to continue)")
+    if resume and os.path.isfile(os.path.join(args.run_dir, "config.json")):
         from agents.rundir import load_config, resume_config
 
         config = resume_config(load_config(args.run_dir), given, args.run_dir)
@@ -103,7 +112,7 @@ def config_from_args(args) -> tuple[SACConfig, str, bool]:
     config = config_from(args.preset, env, **given)
     run_dir = args.run_dir or os.path.join(
         "runs", f"{config.env}-{'-'.join(config.semantics)}-{time.strftime('%Y%m%d-%H%M%S')}")
-    return config, run_dir, False
+    return config, run_dir, resume
 
 
 @contextlib.contextmanager
@@ -125,11 +134,14 @@ def _check_episodes(args) -> None:
 def cmd_train(args) -> int:
     """Raises ConfigError (or the KeyError/ValueError of envs.make) before any compile."""
     _need_rl("train")
+    started = time.perf_counter()
     import jax
 
+    from agents.rundir import check_run_dir
     from agents.train import prepare, train
 
     config, run_dir, resume = config_from_args(args)
+    check_run_dir(run_dir, config, resume, start_if_new=args.resume_or_start)
     try:
         trainer = prepare(config)
     except KeyError as err:
@@ -142,7 +154,8 @@ def cmd_train(args) -> int:
              if config.time_budget_min else "")
           + f", on {jax.devices()[0].platform}; "
           f"run directory {run_dir}", file=sys.stderr)
-    train(config, run_dir, resume=resume, progress=not args.no_progress, trainer=trainer)
+    train(config, run_dir, resume=resume, progress=not args.no_progress, trainer=trainer,
+          start_if_new=args.resume_or_start, started=started)
     print(f"done: policy in {os.path.join(run_dir, 'policy')}, metrics in "
           f"{os.path.join(run_dir, 'metrics.csv')}", file=sys.stderr)
     return 0
@@ -234,7 +247,7 @@ def cmd_render(args) -> int:
 
     if args.steps is not None and args.steps < 1:
         raise CliError(f"--steps must be positive, got {args.steps}")
-    if not os.path.isfile(os.path.join(args.run_dir, "policy", "policy.json")):
+    if not os.path.isfile(os.path.join(args.run_dir, "policy", "policy.json")):  # the link
         raise CliError(f"{args.run_dir} has no saved policy (policy/policy.json)")
     if "mujoco" not in sys.modules:
         choose_gl_platform()
@@ -262,7 +275,8 @@ def cmd_compare(args) -> int:
         run_dir = args.run_dir or os.path.join("results", env)
         compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
                 preset=args.preset, deterministic=args.deterministic,
-                progress=not args.no_progress, **given)
+                progress=not args.no_progress, resume=args.resume,
+                start_if_new=args.resume_or_start, **given)
     with open(os.path.join(run_dir, "table.md")) as fh:
         print(fh.read())
     print(f"table, plots and per-episode metrics in {run_dir}")

@@ -20,6 +20,7 @@ import csv
 import dataclasses
 import math
 import os
+import time
 import warnings
 from typing import Optional, Sequence
 
@@ -265,20 +266,25 @@ def plot_all(run_dir: str, rows: list[dict], traces: dict, env: str,
 # ---- the experiment ----------------------------------------------------------------------
 def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int, run_dir: str,
             episodes: int = 100, preset: str = "quick", deterministic: bool = False,
-            progress: bool = True, **overrides) -> dict:
-    """Train (or resume), evaluate and write the table and plots; returns the rows."""
+            progress: bool = True, resume: bool = False, start_if_new: bool = False,
+            **overrides) -> dict:
+    """Train (or, with ``resume``, continue: :func:`agents.train.train`), evaluate and write
+    the table and plots; returns the rows."""
     from agents.evaluate import evaluate
-    from agents.rundir import load_config, resume_config
+    from agents.rundir import check_run_dir, load_config, resume_config
     from agents.train import prepare, train
 
     if steps is not None:
         overrides["total_steps"] = steps
     config = config_from(preset, env, semantics=tuple(semantics), seeds=seeds, **overrides)
-    resume = os.path.isfile(os.path.join(run_dir, "config.json"))
-    if resume:
+    started = time.perf_counter()
+    resume = resume or start_if_new
+    if resume and os.path.isfile(os.path.join(run_dir, "config.json")):
         config = resume_config(load_config(run_dir), dataclasses.asdict(config), run_dir)
+    check_run_dir(run_dir, config, resume, start_if_new)   # before the env is built
     trainer = prepare(config)
-    train(config, run_dir, resume=resume, progress=progress, trainer=trainer)
+    train(config, run_dir, resume=resume, progress=progress, trainer=trainer,
+          start_if_new=start_if_new, started=started)
     summary = evaluate(run_dir, episodes=episodes, deterministic=deterministic)
     rows, note = tabulate(run_dir, config, summary)
     return {"rows": rows, "config": config, "summary": summary, "note": note}

@@ -91,8 +91,8 @@ class SACConfig:
         0.99, "CrossQ: momentum of the batch-renorm running statistics.")
     renorm_warmup: int = _field(
         100_000,
-        "CrossQ: training calls of each batch-renorm layer before renorm corrections "
-        "start.")
+        "CrossQ: env steps of learning (after learning_starts) with plain batch norm before "
+        "the batch-renorm corrections start, in every layer of actor and critics.")
     gamma: float = _field(0.99, "Discount (the paper's Swimmer: 0.9999).")
     tau: float = _field(0.005, "Polyak averaging rate of the target critics (every update).")
     init_alpha: float = _field(1.0, "Initial temperature (SB3's 'auto' starts at 1).")
@@ -141,6 +141,17 @@ class SACConfig:
     @property
     def utd(self) -> float:
         return self.updates_per_step / self.num_envs
+
+    @property
+    def renorm_warmup_calls(self) -> tuple:
+        """``renorm_warmup`` env steps as training calls of each batch-renorm layer:
+        ``(actor, critic)``. A critic layer trains once per update (its joint pass), an
+        actor layer once per ``policy_delay`` updates, so counted in calls the actor's
+        warmup would end ``policy_delay`` times later than the critic's, and both later
+        still at UTD < 1. The CrossQ paper's 100k are env steps at UTD 1; counted here in
+        env steps, both switch on together, at ``learning_starts + renorm_warmup``."""
+        critic = -(-self.renorm_warmup * self.updates_per_step // self.num_envs)
+        return -(-critic // self.policy_delay), critic
 
     def replace(self, **changes) -> "SACConfig":
         return dataclasses.replace(self, **changes)

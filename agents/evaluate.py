@@ -40,7 +40,7 @@ import envs
 import jaxstl
 from jaxstl.atomic import write_csv, write_json
 from agents import sac
-from agents.rundir import load_config
+from agents.rundir import RunDirError, load_config, policy_dir, read_json, read_npz
 from agents.config import SACConfig
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
@@ -189,31 +189,60 @@ POLICIES = ("last", "best")
 evaluations during training (``policy/best/``)."""
 
 
+EVAL_STREAM = 0x5E1EC7
+"""Folded into ``PRNGKey(seed)`` for :func:`evaluate`'s episodes, so that the evaluation of
+seed 0 does not replay the random stream that seed 0's training started from
+(``PRNGKey(0)``)."""
+
+_POLICY_KEYS = ("semantics", "seeds", "seed", "obs_size", "action_size", "env_steps")
+
+
 def load_policy(run_dir: str, which: str = "last"):
-    """``(config, meta, params)``: params[semantics][seed index] is an actor's variables."""
+    """``(config, meta, params)``: params[semantics][seed index] is an actor's variables.
+    A missing policy is a FileNotFoundError; a damaged ``policy.json`` or ``params.npz`` a
+    RunDirError naming the file."""
     if which not in POLICIES:
         raise ValueError(f"unknown policy {which!r}; choose one of {', '.join(POLICIES)}")
     config = load_config(run_dir)
-    path = os.path.join(run_dir, "policy", *(("best",) if which == "best" else ()))
+    path = os.path.join(policy_dir(run_dir), *(("best",) if which == "best" else ()))
     if not os.path.isfile(os.path.join(path, "policy.json")):
         if which == "best":
             raise FileNotFoundError(f"{run_dir} has no best policy (policy/best/policy.json);"
                                     " it is kept only by runs with eval_every > 0")
         raise FileNotFoundError(f"{run_dir} has no saved policy (policy/policy.json); "
                                 "has its training finished?")
-    with open(os.path.join(path, "policy.json")) as fh:
-        meta = json.load(fh)
+    meta_path = os.path.join(path, "policy.json")
+    meta = read_json(meta_path, "policy metadata")
+    missing = [k for k in _POLICY_KEYS if k not in meta]
+    if missing:
+        raise RunDirError(f"{meta_path} is damaged: no {missing[0]!r}")
     nets = sac.make_networks(config, meta["action_size"])
     template = nets.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, meta["obs_size"])))
     flat, treedef = jax.tree_util.tree_flatten_with_path(template)
-    stored = np.load(os.path.join(path, "params.npz"))
+    npz_path = os.path.join(path, "params.npz")
+    stored = read_npz(npz_path)
     params = {}
     for name in meta["semantics"]:
-        leaves = [stored[name + "/" + jax.tree_util.keystr(p)] for p, _ in flat]
+        leaves = []
+        for p, leaf in flat:
+            key = name + "/" + jax.tree_util.keystr(p)
+            want = (meta["seeds"],) + tuple(leaf.shape)
+            if key not in stored or stored[key].shape != want:
+                found = "missing" if key not in stored else f"of shape {stored[key].shape}"
+                raise RunDirError(f"{npz_path} does not match {meta_path} and config.json: "
+                                  f"array {key!r} {found}, expected shape {want}")
+            leaves.append(stored[key])
         stacked = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves])
         params[name] = [jax.tree.map(lambda x, i=i: x[i], stacked)
                         for i in range(meta["seeds"])]
     return config, meta, params
+
+
+def _trained_steps(meta: dict, label: str) -> int:
+    """The env steps a saved actor had trained for: for a best policy, the step it was
+    chosen at (``chosen``), else how far the run trained."""
+    chosen = meta.get("chosen", {}).get(label)
+    return int(chosen["env_steps"]) if chosen else int(meta["env_steps"])
 
 
 def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
@@ -227,7 +256,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
         config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
     out = run_dir if out is None else out
     os.makedirs(out, exist_ok=True)
-    key = jax.random.PRNGKey(seed)
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
     results, rows, traces = {}, [], {}
     for name, seeds in params.items():
         for index, actor in enumerate(seeds):
@@ -235,6 +264,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
             metrics, trace = jax.device_get((metrics, trace))
             label = f"{name}/seed{meta['seed'] + index}"
             results[label] = summarise_metrics(metrics)
+            results[label]["env_steps"] = _trained_steps(meta, label)
             # the classical robustness over the first evaluation episode, for plots
             alive = np.asarray(trace["alive"][0], bool)
             traces[label] = [float(x) for x in np.asarray(trace["robustness"][0])[alive]]
@@ -249,7 +279,10 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
             rows.append(["random", "", e] + [float(metrics[m][e]) for m in METRICS])
     summary = {"env": config.env, "episodes": episodes, "deterministic": deterministic,
                "policy": which, "terminate_when_unhealthy": config.terminate_when_unhealthy,
-               "env_steps_trained": meta["env_steps"], "results": results,
+               "env_steps_trained": meta["env_steps"],
+               "env_steps_note": "per policy: results[label]['env_steps'] (for the best "
+                                 "policy: the step it was chosen at)",
+               "results": results,
                "traces": traces}
     write_json(os.path.join(out, "evaluation.json"), summary)
     write_csv(os.path.join(out, "evaluation.csv"),

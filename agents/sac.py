@@ -67,12 +67,13 @@ def make_networks(config: SACConfig, action_size: int) -> Networks:
     target = (-float(action_size) if config.target_entropy is None
               else float(config.target_entropy))
     crossq = config.algorithm == "crossq"
-    norm = dict(batch_renorm=crossq, momentum=config.renorm_momentum,
-                warmup_steps=config.renorm_warmup)
+    actor_warmup, critic_warmup = config.renorm_warmup_calls
+    norm = dict(batch_renorm=crossq, momentum=config.renorm_momentum)
     adam = lambda lr: optax.adam(lr, b1=config.adam_beta1)  # noqa: E731
-    return Networks(Actor(tuple(config.hidden_sizes), action_size, **norm),
+    return Networks(Actor(tuple(config.hidden_sizes), action_size, warmup_steps=actor_warmup,
+                          **norm),
                     TwinCritic(tuple(config.critic_hidden_sizes or config.hidden_sizes),
-                               **norm),
+                               warmup_steps=critic_warmup, **norm),
                     adam(config.actor_lr), adam(config.critic_lr), adam(config.alpha_lr),
                     config.tau, target, crossq)
 

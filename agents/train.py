@@ -70,21 +70,47 @@ class BestPolicies:
     of ``episode_length`` steps, the classical robustness of the spec as written) and keeps,
     per (semantics, seed), the actor with the best :func:`_score` in ``policy/best/``
     (``policy.json`` lists the step and scores each was chosen at). One rollout program per
-    semantics, compiled once: the parameters are its arguments."""
+    semantics, compiled once: the parameters are its arguments.
+
+    Its state (:meth:`host_state`, :attr:`params`) goes into every checkpoint, so that a
+    resumed run continues from the best policies of its checkpoint, not from a
+    ``policy/best/`` that a killed run may have written after it."""
 
     def __init__(self, trainer, run_dir: Optional[str]):
         self.trainer, self.run_dir = trainer, run_dir
         cfg = trainer.config
         self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (score, step, result)
         self.params = [None] * len(cfg.semantics)                   # host copies, seed axis
-        if run_dir is not None:
-            path = os.path.join(run_dir, "policy", "best", "policy.json")
-            if os.path.isfile(path):
-                self._load(path)
 
-    def _load(self, path: str) -> None:
-        with open(path) as fh:
-            chosen = json.load(fh).get("chosen", {})
+    # -- checkpointed state
+    def host_state(self) -> list:
+        """The choices so far, JSON-able: per semantics, per seed, ``[step, result]`` or
+        None."""
+        return [[None if b is None else [b[1], b[2]] for b in per_seed]
+                for per_seed in self.best]
+
+    def checkpoint_params(self, runs) -> list:
+        """The best actors per semantics (seed axis first); the current actors stand in for
+        semantics not evaluated yet (their choices are None, so they are never used)."""
+        return [jax.device_get(run.learner.actor_params) if p is None else p
+                for p, run in zip(self.params, runs)]
+
+    def restore(self, host_state: list, params: list) -> None:
+        for s, per_seed in enumerate(host_state):
+            for i, entry in enumerate(per_seed):
+                if entry is not None:
+                    step, result = entry
+                    self.best[s][i] = (_score(result), int(step), result)
+            if any(b is not None for b in self.best[s]):
+                self.params[s] = jax.tree.map(np.array, params[s])
+
+    def load_written(self) -> None:
+        """The choices of ``policy/best/`` (a checkpoint written before best policies were
+        checkpointed holds none)."""
+        path = os.path.join(rundir.policy_dir(self.run_dir), "best", "policy.json")
+        if not os.path.isfile(path):
+            return
+        chosen = rundir.read_json(path, "policy metadata").get("chosen", {})
         _, _, params = load_policy(self.run_dir, which="best")
         cfg = self.trainer.config
         for s, name in enumerate(cfg.semantics):
@@ -137,11 +163,13 @@ class BestPolicies:
                   for i, b in enumerate(self.best[s]) if b is not None}
         if any(p is None for p in self.params):
             return
-        os.makedirs(os.path.join(self.run_dir, "policy"), exist_ok=True)
-        rundir.write_policy(os.path.join(self.run_dir, "policy", "best"), self.trainer, self.params,
-                     {"criterion": "highest SAT rate, then highest MoS, over "
-                                   f"{cfg.eval_episodes} stochastic episodes",
-                      "chosen": chosen})
+        rundir.write_policy(self.run_dir, self.trainer, self.params, {
+            # the env steps each actor was chosen at (the latest of them here; per run in
+            # "chosen"), not how far the run went on training afterwards
+            "env_steps": max(entry["env_steps"] for entry in chosen.values()),
+            "criterion": "highest SAT rate, then highest MoS, over "
+                         f"{cfg.eval_episodes} stochastic episodes",
+            "chosen": chosen}, best=True)
 
 
 
@@ -155,36 +183,65 @@ def prepare(config: SACConfig):
 
 
 def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False,
-          progress: bool = True, on_chunk=None, trainer=None):
+          progress: bool = True, on_chunk=None, trainer=None, start_if_new: bool = False,
+          started: Optional[float] = None):
     """Train every run of ``config``; returns ``(trainer, runs)``.
 
-    With ``run_dir`` the run writes config, logs, checkpoints and the policy there, and
-    ``resume=True`` continues from its latest checkpoint. ``on_chunk(env_steps, rows)`` is
-    called after each log point (tests use it)."""
+    With ``run_dir`` the run writes config, logs, checkpoints and the policy there, holding
+    the directory's lock (:class:`agents.rundir.RunLock`) throughout. A directory that
+    already holds a run is refused unless ``resume=True``, which continues it from its
+    latest checkpoint (its saved config must agree with ``config`` but for
+    ``rundir.RESUMABLE_FIELDS``) and refuses a run without one unless ``start_if_new``
+    (then it starts from scratch); every check runs before anything compiles
+    (:func:`agents.rundir.check_run_dir`). ``started``: the ``time.perf_counter()`` the run's
+    clock starts from (default: now; the CLI passes its start, before the env is built).
+    ``on_chunk(env_steps, rows)`` is called after each log point (tests use it)."""
+    started = time.perf_counter() if started is None else started
+    if run_dir is None:
+        return _train(config, None, False, progress, on_chunk, trainer, started)
+    # first without writing anything: a refused run leaves no directory behind
+    rundir.check_run_dir(run_dir, config, resume, start_if_new)
+    os.makedirs(run_dir, exist_ok=True)
+    with rundir.RunLock(run_dir):
+        # again under the lock: another process may have started in the meantime
+        continuing = rundir.check_run_dir(run_dir, config, resume, start_if_new)
+        if not continuing and rundir.holds_run(run_dir):
+            rundir.clear_outputs(run_dir)   # a run that never reached a checkpoint
+        return _train(config, run_dir, continuing, progress, on_chunk, trainer, started)
+
+
+def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
     trainer = prepare(config) if trainer is None else trainer
     manager = logs = None
     done_steps, wall_before = 0, 0.0
     runs = None
+    best = BestPolicies(trainer, run_dir) if config.eval_every else None
     if run_dir is not None:
-        os.makedirs(run_dir, exist_ok=True)
+        rundir.clean_stranded(run_dir)
         write_json(os.path.join(run_dir, "config.json"), config.to_dict())
         manager = rundir.checkpointer(run_dir)
-        if resume:
-            restored = rundir.restore(manager, trainer)
-            if restored is not None:
-                runs, host = restored
-                done_steps, wall_before = int(host["env_steps"]), float(host["wall_s"])
+        if continuing:
+            best_abstract = None if best is None else [
+                run.learner.actor_params for run in trainer.abstract_runs()]
+            runs, host, best_params = rundir.restore(manager, trainer, best_abstract)
+            done_steps, wall_before = int(host["env_steps"]), float(host["wall_s"])
+            if best is not None:
+                if best_params is not None and "best" in host:
+                    best.restore(host["best"], jax.device_get(best_params))
+                else:
+                    best.load_written()
         logs = rundir.MetricsLog(run_dir, done_steps)
     if runs is None:
         runs = trainer.init()
-    best = BestPolicies(trainer, run_dir) if config.eval_every else None
 
     per_chunk = config.iterations_per_log * config.num_envs
     # the budget is per run; the runs of one device take their turns (Trainer.runs_in_turn)
     budget_min = config.time_budget_min * trainer.runs_in_turn
     budget_s = 60.0 * budget_min
     bar = _ProgressBar(config.total_steps, done_steps, enabled=progress, budget_min=budget_min)
-    start = time.perf_counter()
+    # the run's clock counts from `started`: building the env, init and the first compile
+    # are part of what a run costs
+    start = started
     last_checkpoint = done_steps
     # the latest durations of a chunk, an evaluation and a checkpoint: the estimates of the
     # next ones, so that the run ends within its budget rather than one chunk after it
@@ -245,7 +302,11 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
                 config.checkpoint_every
             if manager is not None and (due or final):
                 save_start = time.perf_counter()
-                rundir.save(manager, done_steps, runs, {"env_steps": done_steps, "wall_s": wall})
+                host = {"env_steps": done_steps, "wall_s": wall}
+                if best is not None:
+                    host["best"] = best.host_state()
+                rundir.save(manager, done_steps, runs, host,
+                            None if best is None else best.checkpoint_params(runs))
                 took["save"] = time.perf_counter() - save_start
                 last_checkpoint = done_steps
     finally:

@@ -146,11 +146,17 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     summary = json.loads((tmp_path / "cmp" / "evaluation.json").read_text())
     assert set(summary["results"]) == {"sss/seed0", "classical/seed0", "random"}
     rows_before = (tmp_path / "cmp" / "metrics.csv").read_text()
-    # a second call resumes: training is already complete, nothing is re-run
-    assert main(argv) == 0
+    # the same command again is refused: the directory holds a run, and nothing is touched
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"{run} already holds a run" in err and "--resume" in err
+    assert (tmp_path / "cmp" / "metrics.csv").read_text() == rows_before
+    # with --resume: training is already complete, nothing is re-run
+    assert main(argv + ["--resume"]) == 0
     assert (tmp_path / "cmp" / "metrics.csv").read_text() == rows_before
     # a different config on the same directory is refused, naming the field
-    assert main(argv[:-len(SMALL)] + SMALL[:-1] + ["--batch-size", "16", "--no-progress"]) == 2
+    assert main(argv[:-len(SMALL)] + SMALL[:-1] + ["--batch-size", "16", "--no-progress",
+                                                   "--resume"]) == 2
     assert "batch_size" in capsys.readouterr().err
     # evaluate on its own, deterministic, into another directory
     assert main(["evaluate", run, "--episodes", "3", "--deterministic", "--out",
