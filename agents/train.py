@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import time
 import warnings
 from typing import Optional
@@ -228,6 +229,9 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
             if best is not None:
                 if best_params is not None and "best" in host:
                     best.restore(host["best"], jax.device_get(best_params))
+                    # policy/best/ may hold a choice made after this checkpoint by the run
+                    # that was killed: put the checkpoint's back
+                    best.write()
                 else:
                     best.load_written()
         logs = rundir.MetricsLog(run_dir, done_steps)
@@ -259,13 +263,21 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                       f"spent at {done_steps:,} env steps ({wall_before / 60:.1f} min by its "
                       "clock): nothing more trains; resume with a larger --time-budget-min "
                       "(it counts the run's whole clock) or 0 (no limit)", stacklevel=2)
+    compiled: set = set()
     try:
         while not final:
             learning = done_steps >= config.learning_starts
             chunk_start = time.perf_counter()
+            compiling = progress and learning not in compiled
+            if compiling:   # the first chunk of each kind compiles for a minute or two first
+                print(f"compiling the {'training' if learning else 'warm-up'} chunk ...",
+                      file=sys.stderr, flush=True)
             runs, accs = trainer.chunk(runs, learning, done_steps)
             accs = jax.device_get(accs)
             seconds = time.perf_counter() - chunk_start
+            if compiling:
+                compiled.add(learning)
+                print(f"compiled and ran it in {seconds:.0f} s", file=sys.stderr, flush=True)
             took["chunk"] = seconds
             done_steps += per_chunk
             wall = wall_before + time.perf_counter() - start
@@ -295,7 +307,7 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                 for row in rows:
                     logs.write(row)
                 logs.flush()
-            bar.update(done_steps, rows, per_chunk / seconds)
+            bar.update(done_steps, rows, per_chunk / seconds, wall)
             if on_chunk is not None:
                 on_chunk(done_steps, rows)
             due = config.checkpoint_every and done_steps - last_checkpoint >= \
@@ -318,12 +330,41 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
     return trainer, runs
 
 
-class _ProgressBar:
-    """A rich progress bar: steps, steps/s, ETA, the latest mean returns."""
+def _progress_text(rows, wall: Optional[float] = None) -> str:
+    """The latest log point in words: STL return per semantics (mean over seeds) and the
+    last evaluation's SAT, MoS and DC, where there was one."""
+    by_semantics: dict = {}
+    for row in rows:
+        by_semantics.setdefault(row["semantics"], []).append(row)
+    parts = []
+    for name, group in by_semantics.items():
+        returns = np.array([r["stl_return"] for r in group], float)
+        text = f"{name}: STL return " + (f"{np.nanmean(returns):.3g}"
+                                         if np.isfinite(returns).any() else "-")
+        evaluated = [r for r in group if r.get("eval_MoS") not in (None, "")]
+        if evaluated:
+            sat = np.mean([r["eval_SAT"] for r in evaluated])
+            mos = np.mean([r["eval_MoS"] for r in evaluated])
+            dc = np.mean([r["eval_DC"] for r in evaluated])
+            text += f", eval SAT {sat:.0%} MoS {mos:.3g} DC {dc:.3g}"
+        parts.append(text)
+    return "; ".join(parts) + (f" [{wall / 60:.1f} min]" if wall is not None else "")
 
-    def __init__(self, total: int, done: int, enabled: bool, budget_min: float = 0.0):
+
+class _ProgressBar:
+    """A rich progress bar on a terminal: steps, steps/s, ETA, the latest mean returns and
+    evaluation. Elsewhere (``nohup``, a batch job, a pipe) one plain line per log point on
+    stdout, since a bar redrawn in place reads as nothing there."""
+
+    def __init__(self, total: int, done: int, enabled: bool, budget_min: float = 0.0,
+                 stream=None):
+        import sys
+
         self.progress = None
-        if not enabled:
+        self.stream = sys.stdout if stream is None else stream
+        self.plain = enabled and not getattr(self.stream, "isatty", lambda: False)()
+        self.total, self.last_eval = total, None
+        if not enabled or self.plain:
             return
         from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                    TimeElapsedColumn, TimeRemainingColumn)
@@ -339,19 +380,20 @@ class _ProgressBar:
                                            rate="", returns="")
         self.progress.start()
 
-    def update(self, done: int, rows, rate: float) -> None:
+    def update(self, done: int, rows, rate: float, wall: Optional[float] = None) -> None:
+        if any(r.get("eval_MoS") not in (None, "") for r in rows):
+            self.last_eval = [r for r in rows]
+        shown = [dict(r, **{k: v for k, v in e.items() if k.startswith("eval_")})
+                 for r, e in zip(rows, self.last_eval or rows)]
+        if self.plain:
+            print(f"steps {done:,}/{self.total:,}  {rate:,.0f} steps/s  "
+                  + _progress_text(shown, wall), file=self.stream, flush=True)
+            return
         if self.progress is None:
             return
-        by_semantics: dict = {}
-        for row in rows:
-            by_semantics.setdefault(row["semantics"], []).append(row["stl_return"])
-        returns = " ".join(f"{k} {np.nanmean(v):.3g}" if np.isfinite(v).any() else f"{k} -"
-                           for k, v in by_semantics.items())
         self.progress.update(self.task, completed=done, rate=f"{rate:,.0f} steps/s",
-                             returns="STL return: " + returns)
+                             returns=_progress_text(shown))
 
     def close(self) -> None:
         if self.progress is not None:
             self.progress.stop()
-
-

@@ -1,0 +1,381 @@
+"""The run directory under misuse and faults (``agents/rundir.py``): a run is never
+clobbered, a resume needs something to resume, one process at a time, every output whole
+(``policy/`` never absent, never half old and half new), no process-wide umask change, and
+each damaged file reported in one line that names it. The kill-and-resume check is
+``tests/test_faults.py``."""
+
+import csv
+import json
+import os
+import stat
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from agents import rundir
+from agents.config import config_from
+from agents.rundir import RunDirError
+from tests.toy_env import register_point
+
+register_point()
+
+TINY = dict(semantics="sss", seeds=1, total_steps=1200, learning_starts=400, log_every=400,
+            num_envs=4, updates_per_step=1, hidden_sizes=(16, 16), batch_size=32,
+            episode_length=30, buffer_size=2000, checkpoint_every=400, eval_every=400,
+            eval_episodes=2)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    from agents.train import prepare
+
+    return prepare(config_from("quick", "point", **TINY))
+
+
+@pytest.fixture(scope="module")
+def finished(tiny, tmp_path_factory):
+    """A finished tiny run (its directory is copied by the tests that damage it)."""
+    from agents.train import train
+
+    run = str(tmp_path_factory.mktemp("finished") / "run")
+    train(tiny.config, run, progress=False, trainer=tiny)
+    return run
+
+
+def _copy(run: str, tmp_path) -> str:
+    import shutil
+
+    target = str(tmp_path / "copy")
+    shutil.copytree(run, target, symlinks=True)
+    return target
+
+
+def _snapshot(run: str) -> dict:
+    out = {}
+    for parent, _, files in os.walk(run):
+        for name in files:
+            path = os.path.join(parent, name)
+            with open(path, "rb") as fh:
+                out[os.path.relpath(path, run)] = fh.read()
+    return out
+
+
+def _no_compile(monkeypatch):
+    """Make any build of a trainer (the step before every compile) fail the test."""
+    from agents import train as train_module
+
+    def refuse(*_):
+        raise AssertionError("a trainer was built (a compile would follow)")
+
+    monkeypatch.setattr(train_module, "prepare", refuse)
+
+
+# ---- refuse to clobber ------------------------------------------------------------------------
+def test_train_refuses_a_directory_holding_a_run(finished, tmp_path, monkeypatch):
+    from agents.train import train
+
+    run = _copy(finished, tmp_path)
+    before = _snapshot(run)
+    _no_compile(monkeypatch)
+    config = config_from("quick", "point", **{**TINY, "batch_size": 16})
+    with pytest.raises(RunDirError, match="already holds a run.*--resume.*--run-dir"):
+        train(config, run, progress=False)
+    assert _snapshot(run) == before          # config, metrics, policies untouched
+
+
+def test_cli_refuses_a_run_directory_before_compiling(finished, tmp_path, capsys,
+                                                      monkeypatch):
+    from agents.cli import main
+
+    run = _copy(finished, tmp_path)
+    before = _snapshot(run)
+    _no_compile(monkeypatch)
+    argv = ["train", "--env", "point", "--run-dir", run, "--no-progress"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and run in err[0] and "--resume" in err[0]
+    assert _snapshot(run) == before
+
+
+def test_resume_needs_a_run_and_a_checkpoint(tiny, tmp_path, monkeypatch):
+    from agents.train import train
+
+    _no_compile(monkeypatch)
+    missing = str(tmp_path / "missing")
+    with pytest.raises(RunDirError, match="holds no run to resume"):
+        train(tiny.config, missing, resume=True, progress=False)
+    assert not os.path.exists(missing)       # a refused run leaves no directory behind
+    # a run killed before its first checkpoint: config.json, no checkpoint
+    early = tmp_path / "early"
+    early.mkdir()
+    rundir.write_json(str(early / "config.json"), tiny.config.to_dict())
+    with pytest.raises(RunDirError, match="no checkpoint to resume from.*--resume-or-start"):
+        train(tiny.config, str(early), resume=True, progress=False)
+
+
+def test_resume_or_start_starts_a_run_without_checkpoint_afresh(tiny, finished, tmp_path):
+    from agents.train import train
+
+    early = tmp_path / "early"
+    early.mkdir()
+    rundir.write_json(str(early / "config.json"), tiny.config.to_dict())
+    (early / "metrics.csv").write_text("env_steps,semantics\n999999,sss\n")
+    train(tiny.config, str(early), resume=True, start_if_new=True, progress=False,
+          trainer=tiny)
+    with open(early / "metrics.csv") as fh:
+        assert [int(r["env_steps"]) for r in csv.DictReader(fh)] == [400, 800, 1200]
+    ref = rundir.read_npz(os.path.join(finished, "policy", "params.npz"))
+    got = rundir.read_npz(str(early / "policy" / "params.npz"))
+    assert all(np.array_equal(ref[k], got[k]) for k in ref)
+    # on an absent directory it simply starts
+    train(tiny.config, str(tmp_path / "new"), resume=True, start_if_new=True,
+          progress=False, trainer=tiny)
+    assert (tmp_path / "new" / "policy" / "best" / "policy.json").is_file()
+
+
+def test_the_python_api_checks_the_resumed_config(finished, tmp_path, monkeypatch):
+    from agents.train import train
+
+    _no_compile(monkeypatch)
+    config = config_from("quick", "point", **{**TINY, "batch_size": 16})
+    with pytest.raises(rundir.ConfigError, match="'batch_size' differs"):
+        train(config, _copy(finished, tmp_path), resume=True, progress=False)
+
+
+# ---- one process at a time --------------------------------------------------------------------
+_HOLD = """
+import sys, time
+from agents.rundir import RunLock
+lock = RunLock(sys.argv[1]).acquire()
+print("locked", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_second_process_is_refused_and_a_killed_one_leaves_no_stuck_lock(tiny, tmp_path,
+                                                                          monkeypatch):
+    from agents.train import train
+
+    run = tmp_path / "run"
+    run.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(run)], stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(RunDirError, match=f"in use by another training process "
+                                              f"\\(pid {holder.pid}\\)"):
+            train(tiny.config, str(run), progress=False, trainer=tiny)
+        assert not (run / "config.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert (run / ".lock").exists()          # SIGKILL: the file stays, the lock does not
+    with rundir.RunLock(str(run)):
+        # in one process, a second open file of the same lock is refused as well
+        with pytest.raises(RunDirError, match="in use"):
+            rundir.RunLock(str(run)).acquire()
+    assert not (run / ".lock").exists()
+
+
+# ---- atomic outputs ---------------------------------------------------------------------------
+def test_policy_is_never_absent_nor_half_written(tiny, finished, tmp_path, monkeypatch):
+    """At every rename of a policy write, ``policy/`` and ``policy/best/`` hold a complete
+    version; a write that fails half-way leaves the old version in place and nothing
+    stranded after the next write."""
+    run = _copy(finished, tmp_path)
+    runs = tiny.init()
+    old_last = rundir.read_npz(os.path.join(run, "policy", "params.npz"))
+    seen = []
+    real_replace = os.replace
+
+    def checking_replace(src, dst):
+        for sub in ((), ("best",)):
+            meta = os.path.join(run, "policy", *sub, "policy.json")
+            params = os.path.join(run, "policy", *sub, "params.npz")
+            assert os.path.isfile(meta) and os.path.isfile(params), (src, dst)
+            rundir.read_npz(params)
+        seen.append(os.path.basename(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", checking_replace)
+    rundir.save_policy(run, tiny, runs, 1200)
+    assert "policy" in seen                  # the link swap was one of the checked renames
+    monkeypatch.setattr(os, "replace", real_replace)
+    assert os.path.islink(os.path.join(run, "policy"))
+    new_last = rundir.read_npz(os.path.join(run, "policy", "params.npz"))
+    assert any(not np.array_equal(old_last[k], new_last[k]) for k in old_last)
+
+    # a failure inside the best policy's write: the old version stays whole
+    def failing(directory, *args):
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(rundir, "_write_actors", failing)
+    with pytest.raises(OSError, match="disk full"):
+        rundir.write_policy(run, tiny, [runs[0].learner.actor_params], {"env_steps": 1}, best=True)
+    monkeypatch.undo()
+    from agents.evaluate import load_policy
+
+    load_policy(run, "last"), load_policy(run, "best")
+    assert rundir.clean_stranded(run)        # the failed write's version directory
+    assert sorted(n for n in os.listdir(run) if n.startswith("policy")) == \
+        ["policy", os.path.basename(os.path.realpath(os.path.join(run, "policy")))]
+
+
+def test_a_plain_policy_directory_of_an_older_run_is_upgraded(tiny, finished, tmp_path):
+    import shutil
+
+    run = _copy(finished, tmp_path)
+    live = os.path.realpath(os.path.join(run, "policy"))
+    os.unlink(os.path.join(run, "policy"))
+    shutil.move(live, os.path.join(run, "policy"))   # as runs were written before the link
+    rundir.save_policy(run, tiny, tiny.init(), 1200)
+    assert os.path.islink(os.path.join(run, "policy"))
+    assert os.path.isfile(os.path.join(run, "policy", "best", "params.npz"))
+    assert sorted(n for n in os.listdir(run) if n.startswith("policy")) == \
+        ["policy", os.path.basename(os.path.realpath(os.path.join(run, "policy")))]
+
+
+def test_atomic_write_leaves_the_umask_alone(tmp_path, monkeypatch):
+    from jaxstl.atomic import atomic_write
+
+    current = os.umask(0o022)
+    os.umask(current)
+
+    def forbidden(*_):
+        raise AssertionError("os.umask changes the umask of every thread")
+
+    monkeypatch.setattr(os, "umask", forbidden)
+    with atomic_write(tmp_path / "out.json") as fh:
+        fh.write("{}")
+    mode = stat.S_IMODE(os.stat(tmp_path / "out.json").st_mode)
+    assert mode == 0o666 & ~current
+    assert os.listdir(tmp_path) == ["out.json"]
+
+
+def test_metrics_are_rewritten_whole(tmp_path):
+    log = rundir.MetricsLog(str(tmp_path), 0)
+    for steps in (400, 800):
+        log.write({"env_steps": steps, "semantics": "sss", "seed": 0, "stl_return": 1.0})
+        log.flush()
+    log.close()
+    # a resume at 400 keeps exactly the rows up to it
+    log = rundir.MetricsLog(str(tmp_path), 400)
+    log.close()
+    rows = rundir.read_metric_rows(str(tmp_path / "metrics.csv"))
+    assert [r["env_steps"] for r in rows] == ["400"]
+    assert [n for n in os.listdir(tmp_path) if n.startswith(".")] == []
+
+
+# ---- damaged files: one line naming the file --------------------------------------------------
+def _damage_config(run):
+    with open(os.path.join(run, "config.json"), "w") as fh:
+        fh.write('{"env": "point", ')
+
+
+def _unknown_key(run):
+    path = os.path.join(run, "config.json")
+    values = json.loads(open(path).read())
+    values["learning_rate"] = 1e-3
+    rundir.write_json(path, values)
+
+
+def _damage_policy_json(run):
+    with open(os.path.join(run, "policy", "policy.json"), "w") as fh:
+        fh.write("not json")
+
+
+def _truncate_params(run):
+    path = os.path.join(run, "policy", "params.npz")
+    data = open(path, "rb").read()
+    os.unlink(path)              # a hard link may share it with another version
+    with open(path, "wb") as fh:
+        fh.write(data[: len(data) // 2])
+
+
+@pytest.mark.parametrize("damage, culprit, words", [
+    (_damage_config, "config.json", "not valid JSON"),
+    (_unknown_key, "config.json", "unknown config field 'learning_rate'"),
+    (_damage_policy_json, os.path.join("policy", "policy.json"), "not valid JSON"),
+    (_truncate_params, os.path.join("policy", "params.npz"), "damaged or truncated"),
+])
+def test_evaluate_names_the_damaged_file(finished, tmp_path, capsys, damage, culprit, words):
+    from agents.cli import main
+
+    run = _copy(finished, tmp_path)
+    damage(run)
+    assert main(["evaluate", run, "--episodes", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert os.path.join(run, culprit) in err[0] and words in err[0]
+
+
+def test_resume_names_a_damaged_metrics_file(tiny, finished, tmp_path):
+    from agents.train import train
+
+    run = _copy(finished, tmp_path)
+    path = os.path.join(run, "metrics.csv")
+    text = open(path).read().splitlines()
+    with open(path, "w") as fh:
+        fh.write("\n".join(text[:2] + ["4x0,sss"]) + "\n")
+    with pytest.raises(RunDirError, match="metrics.csv, line 3: env_steps '4x0'"):
+        train(tiny.config.replace(total_steps=1600), run, resume=True, progress=False,
+              trainer=tiny)
+
+
+def test_resume_names_a_damaged_checkpoint(tiny, finished, tmp_path):
+    from agents.train import train
+
+    run = _copy(finished, tmp_path)
+    latest = os.path.join(run, "checkpoints", str(rundir.latest_checkpoint(run)))
+    damaged = 0
+    for parent, _, files in os.walk(os.path.join(latest, "state")):
+        for name in files:
+            with open(os.path.join(parent, name), "wb") as fh:
+                fh.write(b"\0garbage")
+            damaged += 1
+    assert damaged
+    with pytest.raises(RunDirError, match=f"checkpoint {latest} cannot be read.*delete"):
+        train(tiny.config.replace(total_steps=1600), run, resume=True, progress=False,
+              trainer=tiny)
+
+
+def test_best_policies_resume_from_the_checkpoint_not_from_disk(tiny, finished, tmp_path):
+    """A best policy written after the latest checkpoint (the run was killed between the
+    two) is not what the resumed run continues from: its choices come from the
+    checkpoint."""
+    from agents.train import BestPolicies, train
+
+    run = _copy(finished, tmp_path)
+    meta_path = os.path.join(run, "policy", "best", "policy.json")
+    meta = json.loads(open(meta_path).read())
+    # pretend a later, better choice was written after the checkpoint
+    fake = {k: dict(v, result={"MoS": 99.0, "SAT": 1.0, "DC": 0.0}, env_steps=99_999)
+            for k, v in meta["chosen"].items()}
+    rundir.write_json(meta_path, dict(meta, chosen=fake))
+    best = BestPolicies(tiny, run)
+    manager = rundir.checkpointer(run)
+    abstract = [r.learner.actor_params for r in tiny.abstract_runs()]
+    _, host, params = rundir.restore(manager, tiny, abstract)
+    best.restore(host["best"], jax.device_get(params))
+    assert best.best[0][0][1] == meta["chosen"]["sss/seed0"]["env_steps"]
+    assert best.best[0][0][2] == meta["chosen"]["sss/seed0"]["result"]
+    # and the resumed run writes the checkpoint's choice back
+    train(tiny.config.replace(total_steps=1600), run, resume=True, progress=False,
+          trainer=tiny)
+    chosen = json.loads(open(meta_path).read())["chosen"]["sss/seed0"]
+    assert chosen["env_steps"] != 99_999 and chosen["result"]["MoS"] != 99.0
+
+
+def test_best_policy_records_the_steps_it_was_chosen_at(finished):
+    meta = json.loads(open(os.path.join(finished, "policy", "best", "policy.json")).read())
+    chosen = meta["chosen"]["sss/seed0"]["env_steps"]
+    assert meta["env_steps"] == chosen
+    last = json.loads(open(os.path.join(finished, "policy", "policy.json")).read())
+    assert last["env_steps"] == 1200
+    rows = rundir.read_metric_rows(os.path.join(finished, "metrics.csv"))
+    scored = [(float(r["eval_SAT"]), float(r["eval_MoS"]), -int(r["env_steps"]))
+              for r in rows if r["eval_MoS"]]
+    assert -max(scored)[2] == chosen
