@@ -122,6 +122,10 @@ class SACConfig:
         0, "Env steps between evaluations during training (at the next log point, with gym's "
            "unhealthy termination off; 0 = none).")
     eval_episodes: int = _field(10, "Stochastic episodes per evaluation during training.")
+    best_tie_band: float = _field(
+        0.02,
+        "Best-policy choice: at equal SAT, an evaluation whose MoS is within this fraction "
+        "of the top MoS ties with it, and the larger DC wins (0: SAT, then MoS strictly).")
 
     @property
     def iterations_per_log(self) -> int:
@@ -268,6 +272,9 @@ def validate(config: SACConfig) -> SACConfig:
               "must be positive integers, e.g. 512,512 (or empty)")
     if config.algorithm not in ("sac", "crossq"):
         _fail("algorithm", config.algorithm, "choose 'sac' or 'crossq'")
+    band = config.best_tie_band
+    if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 <= band < 1:
+        _fail("best_tie_band", band, "must lie in [0, 1)")
     for name in ("adam_beta1", "renorm_momentum"):
         value = getattr(config, name)
         if not isinstance(value, (int, float)) or not 0 <= value < 1:

@@ -59,17 +59,40 @@ def check_memory(config: SACConfig, obs_size: int, action_size: int) -> None:
 
 
 
-def _score(result: dict) -> tuple:
-    """The best-policy criterion: the SAT rate first (0 for specs without a safety part),
-    then MoS (mean classical robustness of the spec)."""
+def _sat(result: dict) -> float:
+    """An evaluation's SAT rate; 0 for specs without a safety part (NaN)."""
     sat = result["SAT"]
-    return (0.0 if sat is None or not np.isfinite(sat) else sat, result["MoS"])
+    return 0.0 if sat is None or not np.isfinite(sat) else float(sat)
+
+
+def choose_best(incumbent: Optional[dict], top_mos: float, candidate: dict,
+                tie_band: float) -> tuple[bool, float]:
+    """The best-policy rule: whether ``candidate`` (an evaluation's ``{MoS, SAT, DC}``)
+    replaces ``incumbent``, and the new ``top_mos`` (the highest MoS evaluated at the
+    incumbent's SAT rate).
+
+    A higher SAT rate wins. At the same SAT rate, MoS within ``tie_band`` x |top MoS| of
+    the top one ties, and a tie goes to the larger DC; outside the band the higher MoS
+    wins. Why the band: 10 episodes measure MoS to about 0.1-1.5 % (the committed Hopper
+    policies' per-episode MoS spread over sqrt(10)), so a strict order on MoS picks among
+    near-equal policies by noise, and can prefer a slow gait to a fast one (results/README:
+    the best-policy rule)."""
+    if incumbent is None or _sat(candidate) > _sat(incumbent):
+        return True, candidate["MoS"]
+    if _sat(candidate) < _sat(incumbent):
+        return False, top_mos
+    top = max(top_mos, candidate["MoS"])
+    band = tie_band * abs(top)
+    if incumbent["MoS"] < top - band:     # the candidate raised the top beyond the band
+        return True, top
+    ties = candidate["MoS"] >= top - band
+    return bool(ties and candidate["DC"] > incumbent["DC"]), top
 
 
 class BestPolicies:
     """Evaluates every run's actor during training (``eval_episodes`` stochastic episodes
     of ``episode_length`` steps, the classical robustness of the spec as written) and keeps,
-    per (semantics, seed), the actor with the best :func:`_score` in ``policy/best/``
+    per (semantics, seed), the best actor by :func:`choose_best` in ``policy/best/``
     (``policy.json`` lists the step and scores each was chosen at). One rollout program per
     semantics, compiled once: the parameters are its arguments.
 
@@ -80,14 +103,14 @@ class BestPolicies:
     def __init__(self, trainer, run_dir: Optional[str]):
         self.trainer, self.run_dir = trainer, run_dir
         cfg = trainer.config
-        self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (score, step, result)
+        self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (top MoS, step, result)
         self.params = [None] * len(cfg.semantics)                   # host copies, seed axis
 
     # -- checkpointed state
     def host_state(self) -> list:
-        """The choices so far, JSON-able: per semantics, per seed, ``[step, result]`` or
-        None."""
-        return [[None if b is None else [b[1], b[2]] for b in per_seed]
+        """The choices so far, JSON-able: per semantics, per seed, ``[step, result, top
+        MoS]`` or None."""
+        return [[None if b is None else [b[1], b[2], b[0]] for b in per_seed]
                 for per_seed in self.best]
 
     def checkpoint_params(self, runs) -> list:
@@ -100,8 +123,8 @@ class BestPolicies:
         for s, per_seed in enumerate(host_state):
             for i, entry in enumerate(per_seed):
                 if entry is not None:
-                    step, result = entry
-                    self.best[s][i] = (_score(result), int(step), result)
+                    step, result, top = entry
+                    self.best[s][i] = (float(top), int(step), result)
             if any(b is not None for b in self.best[s]):
                 self.params[s] = jax.tree.map(np.array, params[s])
 
@@ -118,8 +141,8 @@ class BestPolicies:
             for i in range(cfg.seeds):
                 entry = chosen.get(f"{name}/seed{cfg.seed + i}")
                 if entry is not None:
-                    self.best[s][i] = (_score(entry["result"]), entry["env_steps"],
-                                       entry["result"])
+                    self.best[s][i] = (entry.get("top_MoS", entry["result"]["MoS"]),
+                                       entry["env_steps"], entry["result"])
             self.params[s] = jax.tree.map(lambda *x: np.stack(x), *params[name])
 
     def evaluate(self, runs, env_steps: int) -> list:
@@ -142,8 +165,13 @@ class BestPolicies:
                 result = {m: float(np.mean(metrics[m][i])) for m in rundir.EVAL_COLUMNS}
                 per_seed.append(result)
                 previous = self.best[s][i]
-                if previous is None or _score(result) > previous[0]:
-                    self.best[s][i] = (_score(result), env_steps, result)
+                replace, top = choose_best(None if previous is None else previous[2],
+                                           -np.inf if previous is None else previous[0],
+                                           result, cfg.best_tie_band)
+                if not replace:
+                    self.best[s][i] = (top, previous[1], previous[2])
+                else:
+                    self.best[s][i] = (top, env_steps, result)
                     chosen = jax.tree.map(lambda x, i=i: np.asarray(x[i]), actors)
                     if self.params[s] is None:
                         self.params[s] = jax.tree.map(
@@ -159,7 +187,8 @@ class BestPolicies:
 
     def write(self) -> None:
         cfg = self.trainer.config
-        chosen = {f"{name}/seed{cfg.seed + i}": {"env_steps": b[1], "result": b[2]}
+        chosen = {f"{name}/seed{cfg.seed + i}": {"env_steps": b[1], "result": b[2],
+                                                 "top_MoS": b[0]}
                   for s, name in enumerate(cfg.semantics)
                   for i, b in enumerate(self.best[s]) if b is not None}
         if any(p is None for p in self.params):
@@ -168,8 +197,9 @@ class BestPolicies:
             # the env steps each actor was chosen at (the latest of them here; per run in
             # "chosen"), not how far the run went on training afterwards
             "env_steps": max(entry["env_steps"] for entry in chosen.values()),
-            "criterion": "highest SAT rate, then highest MoS, over "
-                         f"{cfg.eval_episodes} stochastic episodes",
+            "criterion": "highest SAT rate, then highest MoS, where MoS within "
+                         f"{cfg.best_tie_band:g} x the top MoS ties and the larger DC wins; "
+                         f"over {cfg.eval_episodes} stochastic episodes",
             "chosen": chosen}, best=True)
 
 

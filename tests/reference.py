@@ -166,3 +166,28 @@ def ref_boolean(phi: S.Formula, sig: dict, t: int, T: int) -> bool:
         return any(rec(phi.rhs, u) and all(rec(phi.lhs, w) for w in range(u, t + 1))
                    for u in outer)
     raise TypeError(phi)
+
+
+# ---- the best-policy rule --------------------------------------------------------------------
+def best_evaluation(evaluations: list, band: float) -> int:
+    """The index of the evaluation the best-policy rule keeps, from its statement alone:
+    each evaluation in turn is compared with the one kept so far; a higher SAT rate wins, a
+    lower loses; at equal SAT, MoS more than ``band`` x |top| below the top MoS seen at
+    that SAT rate (the candidate's included) loses, and between two within the band the
+    larger DC wins (the kept one on equal DC)."""
+    def sat(e):
+        return 0.0 if e["SAT"] is None or math.isnan(e["SAT"]) else e["SAT"]
+
+    kept, top = None, None
+    for index, e in enumerate(evaluations):
+        if kept is None or sat(e) > sat(evaluations[kept]):
+            kept, top = index, e["MoS"]
+            continue
+        if sat(e) < sat(evaluations[kept]):
+            continue
+        top = max(top, e["MoS"])
+        near = lambda x: x["MoS"] >= top - band * abs(top)  # noqa: E731
+        old = evaluations[kept]
+        if not near(old) or (near(e) and e["DC"] > old["DC"]):
+            kept = index
+    return kept

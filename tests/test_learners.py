@@ -316,6 +316,24 @@ def test_crossq_vmapped_seeds_equal_separate_runs(crossq2):
     assert int(renorm[0]) == 200
 
 
+def test_renorm_warmup_counts_env_steps(crossq2):
+    """``renorm_warmup`` is in env steps of learning: after exactly that many, the actor's
+    and the critics' batch-renorm layers have both trained as many times as their
+    thresholds, so both switch their corrections on at the next call, together."""
+    cfg = crossq2.config
+    runs = _run(crossq2, chunks=2)          # learning_starts 400, then 400 env steps
+    learned = 2 * cfg.log_every - cfg.learning_starts
+    actor = runs[0].learner.actor_params["batch_stats"]["MLP_0"]["BatchRenorm_0"]["steps"]
+    critic = jax.tree.leaves(runs[0].learner.critic_params["batch_stats"])
+    critic_steps = {int(v) for x in critic if np.asarray(x).dtype == np.int32
+                    for v in np.asarray(x).ravel()}
+    assert len(critic_steps) == 1            # every critic layer, both twins
+    assert cfg.replace(renorm_warmup=learned).renorm_warmup_calls == \
+        (int(actor[0]), critic_steps.pop())
+    # the crossq preset: UTD 0.5, actor every 3rd update: 100k env steps = 50k critic calls
+    assert config_from("crossq", "hopper").renorm_warmup_calls == (16_667, 50_000)
+
+
 def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     """Resume == uninterrupted with CrossQ + n-step + delay; evaluations during training
     land in metrics.csv and keep policy/best/, which evaluate loads."""
@@ -324,6 +342,7 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
 
     from agents.evaluate import load_policy
     from agents.train import train
+    from tests.reference import best_evaluation
 
     cfg = crossq2.config.replace(eval_every=700, eval_episodes=3)   # at 800, 1600 (+ end)
     _, full = train(cfg, str(tmp_path / "full"), progress=False, trainer=crossq2)
@@ -342,7 +361,9 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     assert set(chosen) == {"sss/seed0", "sss/seed1"}
     for label, entry in chosen.items():
         seed_rows = [r for r in evaluated if f"sss/seed{r['seed']}" == label]
-        best = max(seed_rows, key=lambda r: (float(r["eval_SAT"]), float(r["eval_MoS"])))
+        evaluations = [{k: float(r["eval_" + k]) for k in ("SAT", "MoS", "DC")}
+                       for r in seed_rows]
+        best = seed_rows[best_evaluation(evaluations, cfg.best_tie_band)]
         assert entry["env_steps"] == int(best["env_steps"])
     _, _, params = load_policy(str(tmp_path / "full"), which="best")
     assert len(params["sss"]) == 2 and "batch_stats" in params["sss"][0]
@@ -439,3 +460,50 @@ def test_one_resume_check_for_train_and_compare():
         resume_config(saved, saved.replace(n_step=3).to_dict(), "d")
     assert set(RESUMABLE_FIELDS) == {"total_steps", "time_budget_min", "checkpoint_every", "driver"}
     assert resume_config(saved, {"time_budget_min": 20.0}, "d").time_budget_min == 20.0
+
+
+# ---- the best-policy rule -----------------------------------------------------------------------
+def _replay(evaluations, band):
+    from agents.train import choose_best
+
+    kept, top = None, -np.inf
+    for index, e in enumerate(evaluations):
+        replace, top = choose_best(None if kept is None else evaluations[kept], top, e, band)
+        kept = index if replace else kept
+    return kept
+
+
+# Hopper seed 2's evaluations during training from 100k steps (results/satisfy/hopper-seed2,
+# metrics.csv): SAT 10/10 at each but 160k
+HOPPER_SEED2 = [(100, 1.0, 0.47, 8.04), (110, 1.0, 0.511, 10.24), (120, 1.0, 0.5182, 11.96),
+                (130, 1.0, 0.5806, 11.73), (140, 1.0, 0.5647, 14.84),
+                (150, 1.0, 0.5111, 15.57), (160, 0.7, 0.3098, 14.7), (170, 1.0, 0.5645, 16.41),
+                (180, 1.0, 0.5177, 17.85), (190, 1.0, 0.5719, 17.32), (200, 1.0, 0.581, 14.99),
+                (210, 1.0, 0.5295, 17.6), (220, 1.0, 0.5406, 18.27), (230, 1.0, 0.5703, 17.2)]
+
+
+def test_best_rule_by_hand_on_hopper_seed2():
+    evaluations = [{"SAT": s, "MoS": m, "DC": d} for _, s, m, d in HOPPER_SEED2]
+    steps = [k for k, *_ in HOPPER_SEED2]
+    # strict (SAT, MoS): 200k, by 0.0004 of MoS over 130k, at DC 15.0 m
+    assert steps[_replay(evaluations, 0.0)] == 200
+    # with the 2 % band (0.0116 at the top MoS 0.581): 190k ties with 200k (0.0091 below)
+    # and goes 17.3 m; 230k (0.0107 below) ties too but is 0.1 m slower
+    assert steps[_replay(evaluations, 0.02)] == 190
+    # SAT first: no band makes the SAT-0.7 evaluation win
+    assert steps[_replay(evaluations, 0.9)] != 160
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([0.0, 0.5, 1.0, float("nan")]),
+                          st.floats(-2, 2), st.floats(0, 20)), min_size=1, max_size=12),
+       st.sampled_from([0.0, 0.02, 0.1]))
+def test_best_rule_equals_its_statement(evaluations, band):
+    from tests.reference import best_evaluation
+
+    evaluations = [{"SAT": s, "MoS": m, "DC": d} for s, m, d in evaluations]
+    assert _replay(evaluations, band) == best_evaluation(evaluations, band)
+    if band == 0.0:   # no band: the first of the lexicographic maxima of (SAT, MoS)
+        key = [(0.0 if np.isnan(e["SAT"]) else e["SAT"], e["MoS"]) for e in evaluations]
+        assert _replay(evaluations, band) == key.index(max(key)) or \
+            key[_replay(evaluations, band)] == max(key)

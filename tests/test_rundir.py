@@ -28,6 +28,9 @@ TINY = dict(semantics="sss", seeds=1, total_steps=1200, learning_starts=400, log
             eval_episodes=2)
 
 
+TINY_BAND = config_from("quick", "point", **TINY).best_tie_band
+
+
 @pytest.fixture(scope="module")
 def tiny():
     from agents.train import prepare
@@ -376,6 +379,8 @@ def test_best_policy_records_the_steps_it_was_chosen_at(finished):
     last = json.loads(open(os.path.join(finished, "policy", "policy.json")).read())
     assert last["env_steps"] == 1200
     rows = rundir.read_metric_rows(os.path.join(finished, "metrics.csv"))
-    scored = [(float(r["eval_SAT"]), float(r["eval_MoS"]), -int(r["env_steps"]))
-              for r in rows if r["eval_MoS"]]
-    assert -max(scored)[2] == chosen
+    from tests.reference import best_evaluation
+
+    evaluated = [r for r in rows if r["eval_MoS"]]
+    evaluations = [{k: float(r["eval_" + k]) for k in ("SAT", "MoS", "DC")} for r in evaluated]
+    assert int(evaluated[best_evaluation(evaluations, TINY_BAND)]["env_steps"]) == chosen
