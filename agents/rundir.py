@@ -205,7 +205,8 @@ class RunLock:
             except OSError as err:
                 os.close(fd)
                 if err.errno not in (errno.EAGAIN, errno.EACCES):
-                    raise
+                    raise RunDirError(f"cannot lock {self.path} ({err.strerror}); a file "
+                                      "system without flock? use a local --run-dir") from None
                 raise RunDirError(f"{os.path.dirname(self.path)} is in use by another "
                                   f"training process ({self._owner()}); wait for it to end "
                                   "or choose another --run-dir") from None

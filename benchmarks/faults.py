@@ -270,6 +270,38 @@ def run_faults(work_dir: str, kills: int, seed: int = 0, log=print) -> dict:
     return figures
 
 
+def _machine() -> str:
+    import platform
+
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            model = next((line.split(":", 1)[1].strip() for line in fh
+                          if line.startswith("model name")), "")
+    except OSError:
+        pass
+    return f"{os.cpu_count()}-core {model or platform.processor()}, {time.strftime('%Y-%m-%d')}"
+
+
+def summary_text(f: dict) -> str:
+    """The figures in a sentence or two, for the README."""
+    modes = ", ".join(f"{n} {m}" for m, n in f["by_mode"].items())
+    bits = "bit-identical" if all(f["parameters_bit_identical"].values()) else \
+        f"NOT bit-identical ({f['parameters_bit_identical']})"
+    return (f"`{f['command']}` on the {f['machine']}: {f['kills_tried']} kills tried, "
+            f"{f['kills_landed']} landed in a running process ({modes}); the run "
+            f"{'recovered every time' if f['recovered'] else 'did NOT recover'} and finished. "
+            f"`metrics.csv`: {f['rows']} rows of {f['rows_reference']}, {f['rows_lost']} lost, "
+            f"{f['rows_duplicated']} duplicated, "
+            + ("equal to the uninterrupted run's in every column but the clocks"
+               if f["rows_equal_to_uninterrupted"] else "DIFFERENT from the uninterrupted run's")
+            + f"; last and best policies {bits} to the uninterrupted run's; `evaluate` "
+            + ("worked" if f["evaluate_works"] else "FAILED")
+            + f"; stranded files: {', '.join(f['stranded']) or 'none'}. Time: "
+            f"{f['uninterrupted_s']:.0f} s uninterrupted, {f['total_s']:.0f} s for both runs "
+            "with every restart (each restart loads Python, JAX and the compiled programs).")
+
+
 def main(argv=None) -> int:
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "child":
         return child(sys.argv[2], int(sys.argv[3]))
@@ -281,6 +313,8 @@ def main(argv=None) -> int:
     parser.add_argument("--work-dir", help="where the two runs go (default: a temp dir)")
     parser.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results",
                                                       "faults.json"))
+    parser.add_argument("--write-readme", action="store_true",
+                        help="put the figures into README.md's faults section")
     args = parser.parse_args(argv)
     import tempfile
 
@@ -290,7 +324,12 @@ def main(argv=None) -> int:
         figures = run_faults(args.work_dir or tmp, args.kills, args.seed)
     figures["command"] = "python benchmarks/faults.py " + " ".join(
         sys.argv[1:] if argv is None else argv)
+    figures["machine"] = _machine()
     write_json(args.out, figures)
+    if args.write_readme:
+        from benchmarks._common import write_readme_section
+
+        write_readme_section("faults", summary_text(figures))
     print(json.dumps({k: v for k, v in figures.items() if k != "outcomes"}, indent=2))
     ok = (figures["rows_lost"] == 0 and figures["rows_duplicated"] == 0
           and figures["rows_equal_to_uninterrupted"] and figures["recovered"]
