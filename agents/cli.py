@@ -239,7 +239,31 @@ def build_parser() -> argparse.ArgumentParser:
     ren.add_argument("--stochastic", action="store_true", help="sample actions")
     ren.add_argument("--out", help="the GIF's path (default: RUN_DIR/episode-SEM.gif)")
     ren.set_defaults(func=cmd_render)
+
+    plo = sub.add_parser(
+        "plot", help="learning curves of runs (SAT, MoS, DC, STL return) as a PNG",
+        description="Draw the learning curves of one or several run directories: the "
+                    "evaluations during training (SAT, MoS, DC) and the episode STL return, "
+                    "against env steps and against the run's clock, one colour per run and "
+                    "semantics.")
+    plo.add_argument("run_dirs", nargs="+", metavar="RUN", help="run directories")
+    plo.add_argument("--out", default="curves.png",
+                     help="the figure (.png, .svg or .pdf; default curves.png)")
+    plo.add_argument("--label", action="append",
+                     help="a legend label per run, in order (default: directory names)")
+    plo.add_argument("--title", default="", help="figure title")
+    plo.set_defaults(func=cmd_plot)
     return parser
+
+
+def cmd_plot(args) -> int:
+    from agents.plot import plot_runs
+    from agents.rundir import RunDirError
+
+    with _user_errors(RunDirError, ValueError):
+        path = plot_runs(args.run_dirs, args.out, args.label, args.title)
+    print(f"wrote {path}")
+    return 0
 
 
 def cmd_render(args) -> int:

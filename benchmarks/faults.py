@@ -5,13 +5,15 @@ A small run of the point-mass env (``tests/toy_env.py``; the real CLI, ``jaxstl 
 --resume-or-start``, in a child process) is killed ``--kills`` times, each time in one of
 three ways, in turn:
 
-- ``random``: at a random moment 0-15 s after the run's first log line (the training
-  chunk's compile, then training);
+- ``random``: a random 0-0.3 s (a few log points' work) after a log line;
 - ``checkpoint``: a random 0-40 ms after the run announces that a checkpoint write begins
   (orbax's writes of this run take tens of milliseconds), so that the kill falls inside it;
-- ``rename``: the child kills itself just before its k-th ``os.replace`` (k random), the
-  commit point of every atomic file write and of the policy link swap: inside the writes
-  of metrics.csv, config.json, params.npz, policy.json and ``policy/best/``.
+- ``rename``: the child kills itself just before its k-th ``os.replace`` (k random in
+  1-6), the commit point of every atomic file write and of the policy link swap: inside
+  the writes of metrics.csv, params.npz, policy.json and ``policy/best/``.
+
+The i-th kill of n comes once the run has logged i/(n+1) of its env steps, so that every
+kill lands in a run that is still training.
 
 After every kill, before resuming, the run directory must read cleanly: ``config.json``
 and ``metrics.csv`` parse, and ``policy/`` and ``policy/best/``, where present, load.
@@ -63,10 +65,11 @@ def child_evaluate(run_dir: str) -> int:
     return cli.main(["evaluate", run_dir, "--episodes", "3", "--policy", "best"])
 
 
-def child(run_dir: str, replace_kill_at: int) -> int:
+def child(run_dir: str, replace_kill_at: int, arm_at_steps: int) -> int:
     """``jaxstl train --resume-or-start`` on the point mass in ``run_dir``; prints
     ``BEGIN checkpoint`` / ``END checkpoint`` around each checkpoint write, and with
-    ``replace_kill_at`` = k > 0 kills itself just before its k-th ``os.replace``."""
+    ``replace_kill_at`` = k > 0 kills itself just before its k-th ``os.replace`` after a
+    log row at ``arm_at_steps`` or later was written."""
     from tests.toy_env import register_point
 
     register_point()
@@ -81,29 +84,40 @@ def child(run_dir: str, replace_kill_at: int) -> int:
 
     rundir.save = announced_save
     if replace_kill_at > 0:
-        replace, count = os.replace, [0]
+        replace, count, armed = os.replace, [0], [False]
+        write = rundir.MetricsLog.write
+
+        def arming_write(self, row):
+            armed[0] = armed[0] or int(row["env_steps"]) >= arm_at_steps
+            return write(self, row)
 
         def replace_or_die(*args, **kwargs):
-            count[0] += 1
+            count[0] += armed[0]
             if count[0] == replace_kill_at:
                 os.kill(os.getpid(), signal.SIGKILL)
             return replace(*args, **kwargs)
 
+        rundir.MetricsLog.write = arming_write
         os.replace = replace_or_die
     return cli.main(["train", *RUN_ARGS, "--run-dir", run_dir, "--resume-or-start"])
 
 
 # ---- the parent -------------------------------------------------------------------------------
-def _start(run_dir: str, replace_kill_at: int = 0) -> subprocess.Popen:
+def _start(run_dir: str, replace_kill_at: int = 0, arm_at_steps: int = 0) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, os.path.abspath(__file__), "child", run_dir,
-                             str(replace_kill_at)], stdout=subprocess.PIPE,
+                             str(replace_kill_at), str(arm_at_steps)], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env)
 
 
-def _wait_for(proc: subprocess.Popen, marker: str, timeout: float, log: list) -> bool:
-    """Read the child's output until a line starting with ``marker``; False if it ended
-    (or the time ran out) first."""
+def _steps_of(line: str) -> int:
+    """The env steps of a plain progress line (``steps 1,200/16,000 ...``)."""
+    return int(line.split()[1].split("/")[0].replace(",", ""))
+
+
+def _wait_for(proc: subprocess.Popen, accept, timeout: float, log: list) -> bool:
+    """Read the child's output until a line for which ``accept(line)`` holds; False if the
+    child ended (or the time ran out) first."""
     selector = selectors.DefaultSelector()
     selector.register(proc.stdout, selectors.EVENT_READ)
     deadline = time.monotonic() + timeout
@@ -117,11 +131,15 @@ def _wait_for(proc: subprocess.Popen, marker: str, timeout: float, log: list) ->
             if not line:
                 return False
             log.append(line.rstrip())
-            if line.startswith(marker):
+            if accept(line):
                 return True
         return False
     finally:
         selector.unregister(proc.stdout)
+
+
+def _reached(target: int):
+    return lambda line: line.startswith("steps ") and _steps_of(line) >= target
 
 
 def _kill(proc: subprocess.Popen) -> bool:
@@ -205,34 +223,40 @@ def run_faults(work_dir: str, kills: int, seed: int = 0, log=print) -> dict:
     reference_s = time.perf_counter() - start
     log(f"uninterrupted run: {reference_s:.1f} s")
 
+    # the kills are spread over the run: the i-th waits until the run has logged
+    # i/(kills+1) of its steps (a resume rolls back to the last checkpoint), so the run
+    # is still training at every kill
+    total = int(RUN_ARGS[RUN_ARGS.index("--steps") + 1])
     outcomes = []
     for index in range(kills):
         mode = KILL_MODES[index % len(KILL_MODES)]
+        target = total * (index + 1) // (kills + 1)
         lines: list = []
-        proc = _start(faulted, rng.randint(1, 40) if mode == "rename" else 0)
-        if mode == "random":
-            started = _wait_for(proc, "steps ", 600, lines)
-            if started:
-                time.sleep(rng.uniform(0.0, 15.0))
-        elif mode == "checkpoint":
-            started = _wait_for(proc, "BEGIN checkpoint", 600, lines)
-            if started:
-                time.sleep(rng.uniform(0.0, 0.04))
-        else:
-            started = True
+        if mode == "rename":
+            proc = _start(faulted, rng.randint(1, 6), target)
             try:
                 proc.wait(timeout=600)
             except subprocess.TimeoutExpired:
                 pass
-        killed = _kill(proc) if mode != "rename" else proc.returncode == -signal.SIGKILL
-        if mode == "rename" and proc.poll() is None:
+            killed = proc.returncode == -signal.SIGKILL
+            if proc.poll() is None:
+                killed = _kill(proc)
+            else:
+                proc.stdout.close()
+        else:
+            proc = _start(faulted)
+            if _wait_for(proc, _reached(target), 600, lines):
+                if mode == "random":    # within the next log points' work
+                    time.sleep(rng.uniform(0.0, 0.3))
+                elif _wait_for(proc, lambda line: line.startswith("BEGIN checkpoint"), 600,
+                               lines):
+                    time.sleep(rng.uniform(0.0, 0.04))
             killed = _kill(proc)
-        elif mode == "rename":
-            proc.stdout.close()
         read = check_readable(faulted)
-        outcomes.append({"mode": mode, "killed": bool(killed), "readable": read})
-        log(f"kill {index + 1}/{kills} ({mode}): {'killed' if killed else 'had ended'}; "
-            f"readable: {', '.join(read) or 'nothing yet'}")
+        outcomes.append({"mode": mode, "target_steps": target, "killed": bool(killed),
+                         "readable": read})
+        log(f"kill {index + 1}/{kills} ({mode}, after {target:,} steps): "
+            f"{'killed' if killed else 'had ended'}; readable: {', '.join(read) or 'nothing yet'}")
     proc = _start(faulted)
     out = proc.communicate()[0]
     if proc.returncode != 0:
@@ -304,7 +328,7 @@ def summary_text(f: dict) -> str:
 
 def main(argv=None) -> int:
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "child":
-        return child(sys.argv[2], int(sys.argv[3]))
+        return child(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))
     if argv is None and len(sys.argv) > 1 and sys.argv[1] == "child-evaluate":
         return child_evaluate(sys.argv[2])
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
