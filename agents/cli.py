@@ -309,7 +309,8 @@ def cmd_compare(args) -> int:
 
 def cmd_evaluate(args) -> int:
     _check_episodes(args)
-    from agents.evaluate import METRICS, evaluate
+    from agents.evaluate import evaluate
+    from agents.metrics import EVALUATE_SHOWN
 
     with _user_errors(ConfigError, FileNotFoundError):
         summary = evaluate(args.run_dir, episodes=args.episodes,
@@ -320,8 +321,7 @@ def cmd_evaluate(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    shown = ("DC", "DR", "MoS", "SAT", "CC", "cc_code", "length")
-    assert set(shown) <= set(METRICS)
+    shown = EVALUATE_SHOWN
     table = Table(title=f"{summary['env']}: {summary['episodes']} episodes per policy "
                         f"({args.policy} policy), "
                         f"{'deterministic' if args.deterministic else 'stochastic'} actions")

@@ -27,6 +27,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from agents.config import config_from
+from agents.metrics import EPISODE_METRICS, TABLE4_METRICS
 from jaxstl.atomic import atomic_write, write_json, write_text
 
 __all__ = ["PAPER_TABLE4", "compare", "tabulate", "table_rows", "write_table", "plot_all",
@@ -70,8 +71,10 @@ PAPER_TABLE4 = {
 
 _PRETTY = {"classical": "Classical", "agm": "AGM", "lse": "LSE", "softmax": "SoftMax",
            "sss": "SSS"}
+_MEANS = tuple(m for m in EPISODE_METRICS if m not in ("SAT", "stl_return", "nonfinite"))
+"""The metrics tabulated as mean ± std over episodes (SAT is a count)."""
 TABLE_COLUMNS = ("semantics", "CC", "cc_code", "DC", "MoS", "SAT", "DR", "length",
-                 "paper_cc_code", "paper_DC", "paper_MoS", "paper_SAT", "paper_DR")
+                 *("paper_" + m for m in TABLE4_METRICS))
 
 
 def _pooled(per_episode: Sequence[dict], name: str) -> np.ndarray:
@@ -89,7 +92,7 @@ def table_rows(env: str, per_semantics: dict) -> list[dict]:
         # finite states can hold values of 1e10 that would swamp every mean
         finite = (_pooled(seeds, "nonfinite") == 0 if all("nonfinite" in m for m in seeds)
                   else np.ones(_pooled(seeds, "DC").shape, bool))
-        for metric in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
+        for metric in _MEANS:
             values = _pooled(seeds, metric)[finite]
             row[metric] = ((float(np.mean(values)), float(np.std(values))) if values.size
                            else (math.nan, math.nan))
@@ -98,7 +101,7 @@ def table_rows(env: str, per_semantics: dict) -> list[dict]:
         sat = _pooled(seeds, "SAT")[finite]
         row["SAT"] = None if np.all(np.isnan(sat)) else (int(np.sum(sat)), int(sat.size))
         ref = paper.get(name)
-        for i, metric in enumerate(("cc_code", "DC", "MoS", "SAT", "DR")):
+        for i, metric in enumerate(TABLE4_METRICS):
             row["paper_" + metric] = None if ref is None else ref[i]
         rows.append(row)
     return rows
@@ -124,7 +127,7 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
         sat = "-" if r["SAT"] is None else f"{r['SAT'][0]}/{r['SAT'][1]}"
         paper = [("-" if r[f"paper_{m}"] is None else
                   (f"{r[f'paper_{m}']}/100" if m == "SAT" else f"{r[f'paper_{m}']:g}"))
-                 for m in ("cc_code", "DC", "MoS", "SAT", "DR")]
+                 for m in TABLE4_METRICS]
         md.append("| " + " | ".join([_PRETTY.get(r["semantics"], r["semantics"]),
                                      _fmt_stat(r["CC"]), _fmt_stat(r["cc_code"]),
                                      _fmt_stat(r["DC"]), _fmt_stat(r["MoS"]), sat,
@@ -137,19 +140,19 @@ def write_table(rows: list[dict], env: str, out_dir: str, note: str = "") -> tup
     with atomic_write(csv_path, newline="") as fh:
         writer = csv.writer(fh)
         header = ["semantics"]
-        for m in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
+        for m in _MEANS:
             header += [m, m + "_std"]
         header += ["SAT", "episodes", "nonfinite", "paper_cc_code", "paper_DC", "paper_MoS", "paper_SAT",
                    "paper_DR"]
         writer.writerow(header)
         for r in rows:
             line = [r["semantics"]]
-            for m in ("CC", "cc_code", "DC", "MoS", "DR", "length"):
+            for m in _MEANS:
                 line += list(r[m])
             line += (["", ""] if r["SAT"] is None else list(r["SAT"]))
             line += ["" if r["nonfinite"] is None else r["nonfinite"]]
             line += ["" if r[f"paper_{m}"] is None else r[f"paper_{m}"]
-                     for m in ("cc_code", "DC", "MoS", "SAT", "DR")]
+                     for m in TABLE4_METRICS]
             writer.writerow(line)
     return md_path, csv_path
 

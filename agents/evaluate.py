@@ -40,13 +40,14 @@ import envs
 import jaxstl
 from jaxstl.atomic import write_csv, write_json
 from agents import sac
+from agents.metrics import EPISODE_METRICS
 from agents.rundir import RunDirError, load_config, policy_dir, read_json, read_npz
 from agents.config import SACConfig
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
            "summarise_metrics"]
 
-METRICS = ("CC", "cc_code", "DC", "MoS", "SAT", "DR", "length", "stl_return", "nonfinite")
+METRICS = EPISODE_METRICS
 
 
 def episode_metrics(actions: chex.Array, robustness: chex.Array, safety: chex.Array,

@@ -16,12 +16,14 @@ from typing import Optional, Sequence
 import numpy as np
 
 from agents import rundir
+from agents.metrics import eval_column
 from jaxstl.atomic import atomic_write
 
 __all__ = ["read_curves", "plot_runs", "PANELS"]
 
-PANELS = (("eval_SAT", "SAT (fraction of eval episodes)"), ("eval_MoS", "MoS (classical)"),
-          ("eval_DC", "DC (m)"), ("stl_return", "episode STL return (own semantics)"))
+_TITLES = {"SAT": "SAT (fraction of eval episodes)", "MoS": "MoS (classical)", "DC": "DC (m)"}
+PANELS = (*((eval_column(m), _TITLES[m]) for m in ("SAT", "MoS", "DC")),
+          ("stl_return", "episode STL return (own semantics)"))
 """The plotted columns of metrics.csv and their axis titles."""
 
 

@@ -29,11 +29,12 @@ from flax import struct
 import envs
 from agents import buffer as replay
 from agents import nstep, sac
+from agents import metrics as metric_names
 from agents.config import SACConfig
 
 __all__ = ["RunState", "Trainer", "EPISODE_FIELDS"]
 
-EPISODE_FIELDS = ("stl_return", "default_return", "episode_length")
+EPISODE_FIELDS = metric_names.EPISODE_FIELDS
 
 
 @struct.dataclass
@@ -239,7 +240,7 @@ class Trainer:
         return jax.eval_shape(self._init_all, self.seed_keys())
 
 
-_LOSS_FIELDS = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "q_mean", "entropy")
+_LOSS_FIELDS = metric_names.LOSS_FIELDS
 
 
 def _empty_accumulator() -> dict:

@@ -41,6 +41,7 @@ import jax
 import numpy as np
 
 from agents.config import ConfigError, SACConfig, validate
+from agents.metrics import EVAL_METRICS, LOG_COLUMNS
 from jaxstl.atomic import atomic_write, fsync_directory, is_temporary, write_json
 
 __all__ = ["METRIC_COLUMNS", "EVAL_COLUMNS", "RunDirError", "RunLock", "holds_run",
@@ -48,11 +49,9 @@ __all__ = ["METRIC_COLUMNS", "EVAL_COLUMNS", "RunDirError", "RunLock", "holds_ru
            "save_policy", "policy_dir", "MetricsLog", "nonempty_leaves", "rebuild",
            "clean_stranded", "RESUMABLE_FIELDS", "resume_config"]
 
-METRIC_COLUMNS = ("env_steps", "semantics", "seed", "episodes", "stl_return",
-                  "default_return", "episode_length", "mean_reward", "critic_loss",
-                  "actor_loss", "alpha_loss", "alpha", "entropy", "q_mean", "nonfinite",
-                  "eval_MoS", "eval_SAT", "eval_DC", "steps_per_s", "wall_s")
-EVAL_COLUMNS = ("MoS", "SAT", "DC")
+METRIC_COLUMNS = LOG_COLUMNS
+"""The columns of metrics.csv (:data:`agents.metrics.LOG_COLUMNS`)."""
+EVAL_COLUMNS = EVAL_METRICS
 """What an evaluation during training reports (as ``eval_<name>``: means over episodes)."""
 
 
@@ -538,6 +537,10 @@ class MetricsLog:
             writer.writerows(self.rows)
 
     def write(self, row: dict) -> None:
+        unknown = sorted(set(row) - set(METRIC_COLUMNS))
+        if unknown:   # a name missing from agents.metrics: never dropped silently
+            raise ValueError(f"metrics.csv has no column {unknown[0]!r} "
+                             "(add it to agents.metrics.LOG_COLUMNS)")
         self.rows.append({k: row.get(k, "") for k in METRIC_COLUMNS})
         if self.tb is not None:
             tag = f"{row['semantics']}/seed{row['seed']}"

@@ -66,23 +66,33 @@ def test_critic_actor_alpha_losses_by_hand():
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(-3, 3), min_size=2, max_size=2),
        st.lists(st.floats(-4, 1.5), min_size=2, max_size=2), st.integers(0, 2**16))
-def test_squashed_log_prob_matches_change_of_variables(mean, log_std, seed):
+def test_squashed_sample_is_finite_and_bounded(mean, log_std, seed):
     mean, log_std = jnp.array(mean, jnp.float32), jnp.array(log_std, jnp.float32)
     action, log_prob = squashed_sample(jax.random.PRNGKey(seed), mean, log_std)
     assert np.isfinite(log_prob) and np.all(np.abs(np.asarray(action)) <= 1)
-    # The reference reads the pre-tanh sample back off the action (atanh, float64), so it
-    # does not share the implementation's noise draw: the density of a = tanh(u) with
-    # u ~ N(mean, std) is N(u; mean, std) / (1 - a^2). Where |a| nears 1 or std is tiny,
-    # atanh of a float32 action is too coarse for a reference, so those draws check only
-    # finiteness.
-    a = np.asarray(action, np.float64)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-1.5, 1.5), min_size=2, max_size=2),
+       st.lists(st.floats(-2, 0.5), min_size=2, max_size=2), st.integers(0, 2**16))
+def test_squashed_log_prob_matches_change_of_variables(mean, log_std, seed):
+    """The reference reads the pre-tanh sample back off the action (atanh, float64), so it
+    does not share the implementation's noise draw: the density of a = tanh(u) with
+    u ~ N(mean, std) is N(u; mean, std) / (1 - a^2). Where |a| nears 1, atanh of a float32
+    action is too coarse for a reference, so of 32 draws per example those are left out:
+    with |mean| <= 1.5 and std <= 1.65 at least 8 remain, and every one is compared."""
+    mean, log_std = jnp.array(mean, jnp.float32), jnp.array(log_std, jnp.float32)
+    keys = jax.random.split(jax.random.PRNGKey(seed), 32)
+    actions, log_probs = jax.vmap(lambda k: squashed_sample(k, mean, log_std))(keys)
+    a = np.asarray(actions, np.float64)
     std = np.exp(np.float64(log_std))
-    if np.all(np.abs(a) < 0.99) and np.all(std > 0.13):
-        u = np.arctanh(a)
-        normal = (-0.5 * ((u - np.float64(mean)) / std) ** 2 - np.log(std)
-                  - 0.5 * math.log(2 * math.pi))
-        ref = np.sum(normal - np.log1p(-a ** 2))
-        np.testing.assert_allclose(log_prob, ref, rtol=1e-4, atol=1e-3)
+    usable = np.all(np.abs(a) < 0.99, axis=-1)
+    assert usable.sum() >= 8, usable.sum()
+    u = np.arctanh(a[usable])
+    normal = (-0.5 * ((u - np.float64(mean)) / std) ** 2 - np.log(std)
+              - 0.5 * math.log(2 * math.pi))
+    ref = np.sum(normal - np.log1p(-a[usable] ** 2), axis=-1)
+    np.testing.assert_allclose(np.asarray(log_probs)[usable], ref, rtol=1e-4, atol=1e-3)
 
 
 def test_squashed_log_prob_finite_far_in_the_tails():
@@ -152,10 +162,21 @@ def test_update_is_deterministic_finite_and_fits_the_critic():
         a, m = update(a, jax.random.PRNGKey(i))
     assert float(m["critic_loss"]) < 0.5 * first
     assert int(a.updates) == 201
-    # the target critics trail the critics by Polyak averaging
-    delta = jax.tree.map(lambda t, c: float(jnp.max(jnp.abs(t - c))), a.target_critic_params,
-                         a.critic_params)
-    assert max(jax.tree.leaves(delta)) > 0
+    # the target critics trail the critics by Polyak averaging: after one more update,
+    # target = tau * critic + (1 - tau) * previous target, leaf by leaf
+    b, _ = update(a, jax.random.PRNGKey(7))
+    tau = cfg.tau
+    for before, critic, after in zip(jax.tree.leaves(a.target_critic_params),
+                                     jax.tree.leaves(b.critic_params),
+                                     jax.tree.leaves(b.target_critic_params)):
+        want = tau * np.asarray(critic, np.float64) + (1 - tau) * np.asarray(before, np.float64)
+        np.testing.assert_allclose(after, want, rtol=1e-5, atol=1e-7)
+    moved = [not np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a.target_critic_params),
+                                                       jax.tree.leaves(b.target_critic_params))]
+    assert all(moved)
+    gap = [float(jnp.max(jnp.abs(t - c))) for t, c in
+           zip(jax.tree.leaves(b.target_critic_params), jax.tree.leaves(b.critic_params))]
+    assert max(gap) > 0   # and they trail: not a copy of the critics
 
 
 # ---- config ----------------------------------------------------------------------------------

@@ -7,42 +7,57 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 LAYERS = {"jaxstl": 0, "envs": 1, "agents": 2}
 RL_STACK = ("brax", "mujoco", "mujoco_mjx", "flax", "optax", "orbax", "gymnasium",
             "tensorboardX", "rich", "matplotlib")
 
 
-def _modules() -> dict:
-    """module name -> set of project modules it imports (anywhere in its body)."""
-    out = {}
+def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> str:
+    """The absolute module an ``ImportFrom`` names (``from .x import y`` in ``a.b`` is
+    ``a.x``; in the package ``a``'s ``__init__`` it is ``a.x``)."""
+    if node.level == 0:
+        return node.module or ""
+    parts = module.split(".") if is_package else module.split(".")[:-1]
+    base = parts[: len(parts) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def _modules(root: pathlib.Path) -> dict:
+    """module name -> set of project modules it imports (anywhere in its body, relative
+    imports resolved). ``from p import x`` names the module ``p.x`` where there is one,
+    else ``p`` itself (a name of p's ``__init__``, which must then have run)."""
+    files = {}
     for package in LAYERS:
-        for path in sorted((ROOT / package).rglob("*.py")):
-            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
-            name = name.removesuffix(".__init__")
-            imported = set()
-            for node in ast.walk(ast.parse(path.read_text(), str(path))):
-                if isinstance(node, ast.Import):
-                    imported |= {a.name for a in node.names}
-                elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                    imported.add(node.module)
-                    # `from agents import sac` names the module agents.sac
-                    imported |= {f"{node.module}.{a.name}" for a in node.names}
-            out[name] = {m for m in imported if m.split(".")[0] in LAYERS}
-    names = set(out)
-    return {k: {m for m in v if m in names and m != k} for k, v in out.items()}
+        for path in sorted((root / package).rglob("*.py")):
+            name = ".".join(path.relative_to(root).with_suffix("").parts)
+            files[name.removesuffix(".__init__")] = path
+    names = set(files)
+    out = {}
+    for name, path in files.items():
+        is_package = path.name == "__init__.py"
+        imported = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                imported |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                base = _resolve(name, is_package, node)
+                for alias in node.names:
+                    sub = f"{base}.{alias.name}"
+                    imported.add(sub if sub in names else base)
+        out[name] = {m for m in imported if m in names and m != name}
+    return out
 
 
-def test_imports_flow_one_way():
-    upward = sorted((m, i) for m, imports in _modules().items() for i in imports
-                    if LAYERS[i.split(".")[0]] > LAYERS[m.split(".")[0]])
-    assert upward == [], f"upward imports: {upward}"
+def upward_imports(root: pathlib.Path = ROOT) -> list:
+    return sorted((m, i) for m, imports in _modules(root).items() for i in imports
+                  if LAYERS[i.split(".")[0]] > LAYERS[m.split(".")[0]])
 
 
-def test_no_import_cycles():
-    graph = _modules()
-    # a package's __init__ re-exporting its own modules is not a cycle of code
-    graph = {k: {m for m in v if not (k == m.split(".")[0])} for k, v in graph.items()}
+def import_cycles(root: pathlib.Path = ROOT) -> list:
+    graph = _modules(root)
     state, cycles = {}, []
 
     def visit(node, stack):
@@ -57,20 +72,58 @@ def test_no_import_cycles():
     for node in sorted(graph):
         if node not in state:
             visit(node, [node])
-    assert cycles == [], f"import cycles: {cycles}"
+    return cycles
 
 
-def test_the_checker_sees_a_planted_upward_import(tmp_path, monkeypatch):
-    """The test above can fail: an upward import written into a copy of the tree is found."""
+def test_imports_flow_one_way():
+    assert upward_imports() == [], f"upward imports: {upward_imports()}"
+
+
+def test_no_import_cycles():
+    assert import_cycles() == [], f"import cycles: {import_cycles()}"
+
+
+def _copy_tree(tmp_path) -> pathlib.Path:
     import shutil
 
     for package in LAYERS:
         shutil.copytree(ROOT / package, tmp_path / package)
-    planted = tmp_path / "jaxstl" / "planted.py"
-    planted.write_text("def f():\n    from agents import sac\n    return sac\n")
-    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
-    graph = _modules()
-    assert "agents.sac" in graph["jaxstl.planted"]
+    return tmp_path
+
+
+@pytest.mark.parametrize("planted", [
+    "def f():\n    from agents import sac\n    return sac\n",     # inside a function
+    "import agents.train\n",
+    "from agents.rundir import load_config\n",
+])
+def test_the_checker_finds_a_planted_upward_import(tmp_path, planted):
+    """The layering test can fail: an upward import written into a copy of the tree."""
+    root = _copy_tree(tmp_path)
+    (root / "jaxstl" / "planted.py").write_text(planted)
+    found = upward_imports(root)
+    assert found and all(m == "jaxstl.planted" for m, _ in found), found
+
+
+@pytest.mark.parametrize("a, b", [
+    ("from jaxstl import planted_b\n", "from jaxstl import planted_a\n"),   # absolute
+    ("from . import planted_b\n", "from .planted_a import anything\n"),     # relative
+    # the package's __init__ imports a module that needs a name of that __init__
+    (None, "from envs import make\n"),
+])
+def test_the_checker_finds_a_planted_cycle(tmp_path, a, b):
+    root = _copy_tree(tmp_path)
+    if a is None:   # envs/__init__.py -> envs.planted_b -> envs (a name of __init__)
+        init = root / "envs" / "__init__.py"
+        init.write_text(init.read_text() + "\nfrom envs import planted_b  # noqa\n")
+        (root / "envs" / "planted_b.py").write_text(b)
+        want = {"envs", "envs.planted_b"}
+    else:
+        (root / "jaxstl" / "planted_a.py").write_text(a)
+        (root / "jaxstl" / "planted_b.py").write_text(b)
+        want = {"jaxstl.planted_a", "jaxstl.planted_b"}
+    cycles = import_cycles(root)
+    assert any(set(c) == want for c in cycles), cycles
+    assert upward_imports(root) == []
 
 
 _BLOCKER = f"""

@@ -194,12 +194,17 @@ def test_mjx_hopper_reward_is_the_monitor_of_its_signals():
     np.testing.assert_allclose(np.asarray(sig["v"]), np.asarray(qvel0), atol=1e-6)
     assert np.isfinite(np.asarray(default)).all()
     mon = jaxstl.Monitor(envs.get_spec("hopper").spec, "sss")
+    compared = []
     for i in range(2):
-        if done[:, i].any():
-            continue  # a zero action may fall over: only compare whole episodes
-        trace = {k: np.concatenate([s0[k][i:i + 1], np.asarray(v)[:, i]]) for k, v in sig.items()}
-        np.testing.assert_allclose(reward[:, i], np.asarray(mon.run(trace))[1:], rtol=1e-5,
-                                   atol=1e-5)
+        # a zero action may fall over: compare each stream's steps before its first end
+        # (the step that ends an episode resets the env, and its signals with it)
+        end = int(np.argmax(done[:, i])) if done[:, i].any() else T
+        trace = {k: np.concatenate([s0[k][i:i + 1], np.asarray(v)[:end, i]])
+                 for k, v in sig.items()}
+        np.testing.assert_allclose(reward[:end, i], np.asarray(mon.run(trace))[1:],
+                                   rtol=1e-5, atol=1e-5)
+        compared.append(end)
+    assert min(compared) >= 10, compared   # most of every stream was compared
 
 
 def test_swimmer_builds_with_the_default_arguments():

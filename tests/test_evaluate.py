@@ -3,6 +3,7 @@ compare commands end to end on the tiny point-mass env (errors before any compil
 
 import csv
 import json
+import os
 import subprocess
 import sys
 
@@ -14,6 +15,7 @@ import pytest
 from agents.compare import PAPER_TABLE4, table_rows, write_table
 from agents.evaluate import episode_metrics
 from agents.cli import main
+from jaxstl.atomic import is_temporary
 from tests.toy_env import register_point
 
 register_point()
@@ -104,7 +106,7 @@ def test_table_rows_and_writer(tmp_path):
         table = list(csv.DictReader(fh))
     assert [r["semantics"] for r in table] == ["sss", "lse"]
     assert float(table[0]["DC"]) == pytest.approx(2.5) and table[0]["SAT"] == "3"
-    assert not list(tmp_path.glob("*.tmp"))
+    assert not [n for n in os.listdir(tmp_path) if is_temporary(n)]
     # HalfCheetah has no safety part: SAT shows as '-'
     rows = table_rows("halfcheetah", {"sss": [{**seed0, "SAT": [np.nan, np.nan]}]})
     assert rows[0]["SAT"] is None and PAPER_TABLE4["halfcheetah"]["sss"][3] is None

@@ -12,7 +12,7 @@ from benchmarks.faults import KILL_MODES, run_faults
 def test_three_kills_lose_nothing(tmp_path):
     figures = run_faults(str(tmp_path), kills=3, seed=1, log=lambda *_: None)
     assert [o["mode"] for o in figures["outcomes"]] == list(KILL_MODES)
-    assert figures["kills_landed"] >= 2, figures["outcomes"]
+    assert figures["kills_landed"] == 3, figures["outcomes"]
     assert figures["rows_lost"] == 0 and figures["rows_duplicated"] == 0
     assert figures["rows"] == figures["rows_reference"] == 40
     assert figures["rows_equal_to_uninterrupted"]

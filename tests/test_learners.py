@@ -368,8 +368,13 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     _, _, params = load_policy(str(tmp_path / "full"), which="best")
     assert len(params["sss"]) == 2 and "batch_stats" in params["sss"][0]
     assert (tmp_path / "full" / "policy" / "policy.json").is_file()
-    assert not any(p.name.endswith((".tmp", ".old", ".best"))
-                   for p in (tmp_path / "full" / "policy").iterdir())
+    from agents.rundir import policy_dir
+    from jaxstl.atomic import is_temporary
+
+    run = tmp_path / "full"
+    live = os.path.basename(os.path.realpath(policy_dir(str(run))))
+    assert sorted(n for n in os.listdir(run) if n.startswith("policy")) == ["policy", live]
+    assert not [n for _, dirs, files in os.walk(run) for n in dirs + files if is_temporary(n)]
 
 
 def test_time_budget_stops_at_the_next_log_point_and_resumes(crossq2, tmp_path, monkeypatch):

@@ -19,7 +19,7 @@ from jaxstl import Monitor
 from jaxstl import syntax as S
 from tests.strategies import SIGNALS, formulas, predicates, traces
 
-rtamt = pytest.importorskip("rtamt")
+import rtamt  # noqa: E402  (a declared test dependency: missing, the suite fails, not skips)
 
 
 def to_rtamt(phi: S.Formula) -> str:

@@ -384,3 +384,44 @@ def test_best_policy_records_the_steps_it_was_chosen_at(finished):
     evaluated = [r for r in rows if r["eval_MoS"]]
     evaluations = [{k: float(r["eval_" + k]) for k in ("SAT", "MoS", "DC")} for r in evaluated]
     assert int(evaluated[best_evaluation(evaluations, TINY_BAND)]["env_steps"]) == chosen
+
+
+# ---- what a run shows -------------------------------------------------------------------------
+TINY_ARGS = ["--env", "point", "--preset", "quick", "--semantics", "sss", "--steps", "1200",
+             "--learning-starts", "400", "--log-every", "400", "--num-envs", "4",
+             "--updates-per-step", "1", "--hidden-sizes", "16,16", "--batch-size", "32",
+             "--episode-length", "30", "--buffer-size", "2000", "--checkpoint-every", "400",
+             "--eval-every", "400", "--eval-episodes", "2"]
+
+
+def test_training_off_a_terminal_prints_a_line_per_log_point_and_plots(tmp_path, capsys):
+    """Under nohup or a batch job (stdout not a terminal) each log point is one plain line
+    with the evaluation; the compile phase is announced; `jaxstl plot` draws the run."""
+    from agents.cli import main
+
+    run = str(tmp_path / "run")
+    assert main(["train", *TINY_ARGS, "--run-dir", run]) == 0
+    captured = capsys.readouterr()
+    lines = [l for l in captured.out.splitlines() if l.startswith("steps ")]
+    assert [l.split()[1] for l in lines] == ["400/1,200", "800/1,200", "1,200/1,200"]
+    assert "steps/s" in lines[1] and "sss: STL return" in lines[1] and "eval SAT" in lines[1]
+    assert "compiling the training chunk" in captured.err and "compiled and ran it in" in \
+        captured.err
+    out = str(tmp_path / "curves.png")
+    assert main(["plot", run, run, "--label", "a", "--label", "b", "--out", out]) == 0
+    with open(out, "rb") as fh:
+        assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert main(["plot", run, "--out", str(tmp_path / "x.txt")]) == 2
+    assert ".png, .svg or .pdf" in capsys.readouterr().err
+    assert not (tmp_path / "x.txt").exists()
+
+
+def test_the_writers_temporary_names_are_recognised(tmp_path):
+    """What the stranded-file checks look for is what atomic_write really creates."""
+    from jaxstl.atomic import atomic_write, is_temporary
+
+    with atomic_write(tmp_path / "table.md") as fh:
+        fh.write("x")
+        during = os.listdir(tmp_path)
+    assert len(during) == 1 and is_temporary(during[0]) and not is_temporary("table.md")
+    assert os.listdir(tmp_path) == ["table.md"]
