@@ -32,9 +32,11 @@ def _field_docs() -> dict:
     return {f.name: f.metadata.get("help", "") for f in dataclasses.fields(SACConfig)}
 
 
-def _parse_field(field: dataclasses.Field, text: str):
+def _parse_field(field: dataclasses.Field, text):
     name = field.name
     default = field.default
+    if isinstance(text, bool):   # a --flag/--no-flag
+        return text
     try:
         if name in ("semantics",):
             return tuple(s.strip() for s in text.split(",") if s.strip())
@@ -57,36 +59,85 @@ def _parse_field(field: dataclasses.Field, text: str):
         raise ConfigError(f"config field {name!r}: cannot read {text!r}") from None
 
 
+_GROUP_TITLES = {
+    "run": "run (what trains, where, for how long)",
+    "algorithm": "algorithm (the learner and its hyperparameters)",
+    "env": "env (the benchmark and its physics)",
+    "evaluation": "evaluation during training (and the best policy)",
+}
+
+
 def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) -> None:
+    from agents.config import FIELD_GROUPS
+
     docs = _field_docs()
-    parser.add_argument("--preset", default="crossq", choices=sorted(PRESETS),
+    groups = {name: parser.add_argument_group(title) for name, title in _GROUP_TITLES.items()}
+    group_of = {field: name for name, fields in FIELD_GROUPS.items() for field in fields}
+    run = groups["run"]
+    run.add_argument("--preset", default="crossq", choices=sorted(PRESETS),
                         help="base configuration (default: crossq, sized for a 2-core CPU; "
                              "quick: SAC at the same scale; paper: the paper's SAC)")
     if compare:
-        parser.add_argument("--run-dir", help="where the experiment writes (default: "
-                                              "results/ENV)")
+        run.add_argument("--run-dir", help="where the experiment writes (default: "
+                                           "results/ENV)")
     else:
-        parser.add_argument("--run-dir", help="where the run writes (default: runs/ENV-"
-                                              "SEMANTICS-TIME); with --resume, the run to "
-                                              "continue")
-    parser.add_argument("--resume", action="store_true",
+        run.add_argument("--run-dir", help="where the run writes (default: runs/ENV-"
+                                           "SEMANTICS-TIME); with --resume, the run to "
+                                           "continue")
+    run.add_argument("--resume", action="store_true",
                         help="continue the run in --run-dir from its latest checkpoint (its "
                              "config.json; --steps and --time-budget-min may extend it); "
                              "without it, a --run-dir that holds a run is refused")
-    parser.add_argument("--resume-or-start", action="store_true",
+    run.add_argument("--resume-or-start", action="store_true",
                         help="like --resume, but a run directory with no run, or with no "
                              "checkpoint yet, starts from scratch (for job schedulers that "
                              "rerun the same command)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--steps", dest="total_steps", metavar="N",
-                        help="alias of --total-steps")
+    run.add_argument("--no-progress", action="store_true",
+                     help="no progress bar (or, off a terminal, no line per log point)")
+    run.add_argument("--steps", dest="total_steps", metavar="N",
+                     help="alias of --total-steps")
     for field in dataclasses.fields(SACConfig):
         flag = "--" + field.name.replace("_", "-")
+        group = groups[group_of[field.name]]
         if field.name == "total_steps":
-            parser.add_argument(flag, dest="total_steps", help=docs.get(field.name))
-            continue
-        parser.add_argument(flag, dest=field.name, metavar=field.name.upper(),
-                            help=docs.get(field.name))
+            group.add_argument(flag, dest="total_steps", help=docs.get(field.name))
+        elif isinstance(field.default, bool):
+            group.add_argument(flag, dest=field.name, action=argparse.BooleanOptionalAction,
+                               default=None, help=docs.get(field.name))
+        elif field.name == "env":
+            group.add_argument(flag, dest="env", metavar="ENV", help=(
+                f"{docs.get('env')} Choices: {', '.join(_env_names())}."))
+        else:
+            group.add_argument(flag, dest=field.name, metavar=_metavar(field),
+                               help=docs.get(field.name))
+
+
+_CHOICES = {"algorithm": "{sac,crossq}", "driver": "{scan,loop}",
+            "spec_form": "{as-written,as-coded}", "backend": "{auto,mjx,generalized,...}",
+            "semantics": "NAME[,NAME...]", "hidden_sizes": "N,N",
+            "critic_hidden_sizes": "N,N"}
+
+
+def _metavar(field: dataclasses.Field) -> str:
+    """A short placeholder for --help: the field's choices, or its kind of value."""
+    if field.name in _CHOICES:
+        return _CHOICES[field.name]
+    if isinstance(field.default, bool):
+        return ""
+    if isinstance(field.default, int):
+        return "N"
+    if isinstance(field.default, float) or field.name == "target_entropy":
+        return "X"
+    return "TEXT"
+
+
+def _env_names() -> tuple:
+    """The benchmarks' names, for --help (``envs.specs`` needs only the engine)."""
+    try:
+        from envs.specs import ENV_SPECS
+    except ImportError:   # pragma: no cover - the engine is always installed
+        return ()
+    return tuple(ENV_SPECS)
 
 
 def fields_given(args) -> dict:
@@ -184,6 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     trn = sub.add_parser(
         "train", help="train a controller (CrossQ or SAC) on an env's STL reward",
+        usage="jaxstl train [--env ENV] [--steps N] [--run-dir DIR] [--resume] [options]",
         description="Train controllers on the online STL robustness reward: every "
                     "semantics and seed given in one compiled program. Each config field "
                     "has a flag; --preset picks the base (crossq: the default, sized for a "
@@ -214,6 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     cmp_ = sub.add_parser(
         "compare", help="the paper's experiment: train every semantics, evaluate, tabulate",
+        usage="jaxstl compare [--env ENV] [--steps N] [--seeds N] [--run-dir DIR] [--resume] "
+              "[options]",
         description="Train SAC under each semantics (one compiled program; resumes from the "
                     "run directory's checkpoints), evaluate every policy, and write the "
                     "paper's Table 4 layout (table.md, table.csv) beside the paper's "

@@ -230,6 +230,20 @@ def _crossq(env: str) -> dict:
 
 
 PRESETS = {"paper": _paper, "quick": _quick, "crossq": _crossq}
+
+FIELD_GROUPS = {
+    "run": ("semantics", "seeds", "seed", "total_steps", "time_budget_min", "log_every",
+            "checkpoint_every", "driver"),
+    "algorithm": ("algorithm", "num_envs", "updates_per_step", "learning_starts",
+                  "buffer_size", "batch_size", "hidden_sizes", "critic_hidden_sizes",
+                  "actor_lr", "critic_lr", "alpha_lr", "adam_beta1", "policy_delay", "n_step",
+                  "renorm_momentum", "renorm_warmup", "gamma", "tau", "init_alpha",
+                  "target_entropy"),
+    "env": ("env", "episode_length", "backend", "terminate_when_unhealthy",
+            "solver_iterations", "ls_iterations", "spec_form"),
+    "evaluation": ("eval_every", "eval_episodes", "best_tie_band"),
+}
+"""Every config field in one group: the sections of ``jaxstl train --help``."""
 """Preset name -> (env name -> field values)."""
 
 

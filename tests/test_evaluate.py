@@ -170,6 +170,29 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     assert "no MuJoCo model" in capsys.readouterr().err
 
 
+def test_train_flags_are_grouped_and_booleans_negatable():
+    import argparse
+    import dataclasses
+
+    from agents.cli import build_parser, fields_given
+    from agents.config import FIELD_GROUPS, SACConfig
+
+    grouped = [f for fields in FIELD_GROUPS.values() for f in fields]
+    assert sorted(grouped) == sorted(f.name for f in dataclasses.fields(SACConfig))
+    assert len(grouped) == len(set(grouped))       # each field in exactly one group
+    parser = build_parser()
+    train = next(a for a in parser._subparsers._group_actions
+                 if isinstance(a, argparse._SubParsersAction)).choices["train"]
+    text = train.format_help()
+    for title in ("run (", "algorithm (", "env (", "evaluation during training"):
+        assert title in text
+    assert "--terminate-when-unhealthy, --no-terminate-when-unhealthy" in text
+    assert "hopper, ant, walker2d, swimmer" in text.replace("\n", " ").replace("  ", " ") \
+        or all(e in text for e in ("hopper", "walker2d", "swimmer", "humanoid"))
+    args = parser.parse_args(["train", "--no-terminate-when-unhealthy", "--steps", "10_000"])
+    assert fields_given(args) == {"terminate_when_unhealthy": False, "total_steps": 10_000}
+
+
 def test_python_m_agents_train_help():
     proc = subprocess.run([sys.executable, "-m", "agents", "train", "--help"],
                           capture_output=True, text=True, timeout=120)
