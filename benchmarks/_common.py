@@ -1,4 +1,5 @@
-"""Shared by the benchmark scripts: timing and writing figures into README.md."""
+"""Shared by the benchmark scripts: timing and writing figures into the pages (README.md,
+docs/benchmarks.md) between their markers."""
 
 from __future__ import annotations
 
@@ -23,13 +24,16 @@ def best_time(fn, repeats: int) -> float:
 
 
 def write_readme_section(name: str, text: str) -> None:
-    """Replace README.md's text between ``<!-- name:begin -->`` and ``<!-- name:end -->``,
-    atomically (a temporary file renamed into place)."""
-    readme = ROOT / "README.md"
-    content = readme.read_text()
+    """Replace the text between ``<!-- name:begin -->`` and ``<!-- name:end -->`` in the
+    page that holds those markers (README.md or a page of docs/), atomically (a temporary
+    file renamed into place)."""
     begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
-    if begin not in content or end not in content:
-        raise SystemExit(f"README.md lacks the markers {begin} ... {end}")
-    head, rest = content.split(begin, 1)
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    holding = [p for p in pages if begin in p.read_text() and end in p.read_text()]
+    if len(holding) != 1:
+        raise SystemExit(f"{len(holding)} pages hold the markers {begin} ... {end} "
+                         "(README.md, docs/*.md); expected one")
+    page = holding[0]
+    head, rest = page.read_text().split(begin, 1)
     _, tail = rest.split(end, 1)
-    write_text(readme, head + begin + "\n" + text + "\n" + end + tail)
+    write_text(page, head + begin + "\n" + text + "\n" + end + tail)
