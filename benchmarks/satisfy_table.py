@@ -45,6 +45,7 @@ def row(item: str) -> list[str]:
                     + (", termination on" if cfg.terminate_when_unhealthy else "")
                     + (f", {cfg.time_budget_min:g}-min budget" if cfg.time_budget_min else ""),
                     f"{max(int(r['env_steps']) for r in rows):,}",
+                    f"{r['env_steps']:,}" if "env_steps" in r else "–",
                     f"{wall / 60:.1f}" + (f" ({cfg.seeds} seeds)" if cfg.seeds > 1 else ""),
                     ev.get("policy", "last") + ("" if ev.get("terminate_when_unhealthy") is False
                                                 else ", termination on"), sat_text,
@@ -56,9 +57,13 @@ def row(item: str) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+")
-    parser.add_argument("--write", action="store_true")
+    parser.add_argument("--write", action="store_true",
+                        help="put the table between the satisfy_table markers of --readme")
+    parser.add_argument("--readme", default=str(ROOT / "results" / "satisfy" / "README.md"),
+                        help="the page to write (default results/satisfy/README.md)")
     args = parser.parse_args()
-    header = ["env", "run", "policy", "learner", "env steps", "wall-clock (min)", "which",
+    header = ["env", "run", "policy", "learner", "env steps", "policy's steps",
+              "wall-clock (min)", "which",
               "SAT", "DC (m)", "MoS"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for run_dir in args.runs:
@@ -69,7 +74,9 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.write:
-        readme = ROOT / "results" / "satisfy" / "README.md"
+        import pathlib
+
+        readme = pathlib.Path(args.readme)
         content = readme.read_text()
         begin, end = "<!-- satisfy_table:begin -->", "<!-- satisfy_table:end -->"
         head, rest = content.split(begin, 1)

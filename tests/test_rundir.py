@@ -425,3 +425,25 @@ def test_the_writers_temporary_names_are_recognised(tmp_path):
         during = os.listdir(tmp_path)
     assert len(during) == 1 and is_temporary(during[0]) and not is_temporary("table.md")
     assert os.listdir(tmp_path) == ["table.md"]
+
+
+def test_evaluation_draws_from_a_stream_of_its_own(finished, monkeypatch):
+    """`evaluate --seed 0` must not replay the stream seed 0's training started from."""
+    from agents import evaluate as ev
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(config, semantics, actor, episodes, key, *a, **k):
+        seen.append(np.asarray(key))   # a raw uint32 key, as PRNGKey makes
+        raise Stop
+
+    monkeypatch.setattr(ev, "rollout", capture)
+    with pytest.raises(Stop):
+        ev.evaluate(finished, episodes=2, seed=0)
+    training_root = np.asarray(jax.random.PRNGKey(0))
+    assert not np.array_equal(seen[0], training_root)
+    assert np.array_equal(seen[0], np.asarray(jax.random.fold_in(jax.random.PRNGKey(0),
+                                                                 ev.EVAL_STREAM)))
