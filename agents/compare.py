@@ -11,7 +11,12 @@ and writes into ``run_dir``:
   one line per semantics (mean over seeds, min-max band);
 - ``robustness_traces.{png,svg}``: the classical robustness of the spec over one
   evaluation episode per semantics;
-- ``metrics.{png,svg}``: the metrics as bars.
+- ``metrics.{png,svg}``: the metrics as bars;
+- ``evaluation.{json,csv}`` of the last policies and, where the run kept best policies
+  (``eval_every`` > 0), ``eval-best/evaluation.{json,csv}`` of those: 100 stochastic
+  episodes each by default, with gym's unhealthy termination off.
+
+``benchmarks/table4.py`` gathers such run directories (one per env) into one report.
 """
 
 from __future__ import annotations
@@ -288,7 +293,14 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
     trainer = prepare(config)
     train(config, run_dir, resume=resume, progress=progress, trainer=trainer,
           start_if_new=start_if_new, started=started)
-    summary = evaluate(run_dir, episodes=episodes, deterministic=deterministic)
+    # the paper's protocol: stochastic episodes, gym's unhealthy termination off (a fall is
+    # a violation the spec sees), MoS and SAT under classical semantics; the last policies
+    # into the run directory (the table), the best ones into eval-best/
+    protocol = dict(episodes=episodes, deterministic=deterministic,
+                    terminate_when_unhealthy=False)
+    summary = evaluate(run_dir, **protocol)
+    if config.eval_every:
+        evaluate(run_dir, which="best", out=os.path.join(run_dir, "eval-best"), **protocol)
     rows, note = tabulate(run_dir, config, summary)
     return {"rows": rows, "config": config, "summary": summary, "note": note}
 

@@ -147,6 +147,18 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
         assert (tmp_path / "cmp" / name).is_file(), name
     summary = json.loads((tmp_path / "cmp" / "evaluation.json").read_text())
     assert set(summary["results"]) == {"sss/seed0", "classical/seed0", "random"}
+    assert summary["terminate_when_unhealthy"] is False      # the paper's protocol
+    best = json.loads((tmp_path / "cmp" / "eval-best" / "evaluation.json").read_text())
+    assert best["policy"] == "best" and set(best["results"]) == set(summary["results"])
+    # the Table 4 report from the run directory
+    from benchmarks.table4 import main as table4
+
+    report = tmp_path / "table4" / "README.md"
+    assert table4([run, "--out", str(report)]) == 0
+    text = report.read_text()
+    assert "| SSS |" in text and "| Classical |" in text and "best SAT" in text
+    assert "Best policies: SAT:" in text and "Last policies:" in text
+    assert (tmp_path / "table4" / "point-curves.png").is_file()
     rows_before = (tmp_path / "cmp" / "metrics.csv").read_text()
     # the same command again is refused: the directory holds a run, and nothing is touched
     assert main(argv) == 2

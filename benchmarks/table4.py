@@ -1,0 +1,199 @@
+"""The paper's Table 4, ours beside the paper's: ``results/table4/README.md`` from the run
+directories of ``jaxstl compare`` (one per env, every semantics in it).
+
+    python benchmarks/table4.py results/table4/hopper results/table4/walker2d ...
+    python benchmarks/table4.py --out results/table4/README.md results/table4/*/
+
+For each run directory it reads the evaluations of the last policies (``evaluation.csv``)
+and of the best ones (``eval-best/evaluation.csv``), the config and ``metrics.csv``, and
+writes, per env:
+
+- a table: per semantics, SAT, MoS and DC of the best and of the last policies (pooled over
+  every episode of every seed; with several seeds, the range of the per-seed means), and the
+  paper's SAT, MoS and DC;
+- the learning curves (``<env>-curves.png``: SAT, MoS, DC and STL return against env steps
+  and wall-clock, one colour per semantics);
+- one sentence per metric saying which semantics leads, and, where there are several
+  seeds, whether its lead is beyond the spread between seeds (its worst seed beats the
+  runner-up's best) or within it.
+
+Nothing is typed in by hand: rerun it after any run changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+import numpy as np  # noqa: E402
+
+from agents.compare import PAPER_TABLE4  # noqa: E402
+from agents.metrics import TABLE4_METRICS  # noqa: E402
+from agents.rundir import RunDirError, load_config  # noqa: E402
+from jaxstl.atomic import write_text  # noqa: E402
+
+PRETTY = {"classical": "Classical", "agm": "AGM", "lse": "LSE", "softmax": "SoftMax",
+          "sss": "SSS"}
+SHOWN = ("SAT", "MoS", "DC")
+PAPER_INDEX = {m: TABLE4_METRICS.index(m) for m in SHOWN}
+
+
+def read_episodes(path: str) -> dict:
+    """``{semantics: {seed: {metric: array over episodes}}}`` from an evaluation.csv
+    (the random baseline left out)."""
+    if not os.path.isfile(path):
+        raise RunDirError(f"{path}: no such evaluation (run `jaxstl compare` or `jaxstl "
+                          "evaluate` first)")
+    out: dict = {}
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row["semantics"] == "random":
+                continue
+            seed = out.setdefault(row["semantics"], {}).setdefault(int(row["seed"]), {})
+            for name in SHOWN + ("nonfinite",):
+                seed.setdefault(name, []).append(float(row[name]))
+    return {s: {k: {m: np.asarray(v) for m, v in d.items()} for k, d in seeds.items()}
+            for s, seeds in out.items()}
+
+
+def summarise(per_seed: dict) -> dict:
+    """Per metric: the pooled mean over all (finite) episodes, and the per-seed means."""
+    out = {}
+    for name in SHOWN:
+        pooled, means = [], []
+        for metrics in per_seed.values():
+            keep = metrics["nonfinite"] == 0
+            values = metrics[name][keep]
+            if name == "SAT" and np.all(np.isnan(values)):
+                continue
+            pooled.append(values)
+            means.append(float(np.mean(values)) if values.size else np.nan)
+        if not pooled:
+            out[name] = None
+            continue
+        values = np.concatenate(pooled)
+        out[name] = {"mean": float(np.mean(values)), "std": float(np.std(values)),
+                     "count": int(np.sum(values)) if name == "SAT" else None,
+                     "episodes": int(values.size), "seed_means": means}
+    return out
+
+
+def _cell(stat, name: str) -> str:
+    if stat is None:
+        return "–"
+    if name == "SAT":
+        text = f"{stat['count']}/{stat['episodes']}"
+    else:
+        text = f"{stat['mean']:.3g} ± {stat['std']:.2g}"
+    if len(stat["seed_means"]) > 1:
+        low, high = min(stat["seed_means"]), max(stat["seed_means"])
+        text += (f" (seeds {low:.0%}–{high:.0%})" if name == "SAT"
+                 else f" (seeds {low:.3g}–{high:.3g})")
+    return text
+
+
+def _paper(env: str, semantics: str, name: str) -> str:
+    ref = PAPER_TABLE4.get(env, {}).get(semantics)
+    if ref is None or ref[PAPER_INDEX[name]] is None:
+        return "–"
+    value = ref[PAPER_INDEX[name]]
+    return f"{value}/100" if name == "SAT" else f"{value:g}"
+
+
+def leader_sentence(env: str, stats: dict, which: str) -> str:
+    """Which semantics leads on each metric, and whether beyond the seed spread."""
+    parts = []
+    for name in SHOWN:
+        ranked = sorted(((s[name]["mean"], sem, s[name]) for sem, s in stats.items()
+                         if s[name] is not None), key=lambda r: r[0], reverse=True)
+        if not ranked:
+            continue
+        top_mean, top, top_stat = ranked[0]
+        if len(ranked) == 1:
+            parts.append(f"{name}: {PRETTY.get(top, top)} (alone)")
+            continue
+        second_mean, second, second_stat = ranked[1]
+        tied = [PRETTY.get(sem, sem) for mean, sem, _ in ranked if mean == top_mean]
+        if len(tied) > 1:
+            parts.append(f"{name}: a tie of {', '.join(tied)}")
+            continue
+        text = f"{name}: {PRETTY.get(top, top)}, ahead of {PRETTY.get(second, second)}"
+        if len(top_stat["seed_means"]) > 1 and len(second_stat["seed_means"]) > 1:
+            beyond = min(top_stat["seed_means"]) > max(second_stat["seed_means"])
+            text += (" beyond the spread between seeds" if beyond
+                     else " within the spread between seeds")
+        parts.append(text)
+    return f"{which} policies: " + "; ".join(parts) + "."
+
+
+def env_section(run_dir: str, out_dir: str) -> str:
+    from agents.plot import plot_runs
+
+    config = load_config(run_dir)
+    env = config.env
+    last = {s: summarise(v) for s, v in read_episodes(
+        os.path.join(run_dir, "evaluation.csv")).items()}
+    best_path = os.path.join(run_dir, "eval-best", "evaluation.csv")
+    best = ({s: summarise(v) for s, v in read_episodes(best_path).items()}
+            if os.path.isfile(best_path) else None)
+    curves = plot_runs([run_dir], os.path.join(out_dir, f"{env}-curves.png"), [env],
+                       f"{env}: evaluations during training, one colour per semantics")
+    lines = [f"## {env}", "",
+             f"`{os.path.relpath(run_dir, ROOT)}`: {', '.join(config.semantics)}; "
+             f"{config.seeds} seed(s) from {config.seed}; {config.total_steps:,} env steps per "
+             f"run, {config.algorithm} {list(config.hidden_sizes)}, UTD {config.utd:g}, reward "
+             f"spec {config.spec_form}"
+             + (", gym's termination on in training" if config.terminate_when_unhealthy
+                else "") + ".", ""]
+    header = ["semantics"]
+    if best is not None:
+        header += [f"best {m}" for m in SHOWN]
+    header += [f"last {m}" for m in SHOWN] + [f"paper {m}" for m in SHOWN]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for sem in config.semantics:
+        cells = [PRETTY.get(sem, sem)]
+        if best is not None:
+            cells += [_cell(best.get(sem, {}).get(m), m) for m in SHOWN]
+        cells += [_cell(last.get(sem, {}).get(m), m) for m in SHOWN]
+        cells += [_paper(env, sem, m) for m in SHOWN]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", (leader_sentence(env, best, "Best") + " ") if best else "",
+              leader_sentence(env, last, "Last"), "",
+              f"![{env} curves]({os.path.relpath(curves, out_dir)})", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="run directories of jaxstl compare")
+    parser.add_argument("--out", default=os.path.join(ROOT, "results", "table4", "README.md"))
+    args = parser.parse_args(argv)
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    os.makedirs(out_dir, exist_ok=True)
+    try:
+        sections = [env_section(run, out_dir) for run in args.runs]
+    except RunDirError as err:
+        raise SystemExit(f"table4: {err}") from None
+    head = ["# Table 4, ours beside the paper's", "",
+            "<!-- generated by benchmarks/table4.py; do not edit by hand -->", "",
+            "Each env's run trains every semantics in one `jaxstl compare` program (the same "
+            "preset and env steps for each), then evaluates the best and the last policy of "
+            "every run on 100 stochastic episodes with gym's unhealthy termination off, "
+            "scored on the spec as written under classical semantics (MoS, SAT), as the "
+            "paper did. SAT counts the episodes whose safety part holds at every step; DC "
+            "is the distance covered (m). Paper: SB3's SAC at 1M steps (Humanoid 2M), one "
+            "seed, its code's AGM and SoftMax (docs/paper.md). With several seeds a cell "
+            "gives the range of the per-seed means.", ""]
+    write_text(args.out, "\n".join(head + sections))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
