@@ -259,6 +259,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--termination", choices=("run", "on", "off"), default="run",
                     help="gym's unhealthy termination during the evaluation: as in training "
                          "(run), or forced on/off")
+    ev.add_argument("--score-spec", metavar="TEXT",
+                    help="score the episodes on this spec instead of the one the run trained "
+                         "on (its safety part: --score-safety, default its always part)")
+    ev.add_argument("--score-safety", metavar="TEXT", help="the safety part SAT scores")
     ev.add_argument("--policy", choices=("last", "best"), default="last",
                     help="the last actors (policy/) or the best ones kept by the evaluations "
                          "during training (policy/best/)")
@@ -294,6 +298,14 @@ def build_parser() -> argparse.ArgumentParser:
     ren.add_argument("--out", help="the GIF's path (default: RUN_DIR/episode-SEM.gif)")
     ren.set_defaults(func=cmd_render)
 
+    env_cmd = sub.add_parser(
+        "envs", help="the benchmarks: their specs, action sizes and the signals a spec may read",
+        description="List the benchmarks (and their paper specs); with ENV, that env's "
+                    "signals with their units and meanings, its spec, safety part and action "
+                    "size: what a --spec may read.")
+    env_cmd.add_argument("env", nargs="?", metavar="ENV", help="one env to describe")
+    env_cmd.set_defaults(func=cmd_envs)
+
     plo = sub.add_parser(
         "plot", help="learning curves of runs (SAT, MoS, DC, STL return) as a PNG",
         description="Draw the learning curves of one or several run directories: the "
@@ -308,6 +320,32 @@ def build_parser() -> argparse.ArgumentParser:
     plo.add_argument("--title", default="", help="figure title")
     plo.set_defaults(func=cmd_plot)
     return parser
+
+
+def cmd_envs(args) -> int:
+    """Needs only the engine: the specs and signal tables are plain data."""
+    from envs.specs import ENV_SPECS, SPEC_FORMS
+
+    if args.env is None:
+        width = max(map(len, ENV_SPECS))
+        print(f"{'env':{width}}  actions  spec (the paper's, as written)")
+        for name, spec in ENV_SPECS.items():
+            print(f"{name:{width}}  {spec.action_size:7d}  {spec.spec}")
+        print("\njaxstl envs ENV: its signals; jaxstl train --env ENV --spec TEXT: your own spec")
+        return 0
+    spec = ENV_SPECS.get(args.env.lower())
+    if spec is None:
+        raise CliError(f"unknown env {args.env!r}; choose one of {', '.join(ENV_SPECS)}")
+    print(f"{spec.name} (gymnasium {spec.gym_id}, Brax {spec.brax_name}): {spec.action_size} "
+          "actions in [-1, 1]")
+    print(f"  spec:     {spec.spec}")
+    print(f"  safety:   {spec.safety or 'none (SAT is not defined)'}")
+    print(f"  as coded: {spec.formula_as(SPEC_FORMS[1])}")
+    print("  signals:")
+    width = max(map(len, spec.signal_doc))
+    for name, meaning in spec.signal_doc.items():
+        print(f"    {name:{width}}  {meaning}")
+    return 0
 
 
 def cmd_plot(args) -> int:
@@ -366,8 +404,9 @@ def cmd_evaluate(args) -> int:
     from agents.evaluate import evaluate
     from agents.metrics import EVALUATE_SHOWN
 
-    with _user_errors(ConfigError, FileNotFoundError):
+    with _user_errors(ConfigError, FileNotFoundError, KeyError, ValueError):
         summary = evaluate(args.run_dir, episodes=args.episodes,
+                           score_spec=args.score_spec, score_safety=args.score_safety,
                            deterministic=args.deterministic, seed=args.seed, out=args.out,
                            which=args.policy,
                            terminate_when_unhealthy={"run": None, "on": True,
@@ -378,7 +417,9 @@ def cmd_evaluate(args) -> int:
     shown = EVALUATE_SHOWN
     table = Table(title=f"{summary['env']}: {summary['episodes']} episodes per policy "
                         f"({args.policy} policy), "
-                        f"{'deterministic' if args.deterministic else 'stochastic'} actions")
+                        f"{'deterministic' if args.deterministic else 'stochastic'} actions; "
+                        f"scored on {summary['spec']}"
+                        + (f" (SAT: {summary['safety']})" if summary["safety"] else ""))
     table.add_column("policy")
     for m in shown:
         table.add_column(m, justify="right")
@@ -402,7 +443,7 @@ def cmd_evaluate(args) -> int:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command != "monitor":
+    if args.command not in ("monitor", "envs"):
         command = args.func
 
         def needing_rl(a):

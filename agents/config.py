@@ -114,10 +114,18 @@ class SACConfig:
         25_000, "Env steps between checkpoints (rounded to log points); 0 = only at the end.")
     driver: str = _field(
         "scan", "Env driver between syncs: 'scan' (one jitted lax.scan) or 'loop' (Python loop).")
+    spec: str = _field(
+        "",
+        "STL spec of the reward over the env's signals (empty: the env's paper spec); "
+        "trained and scored as written.")
+    safety: str = _field(
+        "",
+        "The safety part that SAT scores (empty: the paper's for the paper's spec, else the "
+        "spec's top-level always part).")
     spec_form: str = _field(
         "as-written",
-        "Reward spec: 'as-written' (liveness and safety) or 'as-coded' (the paper's "
-        "code).")
+        "The paper's spec read 'as-written' (liveness and safety) or 'as-coded' (as the "
+        "paper's code read it); a --spec is always as written.")
     eval_every: int = _field(
         0, "Env steps between evaluations during training (at the next log point, with gym's "
            "unhealthy termination off; 0 = none).")
@@ -141,6 +149,11 @@ class SACConfig:
     def env_backend(self):
         """The backend for envs.make (None: the env's own)."""
         return None if self.backend == "auto" else self.backend
+
+    @property
+    def env_spec(self) -> dict:
+        """The reward spec and safety formula for envs.make (None: the env's own)."""
+        return {"spec": self.spec or None, "safety": self.safety or None}
 
     @property
     def utd(self) -> float:
@@ -239,8 +252,8 @@ FIELD_GROUPS = {
                   "actor_lr", "critic_lr", "alpha_lr", "adam_beta1", "policy_delay", "n_step",
                   "renorm_momentum", "renorm_warmup", "gamma", "tau", "init_alpha",
                   "target_entropy"),
-    "env": ("env", "episode_length", "backend", "terminate_when_unhealthy",
-            "solver_iterations", "ls_iterations", "spec_form"),
+    "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
+            "terminate_when_unhealthy", "solver_iterations", "ls_iterations"),
     "evaluation": ("eval_every", "eval_episodes", "best_tie_band"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
@@ -295,6 +308,13 @@ def validate(config: SACConfig) -> SACConfig:
             _fail(name, value, "must lie in [0, 1)")
     if config.spec_form not in ("as-written", "as-coded"):
         _fail("spec_form", config.spec_form, "choose 'as-written' or 'as-coded'")
+    for name in ("spec", "safety"):
+        if not isinstance(getattr(config, name), str):
+            _fail(name, getattr(config, name), "must be STL text (or empty)")
+    if config.spec and config.spec_form == "as-coded":
+        _fail("spec_form", config.spec_form, "'as-coded' is how the paper's code read the "
+              "paper's specs; a spec of your own (--spec) is trained as written")
+
     if not config.semantics:
         _fail("semantics", config.semantics, "name at least one semantics")
     for name in config.semantics:
@@ -334,6 +354,8 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
             raise ConfigError(f"unknown config field {name!r}; fields are: "
                               f"{', '.join(sorted(fields))}")
     values = {**PRESETS[preset](env), **overrides, "env": env}
+    if overrides.get("spec") and "spec_form" not in overrides:
+        values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs
     if isinstance(values.get("semantics"), str):
         values["semantics"] = tuple(s.strip() for s in values["semantics"].split(","))
     values["semantics"] = tuple(values.get("semantics", SACConfig.semantics))

@@ -96,6 +96,29 @@ def _distance(env_name: str, signals: dict) -> jax.Array:
     return signals.get("x", jnp.zeros(()))
 
 
+def scored_formula(config: SACConfig, semantics: str = "classical"):
+    """The spec a run of ``config`` trains on under ``semantics`` (its own ``spec``, or the
+    env's paper spec in its ``spec_form``, normalised for AGM)."""
+    if config.spec:
+        return jaxstl.parse(config.spec)
+    return envs.default_formula(config.env, semantics, config.spec_form)
+
+
+def scored_texts(config: SACConfig) -> tuple[str, Optional[str]]:
+    """The spec and safety formula evaluation scores, as text (the paper's spec as
+    written where the run has none of its own)."""
+    if config.spec:
+        from envs.specs import always_part
+
+        safety = config.safety or always_part(jaxstl.parse(config.spec))
+        return config.spec, None if safety is None else str(safety)
+    try:
+        bench = envs.get_spec(config.env)
+    except ValueError:     # a registered env: its own default spec
+        return str(envs.default_formula(config.env, "classical")), config.safety or None
+    return bench.spec, config.safety or bench.safety
+
+
 def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
             deterministic: bool = False, steps: Optional[int] = None, policy=None):
     """Per-episode metrics of ``episodes`` vmapped episodes (a dict of [episodes] arrays)
@@ -117,9 +140,8 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
     ``over_seeds`` the parameters carry a leading seed axis (one key for all seeds)."""
     env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
-                    solver=config.solver or None)
-    own = jaxstl.Monitor(envs.default_formula(config.env, semantics, config.spec_form),
-                         semantics)
+                    solver=config.solver or None, **config.env_spec)
+    own = jaxstl.Monitor(scored_formula(config, semantics), semantics)
     has_safety = env.safety_monitor is not None
     nets = sac.make_networks(config, env.action_size)
     cc_code_scale = _gym_action_high(config.env)
@@ -248,11 +270,23 @@ def _trained_steps(meta: dict, label: str) -> int:
 
 def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
              out: Optional[str] = None, random_baseline: bool = True,
-             which: str = "last", terminate_when_unhealthy: Optional[bool] = None) -> dict:
+             which: str = "last", terminate_when_unhealthy: Optional[bool] = None,
+             score_spec: Optional[str] = None, score_safety: Optional[str] = None) -> dict:
     """Evaluate every (semantics, seed) policy of a run; write ``evaluation.json`` and
-    ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory)."""
+    ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory).
+
+    The episodes are scored on the spec the run trained on (its ``spec``, else the env's
+    paper spec as written); ``score_spec`` (and ``score_safety``, default its always part)
+    scores them on another, checked before anything is built."""
 
     config, meta, params = load_policy(run_dir, which)
+    if score_spec is not None or score_safety is not None:
+        from envs.specs import resolve_spec
+
+        spec = score_spec if score_spec is not None else (config.spec or scored_texts(config)[0])
+        config = config.replace(spec=spec, safety=score_safety or "", spec_form="as-written")
+        resolve_spec(config.env, "classical", spec, score_safety,
+                     signal_names=envs.signal_names(config.env))
     if terminate_when_unhealthy is not None:   # evaluate under another termination rule
         config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
     out = run_dir if out is None else out
@@ -278,7 +312,9 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
         results["random"] = summarise_metrics(metrics)
         for e in range(episodes):
             rows.append(["random", "", e] + [float(metrics[m][e]) for m in METRICS])
-    summary = {"env": config.env, "episodes": episodes, "deterministic": deterministic,
+    spec_text, safety_text = scored_texts(config)
+    summary = {"env": config.env, "spec": spec_text, "safety": safety_text,
+               "episodes": episodes, "deterministic": deterministic,
                "policy": which, "terminate_when_unhealthy": config.terminate_when_unhealthy,
                "env_steps_trained": meta["env_steps"],
                "env_steps_note": "per policy: results[label]['env_steps'] (for the best "

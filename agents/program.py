@@ -61,7 +61,8 @@ class Trainer:
             envs.make(config.env, semantics=name, num_envs=config.num_envs,
                       episode_length=config.episode_length, backend=config.env_backend,
                       terminate_when_unhealthy=config.terminate_when_unhealthy,
-                      solver=config.solver or None, spec_form=config.spec_form)
+                      solver=config.solver or None, spec_form=config.spec_form,
+                      **config.env_spec)
             for name in config.semantics)
         env = self.envs[0]
         self.obs_size, self.action_size = env.observation_size, env.action_size

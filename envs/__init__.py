@@ -7,8 +7,10 @@
   C-MuJoCo users.
 """
 
-from envs.brax_envs import BACKENDS, BatchedSTLEnv, STLEnv, default_formula, make, register
+from envs.brax_envs import (BACKENDS, BatchedSTLEnv, STLEnv, default_formula, make, register,
+                            signal_names)
 from envs.specs import ENV_SPECS, SPEC_FORMS, EnvSpec, get_spec, normalised_for_agm
 
 __all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "normalised_for_agm", "make", "register",
-           "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS"]
+           "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS",
+           "signal_names"]

@@ -268,6 +268,19 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     return stl if num_envs is None else BatchedSTLEnv(stl, num_envs, episode_length)
 
 
+def signal_names(name: str) -> tuple:
+    """The signals a spec on env ``name`` may read (a benchmark's or a registered env's);
+    ValueError naming the known envs for any other name."""
+    key = name.lower()
+    if key in _REGISTERED:
+        return _REGISTERED[key][3]
+    try:
+        return tuple(get_spec(name).signal_doc)
+    except ValueError:
+        raise ValueError(f"unknown env {name!r}; choose one of "
+                         f"{', '.join(map(str, _available()))}") from None
+
+
 def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
     """The reward formula ``make(name, semantics, spec_form=...)`` uses by default: the
     benchmark's spec in that form, normalised for AGM (built without any env)."""

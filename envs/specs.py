@@ -24,7 +24,7 @@ from jaxstl.online import OnlineFormula
 from jaxstl import syntax as S
 
 __all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS",
-           "ResolvedSpec", "resolve_spec"]
+           "ResolvedSpec", "resolve_spec", "always_part"]
 
 SPEC_FORMS = ("as-written", "as-coded")
 """How a two-part spec is read: as written, ``eventually[0,a](live) and always[0,b](safe)``
@@ -54,6 +54,12 @@ class EnvSpec:
                                     # (|angle| < 0.2 rad against the spec's 1 rad)
 
     @property
+    def action_size(self) -> int:
+        """The MuJoCo model's actuators: the action size of the gymnasium and the Brax form
+        alike (tests/test_specs.py checks it against gymnasium's)."""
+        return _ACTION_SIZES[self.name]
+
+    @property
     def spec(self) -> str:
         return self.liveness if self.safety is None else f"{self.liveness} and {self.safety}"
 
@@ -69,6 +75,10 @@ class EnvSpec:
             return self.formula
         live = parse(self.liveness)
         return S.Eventually(S.And((live.child, parse(self.safety))), live.a, live.b)
+
+
+_ACTION_SIZES = {"halfcheetah": 6, "hopper": 3, "ant": 8, "walker2d": 6, "swimmer": 2,
+                 "humanoid": 17}
 
 
 def _rms(action):
@@ -213,6 +223,21 @@ class ResolvedSpec:
                             | set(self.safety.signals if self.safety is not None else ())))
 
 
+def always_part(formula: S.Formula) -> Optional[S.Formula]:
+    """The safety part of a spec: the spec itself if it is an ``always``, else the
+    conjunction of its top-level ``always`` children (None when there is none), e.g.
+    ``always[0,20]((z > 0.9) and (v < 1.5))`` of ``eventually[0,10](v > 0.5) and
+    always[0,20]((z > 0.9) and (v < 1.5))``: what SAT scores when a spec comes without an
+    explicit safety formula."""
+    if isinstance(formula, S.Always):
+        return formula
+    if isinstance(formula, S.And):
+        parts = tuple(c for c in formula.children() if isinstance(c, S.Always))
+        if parts:
+            return parts[0] if len(parts) == 1 else S.And(parts)
+    return None
+
+
 def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
                  spec_form: str = "as-written", *, bench: Optional[EnvSpec] = None,
                  default_spec=None, default_safety=None,
@@ -243,6 +268,8 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
             safety = default_safety
     else:
         formula = parse(spec)
+        if safety is None:
+            safety = always_part(formula)
     safety = None if safety is None else parse(safety)
     if signal_names is not None:
         for what, phi in (("spec", formula), ("safety", safety)):

@@ -447,3 +447,71 @@ def test_evaluation_draws_from_a_stream_of_its_own(finished, monkeypatch):
     assert not np.array_equal(seen[0], training_root)
     assert np.array_equal(seen[0], np.asarray(jax.random.fold_in(jax.random.PRNGKey(0),
                                                                  ev.EVAL_STREAM)))
+
+
+# ---- a spec of your own --------------------------------------------------------------------
+@pytest.mark.parametrize("extra, words", [
+    (["--spec", "eventually[0,3](w > 0.2)"], "the spec reads 'w', which point does not have; "
+                                            "its signals are: x, v, u"),
+    (["--spec", "eventually[0,3](v > 0.2"], "expected"),
+    (["--spec", "always[2,5](abs(x) < 1.5)"], "infinite right after a reset"),
+    (["--spec", "eventually[0,3](v > 0.2)", "--spec-form", "as-coded"],
+     "a spec of your own (--spec) is trained as written"),
+    (["--spec", "eventually[0,3](v > 0.2)", "--safety", "always[0,5](y < 1)"],
+     "the safety reads 'y'"),
+])
+def test_a_bad_spec_is_refused_before_anything_is_written(tmp_path, capsys, monkeypatch,
+                                                          extra, words):
+    from agents.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    run = str(tmp_path / "run")
+    assert main(["train", *TINY_ARGS, "--run-dir", run, *extra]) == 2
+    err = capsys.readouterr().err
+    assert words in err, err
+    assert err.startswith("jaxstl train: error: ")
+    assert not os.path.exists(run) and not (tmp_path / "runs").exists()
+
+
+def test_a_run_on_its_own_spec_records_it_and_is_scored_on_it(tmp_path, capsys):
+    from agents.cli import main
+
+    run = str(tmp_path / "run")
+    spec = "eventually[0,3](v > 0.1) and always[0,5]((abs(x) < 1) and (u < 0.9))"
+    assert main(["train", *TINY_ARGS, "--run-dir", run, "--spec", spec, "--no-progress"]) == 0
+    config = json.loads(open(os.path.join(run, "config.json")).read())
+    assert config["spec"] == spec and config["spec_form"] == "as-written"
+    capsys.readouterr()
+    assert main(["evaluate", run, "--episodes", "3"]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads(open(os.path.join(run, "evaluation.json")).read())
+    assert summary["spec"] == spec
+    assert summary["safety"] == "(always[0,5] ((abs(x) < 1.0) and (u < 0.9)))"
+    assert "scored on" in out
+    # scored on another spec, which is checked first
+    assert main(["evaluate", run, "--episodes", "3", "--score-spec", "always[0,5](abs(x) < 0.5)",
+                 "--out", str(tmp_path / "other")]) == 0
+    other = json.loads(open(tmp_path / "other" / "evaluation.json").read())
+    assert other["spec"] == "always[0,5](abs(x) < 0.5)"
+    assert other["safety"] == "(always[0,5] (abs(x) < 0.5))"
+    assert main(["evaluate", run, "--score-spec", "always[0,5](q < 1)"]) == 2
+    assert "'q'" in capsys.readouterr().err
+    # a resume with another spec is refused, naming the field
+    assert main(["train", *TINY_ARGS, "--run-dir", run, "--resume", "--spec",
+                 "eventually[0,3](v > 0.3)"]) == 2
+    assert "'spec' differs" in capsys.readouterr().err
+
+
+def test_jaxstl_envs_lists_the_benchmarks_and_one_envs_signals(capsys):
+    from agents.cli import main
+    from envs.specs import ENV_SPECS
+
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in ENV_SPECS) and ENV_SPECS["hopper"].spec in out
+    assert main(["envs", "walker2d"]) == 0
+    out = capsys.readouterr().out
+    assert "6 actions" in out and "torso height above the floor (m)" in out
+    assert all(f"    {s} " in out for s in ENV_SPECS["walker2d"].signal_doc)
+    assert main(["envs", "nope"]) == 2
+    assert "unknown env 'nope'" in capsys.readouterr().err

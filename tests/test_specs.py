@@ -84,3 +84,16 @@ def test_health_is_safety_as_declared(name):
             agree.append((monitor.step(values) > 0) == _brax_healthy(env, z, angle))
     assert all(agree) == spec.health_is_safety
     assert sum(agree) > len(agree) // 2      # the grid covers healthy states too
+
+
+def test_action_sizes_are_gymnasiums():
+    import gymnasium
+
+    from envs.specs import ENV_SPECS
+
+    for spec in ENV_SPECS.values():
+        env = gymnasium.make(spec.gym_id)
+        try:
+            assert env.action_space.shape == (spec.action_size,), spec.name
+        finally:
+            env.close()

@@ -45,7 +45,7 @@ def render() -> str:
            "",
            "| env | gymnasium id | actions | gym observations | spec (as written) |",
            "|---|---|---:|---:|---|"]
-    sizes = {name: _sizes(spec.gym_id) for name, spec in ENV_SPECS.items()}
+    sizes = {name: (spec.action_size, _sizes(spec.gym_id)[1]) for name, spec in ENV_SPECS.items()}
     for name, spec in ENV_SPECS.items():
         act, obs = sizes[name]
         out.append(f"| [{name}](#{name}) | `{spec.gym_id}` | {act} | {obs} | `{spec.spec}` |")
