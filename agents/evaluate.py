@@ -112,11 +112,8 @@ def scored_texts(config: SACConfig) -> tuple[str, Optional[str]]:
 
         safety = config.safety or always_part(jaxstl.parse(config.spec))
         return config.spec, None if safety is None else str(safety)
-    try:
-        bench = envs.get_spec(config.env)
-    except ValueError:     # a registered env: its own default spec
-        return str(envs.default_formula(config.env, "classical")), config.safety or None
-    return bench.spec, config.safety or bench.safety
+    spec, safety = envs.default_texts(config.env)
+    return spec, config.safety or safety
 
 
 def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,

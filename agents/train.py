@@ -376,7 +376,8 @@ def _progress_text(rows, wall: Optional[float] = None) -> str:
             sat = np.mean([r["eval_SAT"] for r in evaluated])
             mos = np.mean([r["eval_MoS"] for r in evaluated])
             dc = np.mean([r["eval_DC"] for r in evaluated])
-            text += f", eval SAT {sat:.0%} MoS {mos:.3g} DC {dc:.3g}"
+            text += (", eval SAT " + (f"{sat:.0%}" if np.isfinite(sat) else "–")
+                     + f" MoS {mos:.3g} DC {dc:.3g}")
         parts.append(text)
     return "; ".join(parts) + (f" [{wall / 60:.1f} min]" if wall is not None else "")
 

@@ -7,10 +7,10 @@
   C-MuJoCo users.
 """
 
-from envs.brax_envs import (BACKENDS, BatchedSTLEnv, STLEnv, default_formula, make, register,
-                            signal_names)
+from envs.brax_envs import (BACKENDS, BatchedSTLEnv, EnvDefinition, STLEnv, default_formula,
+                            default_texts, import_env, make, register, signal_names)
 from envs.specs import ENV_SPECS, SPEC_FORMS, EnvSpec, get_spec, normalised_for_agm
 
 __all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "normalised_for_agm", "make", "register",
            "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS",
-           "signal_names"]
+           "signal_names", "EnvDefinition", "import_env", "default_texts"]

@@ -20,8 +20,9 @@ reset can feed the new ``s_0`` to exactly the streams that restart.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -178,6 +179,48 @@ class BatchedSTLEnv:
                            done=done.astype(jnp.float32), info=info, metrics=metrics)
 
 
+@dataclasses.dataclass(frozen=True)
+class EnvDefinition:
+    """What an env factory named on the command line (``--env package.module:function``)
+    returns: how to build the Brax env and read its signals, and its default spec (the
+    arguments of :func:`register`)."""
+    factory: Callable               # (**options) -> a Brax Env
+    spec: str
+    signals: Callable               # (previous pipeline state or None, state, action) -> dict
+    signal_names: Sequence[str]
+    safety: Optional[str] = None
+
+
+def import_env(name: str) -> str:
+    """Register the env that ``"package.module:function"`` names (once per process) and
+    return its registered name (``name`` itself, so a run's config.json names it and a
+    resume or an evaluation imports it again). ValueError naming what failed: the module,
+    the function, or what it returned."""
+    key = name.lower()
+    if key in _REGISTERED:
+        return name
+    module_name, _, attribute = name.partition(":")
+    if not module_name or not attribute:
+        raise ValueError(f"--env {name!r}: write package.module:function")
+    import importlib
+
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        raise ValueError(f"--env {name!r}: cannot import {module_name!r} ({err}); is it on "
+                         "the Python path (run from its folder, or install it)?") from None
+    function = getattr(module, attribute, None)
+    if not callable(function):
+        raise ValueError(f"--env {name!r}: {module_name} has no function {attribute!r}")
+    definition = function()
+    if not isinstance(definition, EnvDefinition):
+        raise ValueError(f"--env {name!r}: {attribute}() returned "
+                         f"{type(definition).__name__}, not an envs.EnvDefinition")
+    register(name, definition.factory, definition.spec, definition.signals,
+             definition.signal_names, definition.safety)
+    return name
+
+
 def register(name: str, factory: Callable, spec: str, signals: Callable,
              signal_names, safety: Optional[str] = None) -> None:
     """Add an env to ``make``: ``factory(**options)`` builds the Brax env; ``signals``
@@ -205,6 +248,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     ``benchmarks/mjx_solver.py`` measures speed and drift). ``options`` go to the Brax env's
     constructor."""
     sem = jaxstl.semantics(semantics)
+    if ":" in name:
+        import_env(name)
     key = name.lower()
     if key in _REGISTERED:
         factory, default_spec, signals, names, default_safety = _REGISTERED[key]
@@ -271,6 +316,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
 def signal_names(name: str) -> tuple:
     """The signals a spec on env ``name`` may read (a benchmark's or a registered env's);
     ValueError naming the known envs for any other name."""
+    if ":" in name:
+        import_env(name)
     key = name.lower()
     if key in _REGISTERED:
         return _REGISTERED[key][3]
@@ -281,9 +328,30 @@ def signal_names(name: str) -> tuple:
                          f"{', '.join(map(str, _available()))}") from None
 
 
+def default_texts(name: str) -> tuple[str, Optional[str]]:
+    """An env's default spec and safety part as text: a benchmark's paper spec as written
+    and its safety part, or a registered env's spec and its safety (default: the spec's
+    top-level always part)."""
+    from envs.specs import always_part
+
+    if ":" in name:
+        import_env(name)
+    key = name.lower()
+    if key in _REGISTERED:
+        _, spec, _, _, safety = _REGISTERED[key]
+        if safety is None:
+            derived = always_part(jaxstl.parse(spec))
+            safety = None if derived is None else str(derived)
+        return spec, safety
+    bench = get_spec(name)
+    return bench.spec, bench.safety
+
+
 def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
     """The reward formula ``make(name, semantics, spec_form=...)`` uses by default: the
     benchmark's spec in that form, normalised for AGM (built without any env)."""
+    if ":" in name:
+        import_env(name)
     key = name.lower()
     if key in _REGISTERED:
         return jaxstl.parse(_REGISTERED[key][1])

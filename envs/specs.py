@@ -262,6 +262,7 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
             default_safety = bench.safety
         elif default_spec is not None:
             formula = parse(default_spec)
+            default_safety = default_safety or always_part(formula)
         else:
             raise ValueError(f"{env} is not one of the six benchmarks: pass spec=")
         if safety is None:

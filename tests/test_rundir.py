@@ -22,6 +22,8 @@ from tests.toy_env import register_point
 
 register_point()
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
 TINY = dict(semantics="sss", seeds=1, total_steps=1200, learning_starts=400, log_every=400,
             num_envs=4, updates_per_step=1, hidden_sizes=(16, 16), batch_size=32,
             episode_length=30, buffer_size=2000, checkpoint_every=400, eval_every=400,
@@ -515,3 +517,55 @@ def test_jaxstl_envs_lists_the_benchmarks_and_one_envs_signals(capsys):
     assert all(f"    {s} " in out for s in ENV_SPECS["walker2d"].signal_doc)
     assert main(["envs", "nope"]) == 2
     assert "unknown env 'nope'" in capsys.readouterr().err
+
+
+def test_load_controller_acts_like_the_saved_actor(finished):
+    from agents import load_controller, sac
+    from agents.evaluate import load_policy
+
+    act = load_controller(finished, which="best", semantics="sss", seed=0)
+    config, meta, params = load_policy(finished, "best")
+    obs = np.array([[0.3, -0.2], [1.0, 0.5], [-0.7, 0.0]], np.float32)
+    got = np.asarray(act(obs))
+    assert got.shape == (3, 1) and np.all(np.abs(got) <= 1)
+    # the mean action of the stored parameters, computed by hand: tanh of the actor's mean
+    nets = sac.make_networks(config, meta["action_size"])
+    mean, _ = nets.actor.apply(params["sss"][0], obs)
+    np.testing.assert_allclose(got, np.tanh(np.asarray(mean)), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(act(obs[0])), got[0], rtol=1e-6, atol=1e-6)
+    sample = load_controller(finished, deterministic=False)
+    a, b = sample(obs, jax.random.PRNGKey(1)), sample(obs, jax.random.PRNGKey(2))
+    assert not np.allclose(a, b) and np.all(np.abs(np.asarray(a)) <= 1)
+    with pytest.raises(ValueError, match="no 'lse' policy; it has sss"):
+        load_controller(finished, semantics="lse")
+    with pytest.raises(ValueError, match="no seed 3"):
+        load_controller(finished, seed=3)
+
+
+@pytest.mark.slow
+def test_your_own_env_trains_from_the_command_line(tmp_path, capsys, monkeypatch):
+    """examples/custom_env.py: Brax's inverted pendulum (MJX) with a spec of its own, named
+    on the command line as module:function, trained with a tiny budget, then evaluated
+    (the evaluation imports it again from config.json's env)."""
+    from agents.cli import main
+
+    monkeypatch.syspath_prepend(ROOT)
+    run = str(tmp_path / "pendulum")
+    args = [a if a != "point" else "examples.custom_env:pendulum" for a in TINY_ARGS]
+    assert main(["train", *args, "--run-dir", run]) == 0
+    config = json.loads(open(os.path.join(run, "config.json")).read())
+    assert config["env"] == "examples.custom_env:pendulum"
+    capsys.readouterr()
+    assert main(["evaluate", run, "--episodes", "2"]) == 0
+    summary = json.loads(open(os.path.join(run, "evaluation.json")).read())
+    from examples.custom_env import SPEC
+
+    assert summary["spec"] == SPEC and summary["safety"] == "(always[0,10] (abs(theta) < 0.2))"
+    assert summary["results"]["sss/seed0"]["SAT"]["mean"] is not None
+    # a module or function that is not there is one clear line, before anything is built
+    assert main(["train", "--env", "examples.custom_env:nothing", "--run-dir",
+                 str(tmp_path / "x")]) == 2
+    assert "has no function 'nothing'" in capsys.readouterr().err
+    assert main(["train", "--env", "no_such_module:f", "--run-dir", str(tmp_path / "y")]) == 2
+    assert "cannot import 'no_such_module'" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()

@@ -1,0 +1,54 @@
+"""A trained controller as a plain function: ``load_controller(run_dir)`` returns a jitted
+``act(obs) -> action`` for the run's env, to deploy or to roll out in your own code.
+
+    import jax, envs
+    from agents import load_controller
+
+    act = load_controller("results/satisfy/hopper", which="best")
+    env = envs.make("hopper", semantics="classical")
+    state = env.reset(jax.random.PRNGKey(0))
+    for _ in range(1000):
+        state = env.step(state, act(state.obs))
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+
+from agents import sac
+from agents.evaluate import load_policy
+
+__all__ = ["load_controller"]
+
+
+def load_controller(run_dir: str, which: str = "best", semantics: str = "sss", seed: int = 0,
+                    deterministic: bool = True) -> Callable:
+    """The actor of one run of ``run_dir`` as a jitted function.
+
+    ``which``: the ``"best"`` policy kept by the evaluations during training, or the
+    ``"last"`` one; ``semantics`` and ``seed``: which of the run's actors. With
+    ``deterministic`` (the default) ``act(obs)`` returns the actor's mean action squashed
+    into [-1, 1]; else ``act(obs, key)`` samples it. ``obs`` is one observation or a batch
+    (any leading axes). A name the run does not hold is a ValueError listing what it has."""
+    config, meta, params = load_policy(run_dir, which)
+    if semantics not in params:
+        raise ValueError(f"{run_dir} has no {semantics!r} policy; it has "
+                         f"{', '.join(params)}")
+    index = seed - meta["seed"]
+    if not 0 <= index < meta["seeds"]:
+        raise ValueError(f"{run_dir} has no seed {seed}; its seeds are "
+                         f"{meta['seed']}..{meta['seed'] + meta['seeds'] - 1}")
+    actor = params[semantics][index]
+    nets = sac.make_networks(config, meta["action_size"])
+
+    if deterministic:
+        @jax.jit
+        def act(obs):
+            return sac.policy_action(nets, actor, obs)
+    else:
+        @jax.jit
+        def act(obs, key):
+            return sac.policy_action(nets, actor, obs, key)
+    return act
