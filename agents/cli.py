@@ -162,7 +162,8 @@ def config_from_args(args) -> tuple[SACConfig, str, bool]:
     env = given.pop("env", SACConfig.env)
     config = config_from(args.preset, env, **given)
     run_dir = args.run_dir or os.path.join(
-        "runs", f"{config.env}-{'-'.join(config.semantics)}-{time.strftime('%Y%m%d-%H%M%S')}")
+        "runs", f"{config.env.replace(':', '.')}-{'-'.join(config.semantics)}-"
+                f"{time.strftime('%Y%m%d-%H%M%S')}")
     return config, run_dir, resume
 
 

@@ -27,7 +27,6 @@ comparable across semantics. The STL return under the run's own semantics is rep
 from __future__ import annotations
 
 import functools
-import json
 import os
 from typing import Optional
 

@@ -5,7 +5,6 @@ keeps the best policies, checkpoints and resumes (the run directory: :mod:`agent
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time

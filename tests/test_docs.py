@@ -2,7 +2,6 @@
 page points outside the repository (a file it does not hold, an issue tracker, the work
 periods the project was built in)."""
 
-import os
 import pathlib
 import re
 

@@ -12,7 +12,6 @@ Two RTAMT conventions shape the comparison (docs/semantics.md §4):
 import math
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, assume, given, settings, strategies as st
 
 from jaxstl import Monitor

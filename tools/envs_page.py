@@ -56,7 +56,7 @@ def render() -> str:
                 f"[-1, 1] (the gym env's own bound: {spec.gym_action_high:g}), {obs} "
                 "observations",
                 f"- liveness: `{spec.liveness}`",
-                f"- safety: " + (f"`{spec.safety}`" if spec.safety else
+                "- safety: " + (f"`{spec.safety}`" if spec.safety else
                                  "none (SAT is not defined)"),
                 f"- as the paper's code trained on it: `{spec.formula_as(SPEC_FORMS[1])}`",
                 "- gym's unhealthy termination " + (
