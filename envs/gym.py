@@ -184,6 +184,11 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         self.read_signals = mujoco_signals(known) if signals is None else signals
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
+        # the episode statistics score the spec as written under classical semantics
+        # (whatever the reward's semantics and form), as agents.evaluate does
+        scored = _resolve(known, env, spec, "classical", safety, None, "as-written")[0]
+        self._scored = jaxstl.HostMonitor(scored, "classical")
+        self._episode = None
         if monitor == "host":
             # one stream: its two monitors, called directly (no arrays on the way)
             self._host = (self._bank.reward[0],
@@ -200,6 +205,9 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         sig = self.read_signals(self.env, obs, action)
         info["signals"] = sig
         try:
+            if restart:
+                self._scored.reset()
+            self._classical = self._scored.step(sig)
             if self._bank.kind == "host":
                 reward_monitor, safety_monitor = self._host
                 if restart:
@@ -224,6 +232,7 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         info = dict(info)
         info["stl_robustness"] = self._feed(obs, zero, info, restart=True)
         self._started = True
+        self._episode = [0, 0.0, 0.0, True]    # steps, STL return, sum of classical rho, safe
         return obs, info
 
     def step(self, action):
@@ -238,6 +247,19 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
             # a NaN reward; the flag says so.
             info["stl_nonfinite"] = True
             reward, terminated = 0.0, True
+        episode = self._episode
+        episode[0] += 1
+        episode[1] += reward
+        episode[2] += self._classical
+        if self.safety_formula is not None:
+            episode[3] = episode[3] and info["stl_safety"] > 0
+        if terminated or truncated:
+            # like RecordEpisodeStatistics' info["episode"]: the paper's SAT and MoS of the
+            # episode (agents.evaluate.episode_metrics's definitions) and the STL return
+            info["stl_episode"] = {
+                "sat": float(episode[3]) if self.safety_formula is not None else math.nan,
+                "mos": episode[2] / episode[0], "stl_return": episode[1],
+                "length": episode[0]}
         return obs, reward, terminated, truncated, info
 
 
@@ -396,6 +418,20 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
             info["stl_safety"] = safe
         self._autoreset = done
         return obs, reward, terminated, truncated, info
+
+
+def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
+                 spec_form: str = "as-written", signals=None,
+                 episode_steps: Optional[int] = None, **gym_kwargs) -> STLReward:
+    """What ``gymnasium.make("jaxstl/Hopper-v5", ...)`` builds (``envs.gym_ids``): the
+    gymnasium env ``base_id`` (with ``gym_kwargs``) in :class:`STLReward`.
+
+    ``episode_steps``: the episode length (default the env's own, 1000), enforced inside the
+    STL wrapper so that it sees the truncation and reports ``info["stl_episode"]``;
+    gymnasium's own ``max_episode_steps=`` wraps outside it, where it cannot."""
+    inner = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
+    return STLReward(inner, spec=spec, signals=signals, semantics=semantics, safety=safety,
+                     monitor=monitor, spec_form=spec_form)
 
 
 def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None,

@@ -273,3 +273,70 @@ def test_make_vec_async_equals_sync_and_bad_setups_are_named():
         env.reset(seed=0)
     with pytest.raises(ValueError, match="not one of the six benchmarks: pass spec="):
         STLVectorReward(gym.vector.SyncVectorEnv([lambda: gym.make("CartPole-v1")]))
+
+
+# ---- the gymnasium ids and the episode statistics ------------------------------------------------
+def test_every_benchmark_has_a_gymnasium_id():
+    import gymnasium
+
+    import envs
+    from envs.gym import STLReward
+
+    for name, gym_id in envs.GYM_IDS.items():
+        env = gymnasium.make(gym_id, semantics="classical")
+        try:
+            assert isinstance(env.env.env, STLReward), gym_id   # inside OrderEnforcing, checker
+            assert env.unwrapped.spec.id == gym_id
+            obs, info = env.reset(seed=0)
+            assert np.isfinite(info["stl_robustness"])
+        finally:
+            env.close()
+
+
+def test_episode_statistics_equal_the_jax_metrics_of_the_trace():
+    """At an episode's end info["stl_episode"] holds SAT, MoS (classical robustness of the
+    spec as written, averaged over the episode's steps) and the STL return: the same as
+    agents.evaluate.episode_metrics computes from the episode's signal trace."""
+    import gymnasium
+    import jax.numpy as jnp
+
+    import envs  # noqa: F401  (registers the ids)
+    import jaxstl
+    from agents.evaluate import episode_metrics
+    from envs.specs import get_spec
+
+    steps, spec = 40, get_spec("hopper")
+    env = gymnasium.make("jaxstl/Hopper-v5", semantics="sss", episode_steps=steps)
+    rng = np.random.default_rng(0)
+    obs, info = env.reset(seed=3)
+    trace, rewards, actions = [info["signals"]], [], []
+    for _ in range(steps):
+        action = rng.uniform(-0.3, 0.3, 3)
+        obs, reward, terminated, truncated, info = env.step(action)
+        trace.append(info["signals"])
+        rewards.append(reward)
+        actions.append(action)
+        if terminated or truncated:
+            break
+    stats = info["stl_episode"]
+    assert truncated and stats["length"] == steps
+    signals = {k: jnp.asarray([s[k] for s in trace], jnp.float32)
+               for k in trace[0]}
+    rho = np.asarray(jaxstl.Monitor(spec.formula, "classical").run(signals))[1:]
+    safe = np.asarray(jaxstl.Monitor(spec.safety, "classical").run(signals))[1:]
+    own = np.asarray(jaxstl.Monitor(spec.formula, "sss").run(signals))[1:]
+    want = episode_metrics(jnp.asarray(actions), jnp.asarray(rho), jnp.asarray(safe),
+                           jnp.zeros(steps), jnp.zeros(steps), jnp.asarray(own),
+                           jnp.ones(steps, bool))
+    assert stats["sat"] == float(want["SAT"])
+    np.testing.assert_allclose(stats["mos"], float(want["MoS"]), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(stats["stl_return"], float(want["stl_return"]), rtol=1e-4,
+                               atol=1e-4)
+    np.testing.assert_allclose(stats["stl_return"], sum(rewards), rtol=1e-9)
+    # and through gymnasium.make_vec: per sub-env, with gymnasium's masks
+    vec = gymnasium.make_vec("jaxstl/Hopper-v5", num_envs=2, semantics="sss", episode_steps=3)
+    vec.reset(seed=0)
+    for _ in range(3):
+        *_, info = vec.step(np.zeros((2, 3)))
+    assert info["_stl_episode"].all() and info["stl_episode"]["length"].tolist() == [3, 3]
+    vec.close()
