@@ -103,18 +103,6 @@ def scored_formula(config: SACConfig, semantics: str = "classical"):
     return envs.default_formula(config.env, semantics, config.spec_form)
 
 
-def scored_texts(config: SACConfig) -> tuple[str, Optional[str]]:
-    """The spec and safety formula evaluation scores, as text (the paper's spec as
-    written where the run has none of its own)."""
-    if config.spec:
-        from envs.specs import always_part
-
-        safety = config.safety or always_part(jaxstl.parse(config.spec))
-        return config.spec, None if safety is None else str(safety)
-    spec, safety = envs.default_texts(config.env)
-    return spec, config.safety or safety
-
-
 def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
             deterministic: bool = False, steps: Optional[int] = None, policy=None):
     """Per-episode metrics of ``episodes`` vmapped episodes (a dict of [episodes] arrays)
@@ -279,7 +267,8 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     if score_spec is not None or score_safety is not None:
         from envs.specs import resolve_spec
 
-        spec = score_spec if score_spec is not None else (config.spec or scored_texts(config)[0])
+        spec = score_spec if score_spec is not None else \
+            envs.spec_texts(config.env, config.spec or None)[0]
         config = config.replace(spec=spec, safety=score_safety or "", spec_form="as-written")
         resolve_spec(config.env, "classical", spec, score_safety,
                      signal_names=envs.signal_names(config.env))
@@ -308,7 +297,8 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
         results["random"] = summarise_metrics(metrics)
         for e in range(episodes):
             rows.append(["random", "", e] + [float(metrics[m][e]) for m in METRICS])
-    spec_text, safety_text = scored_texts(config)
+    spec_text, safety_text = envs.spec_texts(config.env, config.spec or None,
+                                             config.safety or None)
     summary = {"env": config.env, "spec": spec_text, "safety": safety_text,
                "episodes": episodes, "deterministic": deterministic,
                "policy": which, "terminate_when_unhealthy": config.terminate_when_unhealthy,

@@ -8,7 +8,7 @@
 """
 
 from envs.brax_envs import (BACKENDS, BatchedSTLEnv, EnvDefinition, STLEnv, default_formula,
-                            default_texts, import_env, make, register, signal_names)
+                            import_env, spec_texts, make, register, signal_names)
 from envs.gym_ids import GYM_IDS, register_gym_ids
 from envs.specs import ENV_SPECS, SPEC_FORMS, EnvSpec, get_spec, normalised_for_agm
 
@@ -16,4 +16,4 @@ register_gym_ids()   # gymnasium.make("jaxstl/Hopper-v5", semantics="sss") after
 
 __all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "normalised_for_agm", "make", "register",
            "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS",
-           "signal_names", "EnvDefinition", "import_env", "default_texts", "GYM_IDS"]
+           "signal_names", "EnvDefinition", "import_env", "spec_texts", "GYM_IDS"]

@@ -248,18 +248,12 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     ``benchmarks/mjx_solver.py`` measures speed and drift). ``options`` go to the Brax env's
     constructor."""
     sem = jaxstl.semantics(semantics)
-    if ":" in name:
-        import_env(name)
-    key = name.lower()
-    if key in _REGISTERED:
-        factory, default_spec, signals, names, default_safety = _REGISTERED[key]
+    entry = _registered(name)
+    if entry is not None:
+        factory, default_spec, signals, names, default_safety = entry
         bench = None
     else:
-        try:
-            bench = get_spec(name)
-        except ValueError:
-            known = ", ".join(list(map(str, _available())))
-            raise ValueError(f"unknown env {name!r}; choose one of {known}") from None
+        bench = _benchmark(name)
         factory = signals = None
         names, default_spec, default_safety = tuple(bench.signal_doc), bench.spec, bench.safety
     resolved = resolve_spec(name, sem, spec, safety, spec_form, bench=bench,
@@ -313,48 +307,57 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     return stl if num_envs is None else BatchedSTLEnv(stl, num_envs, episode_length)
 
 
-def signal_names(name: str) -> tuple:
-    """The signals a spec on env ``name`` may read (a benchmark's or a registered env's);
-    ValueError naming the known envs for any other name."""
+def _registered(name: str) -> Optional[tuple]:
+    """The registry entry ``(factory, spec, signals, signal_names, safety)`` of ``name``,
+    or None (the six benchmarks, unknown names); a ``module:function`` name is imported
+    and registered first."""
     if ":" in name:
         import_env(name)
-    key = name.lower()
-    if key in _REGISTERED:
-        return _REGISTERED[key][3]
+    return _REGISTERED.get(name.lower())
+
+
+def _benchmark(name: str) -> EnvSpec:
+    """One of the six benchmarks; ValueError naming every known env for any other name."""
     try:
-        return tuple(get_spec(name).signal_doc)
+        return get_spec(name)
     except ValueError:
         raise ValueError(f"unknown env {name!r}; choose one of "
                          f"{', '.join(map(str, _available()))}") from None
 
 
-def default_texts(name: str) -> tuple[str, Optional[str]]:
-    """An env's default spec and safety part as text: a benchmark's paper spec as written
-    and its safety part, or a registered env's spec and its safety (default: the spec's
-    top-level always part)."""
+def signal_names(name: str) -> tuple:
+    """The signals a spec on env ``name`` may read (a benchmark's or a registered env's);
+    ValueError naming the known envs for any other name."""
+    entry = _registered(name)
+    return entry[3] if entry is not None else tuple(_benchmark(name).signal_doc)
+
+
+def spec_texts(name: str, spec: Optional[str] = None,
+               safety: Optional[str] = None) -> tuple[str, Optional[str]]:
+    """The spec and safety part a run on env ``name`` is scored on, as text, with the
+    defaults ``envs.specs.resolve_spec`` applies: ``spec`` defaults to a benchmark's paper
+    spec as written (with its safety part) or a registered env's spec; a safety part not
+    given otherwise is the spec's top-level always part."""
     from envs.specs import always_part
 
-    if ":" in name:
-        import_env(name)
-    key = name.lower()
-    if key in _REGISTERED:
-        _, spec, _, _, safety = _REGISTERED[key]
-        if safety is None:
-            derived = always_part(jaxstl.parse(spec))
-            safety = None if derived is None else str(derived)
-        return spec, safety
-    bench = get_spec(name)
-    return bench.spec, bench.safety
+    if spec is None:
+        entry = _registered(name)
+        if entry is None:
+            bench = get_spec(name)
+            return bench.spec, safety or bench.safety
+        spec, safety = entry[1], safety or entry[4]
+    if safety is None:
+        derived = always_part(jaxstl.parse(spec))
+        safety = None if derived is None else str(derived)
+    return spec, safety
 
 
 def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
     """The reward formula ``make(name, semantics, spec_form=...)`` uses by default: the
     benchmark's spec in that form, normalised for AGM (built without any env)."""
-    if ":" in name:
-        import_env(name)
-    key = name.lower()
-    if key in _REGISTERED:
-        return jaxstl.parse(_REGISTERED[key][1])
+    entry = _registered(name)
+    if entry is not None:
+        return jaxstl.parse(entry[1])
     return resolve_spec(name, semantics, spec_form=spec_form, bench=get_spec(name)).formula
 
 
