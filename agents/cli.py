@@ -85,13 +85,13 @@ def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) 
                                            "SEMANTICS-TIME); with --resume, the run to "
                                            "continue")
     run.add_argument("--resume", action="store_true",
-                        help="continue the run in --run-dir from its latest checkpoint (its "
-                             "config.json; --steps and --time-budget-min may extend it); "
-                             "without it, a --run-dir that holds a run is refused")
+                     help="continue the run in --run-dir from its latest checkpoint (its "
+                          "config.json; --steps and --time-budget-min may extend it); "
+                          "without it, a --run-dir that holds a run is refused")
     run.add_argument("--resume-or-start", action="store_true",
-                        help="like --resume, but a run directory with no run, or with no "
-                             "checkpoint yet, starts from scratch (for job schedulers that "
-                             "rerun the same command)")
+                     help="like --resume, but a run directory with no run, or with no "
+                          "checkpoint yet, starts from scratch (for job schedulers that "
+                          "rerun the same command)")
     run.add_argument("--no-progress", action="store_true",
                      help="no progress bar (or, off a terminal, no line per log point)")
     run.add_argument("--steps", dest="total_steps", metavar="N",
@@ -122,8 +122,6 @@ def _metavar(field: dataclasses.Field) -> str:
     """A short placeholder for --help: the field's choices, or its kind of value."""
     if field.name in _CHOICES:
         return _CHOICES[field.name]
-    if isinstance(field.default, bool):
-        return ""
     if isinstance(field.default, int):
         return "N"
     if isinstance(field.default, float) or field.name == "target_entropy":

@@ -366,8 +366,7 @@ def _write_actors(directory: str, trainer, actors, meta_extra: dict) -> None:
 def _copy_tree(source: str, target: str) -> None:
     """A copy of ``source`` at ``target``, by hard links where the filesystem has them
     (the files are never written in place, only replaced, so sharing them is safe)."""
-    shutil.copytree(source, target, symlinks=True,
-                    copy_function=lambda s, d: _link_or_copy(s, d))
+    shutil.copytree(source, target, symlinks=True, copy_function=_link_or_copy)
 
 
 def _link_or_copy(source: str, target: str) -> None:
@@ -388,8 +387,7 @@ def _publish(run_dir: str, last=None, best=None) -> str:
     version = max(_versions(run_dir), default=0) + 1
     name = f"policy.v{version}"
     target = os.path.join(run_dir, name)
-    shutil.rmtree(target, ignore_errors=True)
-    os.makedirs(target)
+    os.makedirs(target)   # one past the highest version: never there (we hold the lock)
     if last is not None:
         _write_actors(target, *last)
     elif current is not None:
@@ -406,7 +404,7 @@ def _publish(run_dir: str, last=None, best=None) -> str:
         # a plain policy/ directory of a run written before the link: moved aside once (the
         # only moment without policy/), then replaced by the link like any version
         os.replace(link, os.path.join(run_dir, "policy.v0"))
-    pending = os.path.join(run_dir, f".policy.{os.getpid()}.link{'.tmp'}")
+    pending = os.path.join(run_dir, f".policy.{os.getpid()}.link.tmp")   # is_temporary
     with contextlib.suppress(FileNotFoundError):
         os.unlink(pending)
     os.symlink(name, pending)
@@ -446,8 +444,8 @@ def clean_stranded(run_dir: str) -> list[str]:
     for name in os.listdir(run_dir):
         path = os.path.join(run_dir, name)
         stale = (_VERSION.match(name) and name != live) or name in _LEGACY \
-            or (name.startswith(".policy.") and name.endswith(".tmp")) or is_temporary(name)
-        if not stale or name == ".lock":
+            or is_temporary(name)    # atomic_write's files and pending policy links
+        if not stale:
             continue
         if os.path.isdir(path) and not os.path.islink(path):
             shutil.rmtree(path, ignore_errors=True)
@@ -455,13 +453,6 @@ def clean_stranded(run_dir: str) -> list[str]:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(path)
         removed.append(name)
-    for sub in ("best",):
-        directory = os.path.join(link, sub)
-        if os.path.isdir(directory):
-            for name in os.listdir(directory):
-                if is_temporary(name):
-                    with contextlib.suppress(FileNotFoundError):
-                        os.unlink(os.path.join(directory, name))
     return removed
 
 

@@ -388,8 +388,6 @@ class _ProgressBar:
 
     def __init__(self, total: int, done: int, enabled: bool, budget_min: float = 0.0,
                  stream=None):
-        import sys
-
         self.progress = None
         self.stream = sys.stdout if stream is None else stream
         self.plain = enabled and not getattr(self.stream, "isatty", lambda: False)()
@@ -412,7 +410,7 @@ class _ProgressBar:
 
     def update(self, done: int, rows, rate: float, wall: Optional[float] = None) -> None:
         if any(r.get("eval_MoS") not in (None, "") for r in rows):
-            self.last_eval = [r for r in rows]
+            self.last_eval = list(rows)
         shown = [dict(r, **{k: v for k, v in e.items() if k.startswith("eval_")})
                  for r, e in zip(rows, self.last_eval or rows)]
         if self.plain:
