@@ -27,13 +27,26 @@ def write_readme_section(name: str, text: str) -> None:
     """Replace the text between ``<!-- name:begin -->`` and ``<!-- name:end -->`` in the
     page that holds those markers (README.md or a page of docs/), atomically (a temporary
     file renamed into place)."""
-    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    begin, end = _markers(name)
     pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-    holding = [p for p in pages if begin in p.read_text() and end in p.read_text()]
+    holding = [p for p in pages if begin in (content := p.read_text()) and end in content]
     if len(holding) != 1:
         raise SystemExit(f"{len(holding)} pages hold the markers {begin} ... {end} "
                          "(README.md, docs/*.md); expected one")
-    page = holding[0]
-    head, rest = page.read_text().split(begin, 1)
+    write_section(holding[0], name, text)
+
+
+def _markers(name: str) -> tuple[str, str]:
+    return f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+
+
+def write_section(page, name: str, text: str) -> None:
+    """Replace the text between ``page``'s ``<!-- name:begin/end -->`` markers,
+    atomically; SystemExit naming the page where it lacks them."""
+    begin, end = _markers(name)
+    content = pathlib.Path(page).read_text()
+    if begin not in content or end not in content:
+        raise SystemExit(f"{page} lacks the markers {begin} ... {end}")
+    head, rest = content.split(begin, 1)
     _, tail = rest.split(end, 1)
     write_text(page, head + begin + "\n" + text + "\n" + end + tail)

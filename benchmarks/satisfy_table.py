@@ -16,10 +16,9 @@ import csv
 import json
 import os
 
-from _common import ROOT
+from _common import ROOT, write_section
 from agents.config import ConfigError
 from agents.rundir import load_config
-from jaxstl.atomic import write_text
 
 
 def row(item: str) -> list[str]:
@@ -74,14 +73,7 @@ def main() -> None:
     text = "\n".join(lines)
     print(text)
     if args.write:
-        import pathlib
-
-        readme = pathlib.Path(args.readme)
-        content = readme.read_text()
-        begin, end = "<!-- satisfy_table:begin -->", "<!-- satisfy_table:end -->"
-        head, rest = content.split(begin, 1)
-        _, tail = rest.split(end, 1)
-        write_text(readme, head + begin + "\n" + text + "\n" + end + tail)
+        write_section(args.readme, "satisfy_table", text)
 
 
 if __name__ == "__main__":
