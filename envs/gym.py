@@ -187,7 +187,10 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         # the episode statistics score the spec as written under classical semantics
         # (whatever the reward's semantics and form), as agents.evaluate does
         scored = _resolve(known, env, spec, "classical", safety, None, "as-written")[0]
-        self._scored = jaxstl.HostMonitor(scored, "classical")
+        # a classical reward on the spec as written is that robustness already: no second
+        # monitor on this per-step path
+        self._scored = None if (sem.name == "classical" and scored == phi) else \
+            jaxstl.HostMonitor(scored, "classical")
         self._episode = None
         if monitor == "host":
             # one stream: its two monitors, called directly (no arrays on the way)
@@ -205,9 +208,10 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         sig = self.read_signals(self.env, obs, action)
         info["signals"] = sig
         try:
-            if restart:
-                self._scored.reset()
-            self._classical = self._scored.step(sig)
+            if self._scored is not None:
+                if restart:
+                    self._scored.reset()
+                self._classical = self._scored.step(sig)
             if self._bank.kind == "host":
                 reward_monitor, safety_monitor = self._host
                 if restart:
@@ -242,6 +246,7 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         info = dict(info)
         info["default_reward"] = float(default_reward)
         reward = self._feed(obs, np.asarray(action), info, restart=False)
+        classical = self._classical if self._scored is not None else reward
         if not math.isfinite(reward):
             # Non-finite physics (or signals): end the episode rather than hand a learner
             # a NaN reward; the flag says so.
@@ -250,7 +255,7 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         episode = self._episode
         episode[0] += 1
         episode[1] += reward
-        episode[2] += self._classical
+        episode[2] += classical
         if self.safety_formula is not None:
             episode[3] = episode[3] and info["stl_safety"] > 0
         if terminated or truncated:

@@ -333,6 +333,16 @@ def test_episode_statistics_equal_the_jax_metrics_of_the_trace():
     np.testing.assert_allclose(stats["stl_return"], float(want["stl_return"]), rtol=1e-4,
                                atol=1e-4)
     np.testing.assert_allclose(stats["stl_return"], sum(rewards), rtol=1e-9)
+    # under classical semantics the reward is that robustness: MoS is the mean reward
+    env = gymnasium.make("jaxstl/Hopper-v5", semantics="classical", episode_steps=steps)
+    env.reset(seed=3)
+    rewards = []
+    for action in actions:
+        _, reward, terminated, truncated, info = env.step(action)
+        rewards.append(reward)
+    assert truncated
+    np.testing.assert_allclose(info["stl_episode"]["mos"], np.mean(rewards), rtol=1e-9)
+    np.testing.assert_allclose(info["stl_episode"]["mos"], stats["mos"], rtol=1e-6)
     # and through gymnasium.make_vec: per sub-env, with gymnasium's masks
     vec = gymnasium.make_vec("jaxstl/Hopper-v5", num_envs=2, semantics="sss", episode_steps=3)
     vec.reset(seed=0)
