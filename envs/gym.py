@@ -344,8 +344,10 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
     robustness at the final state, read from ``info["final_info"]``; the reset state then
     starts the new episode) and ``DISABLED`` (``reset(options={"reset_mask": m})``
     restarts the masked streams). ``info`` gets ``stl_safety`` (the classical safety
-    value per sub-env, when there is a safety part) and ``default_reward``; arguments as
-    in :class:`STLReward`."""
+    value per sub-env, when there is a safety part) and ``default_reward``, and at a
+    step where sub-envs end their episodes, ``stl_episode`` (each ended sub-env's ``sat``,
+    ``mos``, ``stl_return`` and ``length``, as :class:`STLReward` reports them) with the
+    ``_stl_episode`` mask of the ended ones; arguments as in :class:`STLReward`."""
 
     def __init__(self, env: gymnasium.vector.VectorEnv, spec=None, semantics="sss",
                  safety=None, monitor: str = "host", spec_form: str = "as-written"):
@@ -355,6 +357,14 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
                                     known.signal_doc if known is not None else None, spec_form)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, self.num_envs, monitor)
+        # the episode statistics score the spec as written under classical semantics, as
+        # STLReward's do; a classical reward on that spec is that robustness already
+        scored = _resolve(known, env, spec, "classical", safety, None, "as-written")[0]
+        self._scored = None if (sem.name == "classical" and scored == phi) else \
+            _MonitorBank(scored, None, jaxstl.semantics("classical"), self.num_envs, monitor)
+        self._names = tuple(sorted(set(self._bank.names)
+                                   | set(self._scored.names if self._scored else ())))
+        self._episode = _VectorEpisodes(self.num_envs, safety is not None)
         self._mode = gymnasium.vector.AutoresetMode(
             env.metadata.get("autoreset_mode", gymnasium.vector.AutoresetMode.NEXT_STEP))
         if monitor == "jax" and self._mode != gymnasium.vector.AutoresetMode.NEXT_STEP:
@@ -367,7 +377,15 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
         if "stl_signals" not in info:
             raise KeyError("the sub-envs report no info['stl_signals']: wrap each in "
                            "envs.gym.STLSignals (envs.gym.make_vec does)")
-        return _per_stream(info["stl_signals"], self._bank.names, self.num_envs)
+        return _per_stream(info["stl_signals"], self._names, self.num_envs)
+
+    def _step_monitors(self, signals, restart, active=None):
+        """(reward robustness, safety value or None, classical robustness of the scored
+        spec) of every stream, each monitor restarted first where ``restart``."""
+        rho, safe = self._bank.step(signals, restart, active)
+        classical = rho if self._scored is None else \
+            self._scored.step(signals, restart, active)[0]
+        return rho, safe, classical
 
     def reset(self, *, seed=None, options=None):
         # read before the reset: gymnasium's vector envs pop "reset_mask" from options
@@ -379,7 +397,8 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
             if not self._started:
                 raise RuntimeError("reset the whole vector env before a masked reset")
             restart = active = np.asarray(mask, bool)
-        rho, safe = self._bank.step(self._signals(info), restart, active)
+        rho, safe, _ = self._step_monitors(self._signals(info), restart, active)
+        self._episode.restart(restart)
         self._autoreset = np.zeros(self.num_envs, bool)
         self._started = True
         info = dict(info)
@@ -400,19 +419,21 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
         if self._mode == gymnasium.vector.AutoresetMode.SAME_STEP and done.any():
             # The final states end the old episodes and give the rewards; the reset
             # states then start the new ones.
-            final = _per_stream(info["final_info"]["stl_signals"], self._bank.names,
+            final = _per_stream(info["final_info"]["stl_signals"], self._names,
                                 self.num_envs)
             ended = [final[i] if done[i] else signals[i] for i in range(self.num_envs)]
-            rho, safe = self._bank.step(ended, none)
-            self._bank.step(signals, done, done)
-            reward = rho
+            rho, safe, classical = self._step_monitors(ended, none)
+            self._step_monitors(signals, done, done)
+            reward, counted = rho, ~none
         else:
             # NEXT_STEP: the sub-envs that ended last step were reset by this one: their
             # state is a new episode's first sample, and the vector env's reward there is 0.
             restart = self._autoreset if self._mode == gymnasium.vector.AutoresetMode.NEXT_STEP \
                 else none
-            rho, safe = self._bank.step(signals, restart)
+            rho, safe, classical = self._step_monitors(signals, restart)
             reward = np.where(restart, 0.0, rho)
+            self._episode.restart(restart)
+            counted = ~restart
         nonfinite = ~np.isfinite(reward)
         if nonfinite.any():
             # A NaN reward is replaced by 0 and flagged; unlike STLReward the episode is
@@ -421,8 +442,50 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
             reward = np.where(nonfinite, 0.0, reward)
         if safe is not None:
             info["stl_safety"] = safe
+        self._episode.add(counted, reward, classical, safe)
+        if done.any():
+            # as gymnasium.wrappers.vector.RecordEpisodeStatistics reports info["episode"]:
+            # the ended sub-envs' statistics, with the "_stl_episode" mask
+            info["stl_episode"], info["_stl_episode"] = self._episode.report(done), done
+            if self._mode == gymnasium.vector.AutoresetMode.SAME_STEP:
+                self._episode.restart(done)    # the reset states started new episodes
         self._autoreset = done
         return obs, reward, terminated, truncated, info
+
+
+class _VectorEpisodes:
+    """Per sub-env, the running episode statistics of :class:`STLVectorReward`: the same as
+    :class:`STLReward`'s ``info["stl_episode"]`` (a reset state starts an episode and is not
+    one of its steps)."""
+
+    def __init__(self, streams: int, has_safety: bool):
+        self.has_safety = has_safety
+        self.length = np.zeros(streams, np.int64)
+        self.stl_return = np.zeros(streams)
+        self.classical_sum = np.zeros(streams)
+        self.safe = np.ones(streams, bool)
+
+    def restart(self, where) -> None:
+        where = np.asarray(where, bool)
+        self.length[where] = 0
+        self.stl_return[where] = self.classical_sum[where] = 0.0
+        self.safe[where] = True
+
+    def add(self, counted, reward, classical, safe) -> None:
+        self.length += counted
+        self.stl_return += np.where(counted, reward, 0.0)
+        self.classical_sum += np.where(counted, classical, 0.0)
+        if safe is not None:
+            self.safe &= ~counted | (safe > 0)
+
+    def report(self, done) -> dict:
+        """The statistics of the sub-envs where ``done`` (zeros elsewhere, as gymnasium's
+        vector statistics have)."""
+        length = np.where(done, self.length, 0)
+        sat = self.safe.astype(np.float64) if self.has_safety else np.full(len(done), np.nan)
+        return {"sat": np.where(done, sat, 0.0),
+                "mos": np.where(done, self.classical_sum / np.maximum(self.length, 1), 0.0),
+                "stl_return": np.where(done, self.stl_return, 0.0), "length": length}
 
 
 def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
@@ -449,12 +512,15 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
         known = get_spec(env_id)
     except ValueError:
         pass
-    resolved = resolve_spec(known.name if known is not None else env_id, semantics, spec,
-                            safety, spec_form, bench=known,
-                            signal_names=tuple(known.signal_doc) if known and signals is None
-                            else None)
-    wrappers = [lambda e: STLSignals(e, signals, resolved.signals)]
+    name = known.name if known is not None else env_id
+    names = tuple(known.signal_doc) if known and signals is None else None
+    resolved = resolve_spec(name, semantics, spec, safety, spec_form, bench=known,
+                            signal_names=names)
+    # the sub-envs report what the reward, the safety part and the scored spec read
+    scored = resolve_spec(name, "classical", spec, safety, bench=known, signal_names=names)
+    reported = tuple(sorted(set(resolved.signals) | set(scored.signals)))
+    wrappers = [lambda e: STLSignals(e, signals, reported)]
     vec = gymnasium.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode,
                              wrappers=wrappers, **kwargs)
-    return STLVectorReward(vec, spec=resolved.formula, semantics=resolved.semantics,
-                           safety=resolved.safety, monitor=monitor)
+    return STLVectorReward(vec, spec=spec, semantics=semantics, safety=safety,
+                           monitor=monitor, spec_form=spec_form)

@@ -350,3 +350,69 @@ def test_episode_statistics_equal_the_jax_metrics_of_the_trace():
         *_, info = vec.step(np.zeros((2, 3)))
     assert info["_stl_episode"].all() and info["stl_episode"]["length"].tolist() == [3, 3]
     vec.close()
+
+
+@pytest.mark.parametrize("mode,monitor", [("NEXT_STEP", "host"), ("NEXT_STEP", "jax"),
+                                          ("SAME_STEP", "host")])
+def test_vector_episode_statistics_equal_the_single_env_ones(mode, monitor):
+    """STLVectorReward's info["stl_episode"] per ended sub-env equals what STLReward reports
+    for the same episode (tested against the JAX metrics above): sub-envs of 5 and 7 steps
+    end out of step with each other, several times, in both autoreset modes."""
+    lengths = (5, 7)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = STLVectorReward(gym.vector.SyncVectorEnv(
+            [lambda n=n: STLSignals(gym.make("Hopper-v5", max_episode_steps=n))
+             for n in lengths], autoreset_mode=gym.vector.AutoresetMode[mode]),
+            semantics="sss", monitor=monitor)
+        single = [STLReward(gym.make("Hopper-v5", max_episode_steps=n), semantics="sss")
+                  for n in lengths]
+    env.reset(seed=4)
+    env.action_space.seed(4)
+    for i, e in enumerate(single):
+        e.reset(seed=4 + i)            # SyncVectorEnv seeds sub-env i with seed + i
+    skip = np.zeros(2, bool)           # NEXT_STEP: the sub-env resets on this step
+    ended = 0
+    for t in range(16):
+        actions = env.action_space.sample() * 0.4
+        _, reward, term, trunc, info = env.step(actions)
+        for i, e in enumerate(single):
+            if skip[i]:
+                skip[i] = False
+                continue
+            _, r, te, tr, inner = e.step(actions[i])
+            assert reward[i] == pytest.approx(r, rel=1e-4, abs=1e-4), (t, i)
+            if te or tr:
+                assert info["_stl_episode"][i], (t, i)
+                for key, value in inner["stl_episode"].items():
+                    assert info["stl_episode"][key][i] == pytest.approx(
+                        value, rel=1e-4, abs=1e-5), (t, i, key)
+                ended += 1
+                e.reset()
+                skip[i] = mode == "NEXT_STEP"
+            else:
+                assert "_stl_episode" not in info or not info["_stl_episode"][i], (t, i)
+    assert ended >= 4
+
+
+def test_make_vec_trains_as_coded_and_scores_as_written():
+    """With spec_form="as-coded" the vector reward is the paper's coded form, and the
+    episode statistics still score the spec as written (as STLReward's do)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        vec = make_vec("Hopper-v5", 1, semantics="sss", spec_form="as-coded",
+                       max_episode_steps=6)
+        single = STLReward(gym.make("Hopper-v5", max_episode_steps=6), semantics="sss",
+                           spec_form="as-coded")
+    assert vec.formula == single.formula == get_spec("hopper").formula_as("as-coded")
+    vec.reset(seed=2)
+    single.reset(seed=2)
+    for _ in range(6):
+        action = np.full((1, 3), 0.2)
+        _, reward, *_, info = vec.step(action)
+        _, r, *_, inner = single.step(action[0])
+        assert reward[0] == pytest.approx(r, rel=1e-6, abs=1e-9)
+    assert info["_stl_episode"][0]
+    for key, value in inner["stl_episode"].items():
+        assert info["stl_episode"][key][0] == pytest.approx(value, rel=1e-6, abs=1e-9), key
+    vec.close()
