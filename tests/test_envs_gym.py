@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
+import envs
 import jaxstl
 from envs import ENV_SPECS, get_spec, normalised_for_agm
 from envs.gym import MONITORS, STLReward, STLSignals, STLVectorReward, make_vec, mujoco_signals
@@ -75,6 +76,20 @@ def test_passes_gymnasiums_env_checker():
         env = STLReward(gym.make("Hopper-v5").unwrapped, spec=get_spec("hopper").spec,
                         signals=mujoco_signals(get_spec("hopper")))
         check_env(env, skip_render_check=True)
+
+
+@pytest.mark.parametrize("gym_id", sorted(envs.GYM_IDS.values()))
+def test_registered_ids_pass_gymnasiums_env_checker(gym_id):
+    """gymnasium.make("jaxstl/<Env>-v5") (our STLReward inside gym.make's own wrappers, of
+    which only OrderEnforcing is outside it) passes check_env, reset and step included."""
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = gym.make(gym_id, semantics="sss", disable_env_checker=True)
+        assert isinstance(env.env, STLReward)
+        check_env(env.env, skip_render_check=True)
+        env.close()
 
 
 def test_agm_uses_the_normalised_spec():
