@@ -4,6 +4,10 @@ directories of ``jaxstl compare`` (one per env, every semantics in it).
     python benchmarks/table4.py results/table4/hopper results/table4/walker2d ...
     python benchmarks/table4.py --out results/table4/README.md results/table4/*/
 
+One env's seeds may come from several runs (``jaxstl compare --env hopper --seed 1
+--run-dir results/table4/hopper-seed1``: a seed per run fits a working session where three
+seeds in one program do not); they are pooled, and must be the same experiment.
+
 For each run directory it reads the evaluations of the last policies (``evaluation.csv``)
 and of the best ones (``eval-best/evaluation.csv``), the config and ``metrics.csv``, and
 writes, per env:
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import os
 import sys
 
@@ -132,21 +137,73 @@ def leader_sentence(env: str, stats: dict, which: str) -> str:
     return f"{which} policies: " + "; ".join(parts) + "."
 
 
-def env_section(run_dir: str, out_dir: str) -> str:
+# What may differ between the run directories of one env: which seeds each ran, and the
+# wall-clock limit (a step limit is what makes the runs comparable).
+PER_RUN_FIELDS = ("seed", "seeds", "time_budget_min")
+
+
+def group_by_env(run_dirs) -> dict:
+    """``{env: [run dirs]}`` in the order given. One env's seeds may come from several
+    ``jaxstl compare`` runs (``--seed N`` each), which must then be the same experiment:
+    the same config but for :data:`PER_RUN_FIELDS`."""
+    groups: dict = {}
+    configs = {}
+    for run in run_dirs:
+        config = load_config(run)
+        configs[run] = config
+        groups.setdefault(config.env, []).append(run)
+    for env, runs in groups.items():
+        first = dataclasses.asdict(configs[runs[0]])
+        for run in runs[1:]:
+            other = dataclasses.asdict(configs[run])
+            for name in first:
+                if name not in PER_RUN_FIELDS and first[name] != other[name]:
+                    raise RunDirError(f"{run} and {runs[0]} are both {env} but differ in "
+                                      f"{name} ({other[name]!r} vs {first[name]!r}): not one "
+                                      "experiment")
+    return groups
+
+
+def read_runs(runs, relative: str) -> dict:
+    """:func:`read_episodes` of ``relative`` in each run, the seeds merged; a seed of a
+    semantics found in two runs is refused."""
+    merged: dict = {}
+    where: dict = {}
+    for run in runs:
+        for sem, seeds in read_episodes(os.path.join(run, relative)).items():
+            for seed, metrics in seeds.items():
+                if (sem, seed) in where:
+                    raise RunDirError(f"{sem} seed {seed} is in both {where[sem, seed]} and "
+                                      f"{run}")
+                where[sem, seed] = run
+                merged.setdefault(sem, {})[seed] = metrics
+    return merged
+
+
+def env_section(runs, out_dir: str) -> str:
     from agents.plot import plot_runs
 
-    config = load_config(run_dir)
+    runs = [runs] if isinstance(runs, str) else list(runs)
+    configs = [load_config(run) for run in runs]
+    config = configs[0]
     env = config.env
-    last = {s: summarise(v) for s, v in read_episodes(
-        os.path.join(run_dir, "evaluation.csv")).items()}
-    best_path = os.path.join(run_dir, "eval-best", "evaluation.csv")
-    best = ({s: summarise(v) for s, v in read_episodes(best_path).items()}
-            if os.path.isfile(best_path) else None)
-    curves = plot_runs([run_dir], os.path.join(out_dir, f"{env}-curves.png"), [env],
+    last = {s: summarise(v) for s, v in read_runs(runs, "evaluation.csv").items()}
+    has_best = [os.path.isfile(os.path.join(run, "eval-best", "evaluation.csv"))
+                for run in runs]
+    if any(has_best) and not all(has_best):
+        missing = runs[has_best.index(False)]
+        raise RunDirError(f"{missing}: no eval-best/evaluation.csv, which the other {env} "
+                          "runs have")
+    best = ({s: summarise(v) for s, v in
+             read_runs(runs, os.path.join("eval-best", "evaluation.csv")).items()}
+            if all(has_best) else None)
+    curves = plot_runs(runs, os.path.join(out_dir, f"{env}-curves.png"), [env] * len(runs),
                        f"{env}: evaluations during training, one colour per semantics")
+    seeds = sorted({c.seed + k for c in configs for k in range(c.seeds)})
+    where = ", ".join(f"`{os.path.relpath(run, ROOT)}`" for run in runs)
     lines = [f"## {env}", "",
-             f"`{os.path.relpath(run_dir, ROOT)}`: {', '.join(config.semantics)}; "
-             f"{config.seeds} seed(s) from {config.seed}; {config.total_steps:,} env steps per "
+             f"{where}: {', '.join(config.semantics)}; seed(s) "
+             f"{', '.join(map(str, seeds))}; {config.total_steps:,} env steps per "
              f"run, {config.algorithm} {list(config.hidden_sizes)}, UTD {config.utd:g}, reward "
              f"spec {config.spec_form}"
              + (", gym's termination on in training" if config.terminate_when_unhealthy
@@ -177,7 +234,7 @@ def main(argv=None) -> int:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(out_dir, exist_ok=True)
     try:
-        sections = [env_section(run, out_dir) for run in args.runs]
+        sections = [env_section(runs, out_dir) for runs in group_by_env(args.runs).values()]
     except RunDirError as err:
         raise SystemExit(f"table4: {err}") from None
     head = ["# Table 4, ours beside the paper's", "",

@@ -134,6 +134,28 @@ def test_command_errors_name_the_culprit(argv, words, capsys):
     assert words in capsys.readouterr().err
 
 
+def _relabelled_copy(run: str, dest: str, seed: int, **changes) -> str:
+    """A copy of a one-seed run directory whose config and evaluations say ``seed``."""
+    import shutil
+
+    shutil.copytree(run, dest, ignore=shutil.ignore_patterns("checkpoints", "tb", ".lock"),
+                    symlinks=True)
+    config = json.loads(open(os.path.join(dest, "config.json")).read())
+    config.update(seed=seed, **changes)
+    open(os.path.join(dest, "config.json"), "w").write(json.dumps(config))
+    for name in ("evaluation.csv", os.path.join("eval-best", "evaluation.csv")):
+        path = os.path.join(dest, name)
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        for row in rows:
+            row["seed"] = str(seed) if row["semantics"] != "random" else row["seed"]
+        with open(path, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    return dest
+
+
 def test_compare_end_to_end_and_resume(tmp_path, capsys):
     run = str(tmp_path / "cmp")
     argv = ["compare", "--env", "point", "--semantics", "sss,classical", "--episodes", "4",
@@ -159,6 +181,18 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     assert "| SSS |" in text and "| Classical |" in text and "best SAT" in text
     assert "Best policies: SAT:" in text and "Last policies:" in text
     assert (tmp_path / "table4" / "point-curves.png").is_file()
+    # one env's seeds from two run directories are pooled (here a copy of the run relabelled
+    # as seed 1); the same seed twice, or two different experiments, are refused by name
+    twin = _relabelled_copy(run, str(tmp_path / "cmp-seed1"), seed=1)
+    assert table4([run, twin, "--out", str(report)]) == 0
+    text = report.read_text()
+    assert "seed(s) 0, 1" in text and "cmp-seed1" in text and "(seeds " in text
+    assert text.count("## point") == 1
+    with pytest.raises(SystemExit, match="seed 0 is in both"):
+        table4([run, run, "--out", str(report)])
+    other = _relabelled_copy(run, str(tmp_path / "cmp-other"), seed=2, gamma=0.5)
+    with pytest.raises(SystemExit, match="differ in gamma"):
+        table4([run, other, "--out", str(report)])
     rows_before = (tmp_path / "cmp" / "metrics.csv").read_text()
     # the same command again is refused: the directory holds a run, and nothing is touched
     assert main(argv) == 2
