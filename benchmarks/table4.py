@@ -180,6 +180,79 @@ def read_runs(runs, relative: str) -> dict:
     return merged
 
 
+# What the paper's published code did differently (docs/paper.md), by semantics: the causes
+# a gap between its row and ours can be put down to.
+KNOWN_CAUSES = {
+    "agm": "the paper's AGM `eventually` over an all-negative window returned -(G+1) instead "
+           "of 1-G, and a mostly negative reward with gym's termination on made dying early "
+           "pay (its saved AGM controllers ended episodes within 7-77 steps); ours is the "
+           "published AGM on the normalised spec",
+    "softmax": "the paper's SoftMax `always` over a positive window used exp(s) instead of "
+               "exp(-nu s), a soft max where a soft min belongs; ours is the published "
+               "SoftMax",
+    "lse": "unnormalised LSE with beta = 1 is offset by log(n) over an n-sample window, "
+           "which drowns the margins (in ours as in the paper's)",
+}
+SAT_GAP = 20        # episodes of 100
+DC_GAP = 2.0        # metres, and a factor of 2
+
+
+def _leaders(values: dict) -> list:
+    """The semantics with the top value (several where tied); none without values."""
+    present = {s: v for s, v in values.items() if v is not None and np.isfinite(v)}
+    if not present:
+        return []
+    top = max(present.values())
+    return [s for s, v in present.items() if v == top]
+
+
+def paper_comparison(env: str, ours: dict, steps: int) -> list:
+    """Sentences setting our last policies beside the paper's Table 4 (its final models):
+    whose lead agrees, and each row whose SAT or DC is far from the paper's, with the
+    known cause where docs/paper.md gives one."""
+    paper = PAPER_TABLE4.get(env, {})
+    if not paper:
+        return []
+    agree, differ = [], []
+    for name in SHOWN:
+        theirs = _leaders({s: (r[PAPER_INDEX[name]] if r[PAPER_INDEX[name]] is not None
+                               else None) for s, r in paper.items()})
+        mine = _leaders({s: (st[name]["mean"] if st.get(name) else None)
+                         for s, st in ours.items()})
+        if not theirs or not mine:
+            continue
+        names = lambda group: "/".join(PRETTY.get(s, s) for s in group)  # noqa: E731
+        if set(mine) & set(theirs):
+            agree.append(f"{name} ({names(mine)})")
+        else:
+            differ.append(f"{name} (ours {names(mine)}, the paper's {names(theirs)})")
+    lines = []
+    if agree or differ:
+        lines.append("Beside the paper's final models, our last policies' leaders "
+                     + (f"agree on {', '.join(agree)}" if agree else "agree on none")
+                     + (f"; they differ on {', '.join(differ)}" if differ else "") + ".")
+    for sem, stat in ours.items():
+        row = paper.get(sem)
+        if row is None:
+            continue
+        gaps = []
+        sat, their_sat = stat.get("SAT"), row[PAPER_INDEX["SAT"]]
+        if sat is not None and their_sat is not None and \
+                abs(100 * sat["mean"] - their_sat) >= SAT_GAP:
+            gaps.append(f"SAT {100 * sat['mean']:.0f} vs {their_sat}")
+        dc, their_dc = stat.get("DC"), row[PAPER_INDEX["DC"]]
+        if dc is not None and their_dc is not None:
+            low, high = sorted((dc["mean"], their_dc))
+            if high - low >= DC_GAP and (low <= 0 or high >= 2 * low):
+                gaps.append(f"DC {dc['mean']:.3g} vs {their_dc:g} m")
+        if gaps:
+            cause = KNOWN_CAUSES.get(sem, f"no cause known beyond the budget ({steps:,} env "
+                                     "steps of our CrossQ against 1M of the paper's SAC)")
+            lines.append(f"- {PRETTY.get(sem, sem)}: ours against the paper's, "
+                         f"{', '.join(gaps)}: {cause}.")
+    return lines
+
+
 def env_section(runs, out_dir: str) -> str:
     from agents.plot import plot_runs
 
@@ -221,7 +294,11 @@ def env_section(runs, out_dir: str) -> str:
         cells += [_paper(env, sem, m) for m in SHOWN]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", (leader_sentence(env, best, "Best") + " ") if best else "",
-              leader_sentence(env, last, "Last"), "",
+              leader_sentence(env, last, "Last"), ""]
+    comparison = paper_comparison(env, last, config.total_steps)
+    if comparison:
+        lines += comparison + [""]
+    lines += [
               f"![{env} curves]({os.path.relpath(curves, out_dir)})", ""]
     return "\n".join(lines)
 

@@ -298,3 +298,29 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     b = episode(other, jax.random.PRNGKey(0))
     assert episode._cache_size() == 1
     assert not np.allclose(np.asarray(a[1]), np.asarray(b[1]))   # it did use the parameters
+
+
+def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
+    """Leaders agree or differ against PAPER_TABLE4; a row far from the paper's (SAT by 20
+    episodes, DC by 2 m and a factor 2) is listed with its known cause, a close one not."""
+    from benchmarks.table4 import KNOWN_CAUSES, paper_comparison
+
+    def stat(mean):
+        return {"mean": mean, "std": 0.0, "count": None, "episodes": 100, "seed_means": [mean]}
+
+    ours = {"classical": {"SAT": stat(0.95), "MoS": stat(0.3), "DC": stat(9.0)},   # paper 99, 8.56
+            "agm": {"SAT": stat(0.99), "MoS": stat(0.3), "DC": stat(20.0)},        # paper 0, -0.07
+            "sss": {"SAT": stat(1.0), "MoS": stat(0.8), "DC": stat(21.0)}}         # paper 100, 18.71
+    lines = paper_comparison("walker2d", ours, 150_000)
+    assert lines[0].startswith("Beside the paper's final models")
+    assert "SAT (SSS)" in lines[0] and "DC (SSS)" in lines[0]
+    assert "they differ on MoS (ours SSS, the paper's Classical)" in lines[0]
+    gaps = lines[1:]
+    assert len(gaps) == 1 and gaps[0].startswith("- AGM:")
+    assert "SAT 99 vs 0" in gaps[0] and "DC 20 vs -0.07 m" in gaps[0]
+    assert KNOWN_CAUSES["agm"] in gaps[0]
+    # a gap without a known cause names the budget; an env the paper lacks gives nothing
+    ours["classical"]["DC"] = stat(30.0)
+    assert any("Classical" in g and "150,000 env steps" in g
+               for g in paper_comparison("walker2d", ours, 150_000))
+    assert paper_comparison("point", ours, 10) == []
