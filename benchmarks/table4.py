@@ -191,7 +191,11 @@ KNOWN_CAUSES = {
                "exp(-nu s), a soft max where a soft min belongs; ours is the published "
                "SoftMax",
     "lse": "unnormalised LSE with beta = 1 is offset by log(n) over an n-sample window, "
-           "which drowns the margins (in ours as in the paper's)",
+           "which drowns the speed margin (DC about 0 in ours as in the paper's); the "
+           "paper's LSE controllers, with gym's termination on and a mostly negative "
+           "reward, learned to fall within 7-77 steps, which SAT counts as a violation, "
+           "while ours train with termination only where it is the spec's safety part and "
+           "may stand still safely",
 }
 SAT_GAP = 20        # episodes of 100
 DC_GAP = 2.0        # metres, and a factor of 2
