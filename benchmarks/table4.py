@@ -143,22 +143,21 @@ PER_RUN_FIELDS = ("seed", "seeds", "time_budget_min")
 
 
 def group_by_env(run_dirs) -> dict:
-    """``{env: [run dirs]}`` in the order given. One env's seeds may come from several
-    ``jaxstl compare`` runs (``--seed N`` each), which must then be the same experiment:
-    the same config but for :data:`PER_RUN_FIELDS`."""
+    """``{env: [(run dir, its config), ...]}`` in the order given. One env's seeds may come from
+    several ``jaxstl compare`` runs (``--seed N`` each), which must then be the same
+    experiment: the same config but for :data:`PER_RUN_FIELDS`."""
     groups: dict = {}
-    configs = {}
     for run in run_dirs:
         config = load_config(run)
-        configs[run] = config
-        groups.setdefault(config.env, []).append(run)
-    for env, runs in groups.items():
-        first = dataclasses.asdict(configs[runs[0]])
-        for run in runs[1:]:
-            other = dataclasses.asdict(configs[run])
+        groups.setdefault(config.env, []).append((run, config))
+    for env, configs in groups.items():
+        (first_run, first), *others = configs
+        first = dataclasses.asdict(first)
+        for run, config in others:
+            other = dataclasses.asdict(config)
             for name in first:
                 if name not in PER_RUN_FIELDS and first[name] != other[name]:
-                    raise RunDirError(f"{run} and {runs[0]} are both {env} but differ in "
+                    raise RunDirError(f"{run} and {first_run} are both {env} but differ in "
                                       f"{name} ({other[name]!r} vs {first[name]!r}): not one "
                                       "experiment")
     return groups
@@ -219,8 +218,7 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
         return []
     agree, differ = [], []
     for name in SHOWN:
-        theirs = _leaders({s: (r[PAPER_INDEX[name]] if r[PAPER_INDEX[name]] is not None
-                               else None) for s, r in paper.items()})
+        theirs = _leaders({s: r[PAPER_INDEX[name]] for s, r in paper.items()})
         mine = _leaders({s: (st[name]["mean"] if st.get(name) else None)
                          for s, st in ours.items()})
         if not theirs or not mine:
@@ -257,12 +255,12 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
     return lines
 
 
-def env_section(runs, out_dir: str) -> str:
+def env_section(configs: list, out_dir: str) -> str:
+    """One env's section from its ``[(run dir, its config), ...]`` (:func:`group_by_env`)."""
     from agents.plot import plot_runs
 
-    runs = [runs] if isinstance(runs, str) else list(runs)
-    configs = [load_config(run) for run in runs]
-    config = configs[0]
+    runs = [run for run, _ in configs]
+    config = configs[0][1]
     env = config.env
     last = {s: summarise(v) for s, v in read_runs(runs, "evaluation.csv").items()}
     has_best = [os.path.isfile(os.path.join(run, "eval-best", "evaluation.csv"))
@@ -276,7 +274,7 @@ def env_section(runs, out_dir: str) -> str:
             if all(has_best) else None)
     curves = plot_runs(runs, os.path.join(out_dir, f"{env}-curves.png"), [env] * len(runs),
                        f"{env}: evaluations during training, one colour per semantics")
-    seeds = sorted({c.seed + k for c in configs for k in range(c.seeds)})
+    seeds = sorted({c.seed + k for _, c in configs for k in range(c.seeds)})
     where = ", ".join(f"`{os.path.relpath(run, ROOT)}`" for run in runs)
     lines = [f"## {env}", "",
              f"{where}: {', '.join(config.semantics)}; seed(s) "
@@ -315,7 +313,8 @@ def main(argv=None) -> int:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(out_dir, exist_ok=True)
     try:
-        sections = [env_section(runs, out_dir) for runs in group_by_env(args.runs).values()]
+        sections = [env_section(configs, out_dir)
+                    for configs in group_by_env(args.runs).values()]
     except RunDirError as err:
         raise SystemExit(f"table4: {err}") from None
     head = ["# Table 4, ours beside the paper's", "",

@@ -88,6 +88,15 @@ def _resolve(known: Optional[EnvSpec], env, spec, semantics, safety, signal_name
     return resolved.formula, resolved.safety, resolved.semantics
 
 
+def _scored_spec(known: Optional[EnvSpec], env, spec, safety, phi, sem):
+    """What the wrappers' episode statistics score: the spec as written under classical
+    semantics (whatever the reward's semantics and form), as agents.evaluate does; None
+    where the reward already is that robustness (a classical reward on the spec as
+    written), so that no second monitor runs on the per-step path."""
+    scored = _resolve(known, env, spec, "classical", safety, None, "as-written")[0]
+    return None if (sem.name == "classical" and scored == phi) else scored
+
+
 class _MonitorBank:
     """The reward and safety monitors of ``streams`` streams, stepped together.
 
@@ -184,13 +193,8 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         self.read_signals = mujoco_signals(known) if signals is None else signals
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
-        # the episode statistics score the spec as written under classical semantics
-        # (whatever the reward's semantics and form), as agents.evaluate does
-        scored = _resolve(known, env, spec, "classical", safety, None, "as-written")[0]
-        # a classical reward on the spec as written is that robustness already: no second
-        # monitor on this per-step path
-        self._scored = None if (sem.name == "classical" and scored == phi) else \
-            jaxstl.HostMonitor(scored, "classical")
+        scored = _scored_spec(known, env, spec, safety, phi, sem)
+        self._scored = None if scored is None else jaxstl.HostMonitor(scored, "classical")
         self._episode = None
         if monitor == "host":
             # one stream: its two monitors, called directly (no arrays on the way)
@@ -357,10 +361,8 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
                                     known.signal_doc if known is not None else None, spec_form)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, self.num_envs, monitor)
-        # the episode statistics score the spec as written under classical semantics, as
-        # STLReward's do; a classical reward on that spec is that robustness already
-        scored = _resolve(known, env, spec, "classical", safety, None, "as-written")[0]
-        self._scored = None if (sem.name == "classical" and scored == phi) else \
+        scored = _scored_spec(known, env, spec, safety, phi, sem)
+        self._scored = None if scored is None else \
             _MonitorBank(scored, None, jaxstl.semantics("classical"), self.num_envs, monitor)
         self._names = tuple(sorted(set(self._bank.names)
                                    | set(self._scored.names if self._scored else ())))
