@@ -431,3 +431,21 @@ def test_make_vec_trains_as_coded_and_scores_as_written():
     for key, value in inner["stl_episode"].items():
         assert info["stl_episode"][key][0] == pytest.approx(value, rel=1e-6, abs=1e-9), key
     vec.close()
+
+
+def test_the_swimmer_reward_pays_a_swimming_stroke_more_than_standing_still():
+    """benchmarks/swimmer_gaits.py's claim, on one episode each: a PD-tracked travelling wave
+    swims forward with the safety part held and earns more SSS reward per step than the
+    zero action (fails if the reward ignored speed or the safety bound were mis-signed)."""
+    from benchmarks.swimmer_gaits import run_episode
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        still = run_episode(None, seed=0, semantics="sss", spec_form="as-coded")
+        stroke = run_episode((0.6, 25, -np.pi / 2), seed=0, semantics="sss",
+                             spec_form="as-coded")
+        backwards = run_episode((0.6, 25, np.pi / 2), seed=0, semantics="sss",
+                                spec_form="as-coded")
+    assert stroke["sat"] == still["sat"] == 1.0
+    assert stroke["DC"] > 7.2 and abs(still["DC"]) < 2.0 and backwards["DC"] < -5.0
+    assert stroke["reward"] > still["reward"] + 0.1 > backwards["reward"] + 0.1
