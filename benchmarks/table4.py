@@ -250,9 +250,23 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
         if gaps:
             cause = KNOWN_CAUSES.get(sem, f"no cause known beyond the budget ({steps:,} env "
                                      "steps of our CrossQ against 1M of the paper's SAC)")
+            split = _seeds_split(sat, their_sat)
             lines.append(f"- {PRETTY.get(sem, sem)}: ours against the paper's, "
-                         f"{', '.join(gaps)}: {cause}.")
+                         f"{', '.join(gaps)}: {split + '; ' if split else ''}{cause}.")
     return lines
+
+
+def _seeds_split(sat, their_sat) -> str:
+    """Where seeds disagree about SAT across the paper's figure (some within SAT_GAP of it,
+    some not), say so: the pooled gap is then some seeds' failure, not the semantics'."""
+    if sat is None or their_sat is None or len(sat["seed_means"]) < 2:
+        return ""
+    near = [abs(100 * m - their_sat) < SAT_GAP for m in sat["seed_means"]]
+    if all(near) or not any(near):
+        return ""
+    per_seed = ", ".join(f"{m:.0%}" for m in sat["seed_means"])
+    return (f"the seeds disagree (SAT {per_seed} per seed): {sum(near)} of {len(near)} "
+            "match the paper's, the gap is the others'")
 
 
 def env_section(configs: list, out_dir: str) -> str:

@@ -324,3 +324,10 @@ def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
     assert any("Classical" in g and "150,000 env steps" in g
                for g in paper_comparison("walker2d", ours, 150_000))
     assert paper_comparison("point", ours, 10) == []
+    # seeds that disagree about SAT across the paper's figure are named, agreeing ones not
+    ours["classical"]["SAT"] = {**stat(2 / 3), "seed_means": [1.0, 1.0, 0.0]}
+    split = [g for g in paper_comparison("walker2d", ours, 150_000) if g.startswith("- Classical")]
+    assert len(split) == 1 and "SAT 100%, 100%, 0% per seed" in split[0] \
+        and "2 of 3 match the paper's" in split[0]
+    ours["classical"]["SAT"] = {**stat(0.1), "seed_means": [0.2, 0.0]}
+    assert not any("seeds disagree" in g for g in paper_comparison("walker2d", ours, 150_000))
