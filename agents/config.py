@@ -105,6 +105,9 @@ class SACConfig:
         "generalized).")
     terminate_when_unhealthy: bool = _field(
         True, "Gym's termination on unhealthy states (the paper keeps it on).")
+    terminate_when_unsafe: bool = _field(
+        False, "End a training episode at the first step where the spec's safety part is "
+        "violated (its own health check; evaluation never does).")
     solver_iterations: int = _field(
         0, "MJX solver iterations (0: the env's own; benchmarks/mjx_solver.py measures 1).")
     ls_iterations: int = _field(0, "MJX solver line-search iterations (0: the env's own).")
@@ -253,7 +256,8 @@ FIELD_GROUPS = {
                   "renorm_momentum", "renorm_warmup", "gamma", "tau", "init_alpha",
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
-            "terminate_when_unhealthy", "solver_iterations", "ls_iterations"),
+            "terminate_when_unhealthy", "terminate_when_unsafe", "solver_iterations",
+            "ls_iterations"),
     "evaluation": ("eval_every", "eval_episodes", "best_tie_band"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""

@@ -61,6 +61,7 @@ class Trainer:
             envs.make(config.env, semantics=name, num_envs=config.num_envs,
                       episode_length=config.episode_length, backend=config.env_backend,
                       terminate_when_unhealthy=config.terminate_when_unhealthy,
+                      terminate_when_unsafe=config.terminate_when_unsafe,
                       solver=config.solver or None, spec_form=config.spec_form,
                       **config.env_spec)
             for name in config.semantics)

@@ -296,7 +296,9 @@ def env_section(configs: list, out_dir: str) -> str:
              f"run, {config.algorithm} {list(config.hidden_sizes)}, UTD {config.utd:g}, reward "
              f"spec {config.spec_form}"
              + (", gym's termination on in training" if config.terminate_when_unhealthy
-                else "") + ".", ""]
+                else "")
+             + (", episodes ended at a safety violation in training"
+                if config.terminate_when_unsafe else "") + ".", ""]
     header = ["semantics"]
     if best is not None:
         header += [f"best {m}" for m in SHOWN]

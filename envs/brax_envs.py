@@ -73,10 +73,12 @@ def strongly_typed(tree):
 class STLEnv:
     """One Brax env with the online robustness of ``formula`` as its reward."""
 
-    def __init__(self, env, formula, semantics, signals: Callable, safety=None):
+    def __init__(self, env, formula, semantics, signals: Callable, safety=None,
+                 terminate_when_unsafe: bool = False):
         self.env = env
         self.monitor = jaxstl.Monitor(formula, semantics)
         self.safety_monitor = jaxstl.Monitor(safety, "classical") if safety is not None else None
+        self.terminate_when_unsafe = terminate_when_unsafe
         self.read_signals = signals
 
     observation_size = property(lambda self: self.env.observation_size)
@@ -115,7 +117,12 @@ class STLEnv:
         metrics = {**nxt.metrics, "default_reward": nxt.reward}
         info, metrics, rho = self._feed(nxt.info, metrics, state.pipeline_state,
                                         nxt.pipeline_state, action, fresh=False)
-        return nxt.replace(reward=rho, info=info, metrics=metrics)
+        done = nxt.done
+        if self.terminate_when_unsafe:
+            # the spec's own safety part as the health check: a violation ends the episode,
+            # and with it the positive rewards a shadow-lifting semantics would still pay
+            done = jnp.maximum(done, (metrics["safety"] < 0).astype(done.dtype))
+        return nxt.replace(reward=rho, done=done, info=info, metrics=metrics)
 
 
 class BatchedSTLEnv:
@@ -236,7 +243,7 @@ def register(name: str, factory: Callable, spec: str, signals: Callable,
 def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
          num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
          terminate_when_unhealthy: bool = True, solver: Optional[dict] = None,
-         spec_form: str = "as-written", **options):
+         spec_form: str = "as-written", terminate_when_unsafe: bool = False, **options):
     """One of the six benchmarks (or a registered env) with the STL reward.
 
     ``backend``: the Brax physics backend (default: the env's own, MJX; Swimmer:
@@ -245,8 +252,10 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     ``envs.specs.SPEC_FORMS``). ``safety``: the formula behind ``metrics["safety"]`` (default: the
     spec's ``always`` part). ``solver``: MJX solver options set on the model, e.g.
     ``{"iterations": 1, "ls_iterations": 4}`` (what Brax itself uses for Ant and Humanoid;
-    ``benchmarks/mjx_solver.py`` measures speed and drift). ``options`` go to the Brax env's
-    constructor."""
+    ``benchmarks/mjx_solver.py`` measures speed and drift). ``terminate_when_unsafe``: end an
+    episode at the first step whose safety part has negative classical robustness (the
+    spec's safety part as the health check; ValueError without one). ``options`` go to the
+    Brax env's constructor."""
     sem = jaxstl.semantics(semantics)
     entry = _registered(name)
     if entry is not None:
@@ -260,6 +269,9 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
                             default_spec=default_spec, default_safety=default_safety,
                             signal_names=names)
     formula, safety = resolved.formula, resolved.safety
+    if terminate_when_unsafe and safety is None:
+        raise ValueError(f"terminate_when_unsafe needs a safety part to watch, and {name}'s "
+                         "spec has no top-level always part: pass safety=...")
     if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
         backend = "generalized" if bench is not None and bench.name == "swimmer" else "mjx"
     if backend not in BACKENDS:
@@ -303,7 +315,7 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
         signals = benchmark_signals(bench, env)
     if solver:
         env.sys = env.sys.tree_replace({f"opt.{k}": v for k, v in solver.items()})
-    stl = STLEnv(env, formula, sem, signals, safety)
+    stl = STLEnv(env, formula, sem, signals, safety, terminate_when_unsafe)
     return stl if num_envs is None else BatchedSTLEnv(stl, num_envs, episode_length)
 
 

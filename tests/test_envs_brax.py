@@ -276,3 +276,23 @@ def test_brax_and_gymnasium_forms_read_the_same_signals_at_reset(name):
     if "z" in gym_signals and name in ("hopper", "walker2d"):
         assert abs(float(brax_signals["z"]) - gym_signals["z"]) < 0.02
         assert float(brax_signals["z"]) > 1.2
+
+
+def test_terminate_when_unsafe_ends_the_episode_at_the_first_violation():
+    """With the spec's safety part as the health check, the first step whose safety
+    robustness is negative (|x| > 1.5 for the point mass) terminates; without it the same
+    actions run on (the point's own limit, 5, is never reached)."""
+    actions = jnp.ones((25, 2, 1))         # x reaches 2.75-3.75: past 1.5, short of 5
+    plain = envs.make("point", semantics="sss", num_envs=2, episode_length=100, limit=5.0)
+    *_, terminated, truncated, _, _ = rollout(plain, actions)
+    assert not terminated.any() and not truncated.any()
+    watched = envs.make("point", semantics="sss", num_envs=2, episode_length=100, limit=5.0,
+                        terminate_when_unsafe=True)
+    first, obs, term_obs, reward, terminated, truncated, valid, _ = rollout(watched, actions)
+    assert terminated.any() and not truncated.any()
+    for i in range(2):
+        t = int(np.argwhere(terminated[:, i])[0, 0])
+        assert abs(term_obs[t, i, 0]) > 1.5             # the violating state ends it ...
+        assert t == 0 or abs(term_obs[t - 1, i, 0]) <= 1.5   # ... and the first one does
+    with pytest.raises(ValueError, match="needs a safety part"):
+        envs.make("point", spec="eventually[0,3](v > 0.2)", terminate_when_unsafe=True)
