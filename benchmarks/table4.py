@@ -196,6 +196,10 @@ KNOWN_CAUSES = {
            "while ours train with termination only where it is the spec's safety part and "
            "may stand still safely",
 }
+NEEDS_SAFETY = {"softmax", "lse"}
+"""Semantics whose known cause acts through the spec's safety (``always``) part: the
+SoftMax bug is in ``always``, LSE's offset drowns a margin only in a conjunction. An env
+whose spec has none (HalfCheetah) does not get them."""
 SAT_GAP = 20        # episodes of 100
 DC_GAP = 2.0        # metres, and a factor of 2
 
@@ -233,23 +237,29 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
         lines.append("Beside the paper's final models, our last policies' leaders "
                      + (f"agree on {', '.join(agree)}" if agree else "agree on none")
                      + (f"; they differ on {', '.join(differ)}" if differ else "") + ".")
+    has_safety = any(stat.get("SAT") is not None for stat in ours.values())
     for sem, stat in ours.items():
         row = paper.get(sem)
         if row is None:
             continue
-        gaps = []
+        gaps, ahead = [], []
         sat, their_sat = stat.get("SAT"), row[PAPER_INDEX["SAT"]]
         if sat is not None and their_sat is not None and \
                 abs(100 * sat["mean"] - their_sat) >= SAT_GAP:
             gaps.append(f"SAT {100 * sat['mean']:.0f} vs {their_sat}")
+            ahead.append(100 * sat["mean"] > their_sat)
         dc, their_dc = stat.get("DC"), row[PAPER_INDEX["DC"]]
         if dc is not None and their_dc is not None:
             low, high = sorted((dc["mean"], their_dc))
             if high - low >= DC_GAP and (low <= 0 or high >= 2 * low):
                 gaps.append(f"DC {dc['mean']:.3g} vs {their_dc:g} m")
+                ahead.append(dc["mean"] > their_dc)
         if gaps:
-            cause = KNOWN_CAUSES.get(sem, f"no cause known beyond the budget ({steps:,} env "
-                                     "steps of our CrossQ against 1M of the paper's SAC)")
+            cause = KNOWN_CAUSES.get(sem) if has_safety or sem not in NEEDS_SAFETY else None
+            if cause is None:
+                budget = f"{steps:,} env steps of our CrossQ against 1M of the paper's SAC"
+                cause = (f"no cause known; ours is ahead with fewer steps ({budget})"
+                         if all(ahead) else f"no cause known beyond the budget ({budget})")
             split = _seeds_split(sat, their_sat)
             lines.append(f"- {PRETTY.get(sem, sem)}: ours against the paper's, "
                          f"{', '.join(gaps)}: {split + '; ' if split else ''}{cause}.")

@@ -331,3 +331,11 @@ def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
         and "2 of 3 match the paper's" in split[0]
     ours["classical"]["SAT"] = {**stat(0.1), "seed_means": [0.2, 0.0]}
     assert not any("seeds disagree" in g for g in paper_comparison("walker2d", ours, 150_000))
+    # a spec without a safety part (HalfCheetah): LSE's offset and SoftMax's `always` bug
+    # are not its causes; a row ahead of the paper's says so rather than blame the budget
+    cheetah = {"lse": {"SAT": None, "MoS": stat(8.0), "DC": stat(301.0)},   # paper 111.86
+               "softmax": {"SAT": None, "MoS": stat(1.0), "DC": stat(100.0)}}  # paper 471
+    lines = {g.split(":")[0]: g for g in paper_comparison("halfcheetah", cheetah, 150_000)[1:]}
+    assert KNOWN_CAUSES["lse"] not in lines["- LSE"] and "ours is ahead" in lines["- LSE"]
+    assert KNOWN_CAUSES["softmax"] not in lines["- SoftMax"] \
+        and "beyond the budget" in lines["- SoftMax"]
