@@ -57,6 +57,7 @@ def run_episode(gait, seed: int, semantics: str, spec_form: str) -> dict:
         total += reward
         if terminated or truncated:
             break
+    env.close()
     episode = info["stl_episode"]
     return {"reward": total / episode["length"], "DC": float(data.qpos[0]) - x0,
             "sat": episode["sat"], "mos": episode["mos"]}

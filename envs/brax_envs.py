@@ -271,7 +271,7 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     formula, safety = resolved.formula, resolved.safety
     if terminate_when_unsafe and safety is None:
         raise ValueError(f"terminate_when_unsafe needs a safety part to watch, and {name}'s "
-                         "spec has no top-level always part: pass safety=...")
+                         "spec has no top-level always part: pass safety=... (--safety)")
     if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
         backend = "generalized" if bench is not None and bench.name == "swimmer" else "mjx"
     if backend not in BACKENDS:
