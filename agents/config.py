@@ -108,6 +108,9 @@ class SACConfig:
     terminate_when_unsafe: bool = _field(
         False, "End a training episode at the first step where the spec's safety part is "
         "violated (its own health check; evaluation never does).")
+    terminate_when_unsafe_from: int = _field(
+        0, "With terminate_when_unsafe: env steps of training before it takes effect (0: from "
+        "the first), so that a run can find a gait before violations end its episodes.")
     solver_iterations: int = _field(
         0, "MJX solver iterations (0: the env's own; benchmarks/mjx_solver.py measures 1).")
     ls_iterations: int = _field(0, "MJX solver line-search iterations (0: the env's own).")
@@ -256,7 +259,8 @@ FIELD_GROUPS = {
                   "renorm_momentum", "renorm_warmup", "gamma", "tau", "init_alpha",
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
-            "terminate_when_unhealthy", "terminate_when_unsafe", "solver_iterations",
+            "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
+            "solver_iterations",
             "ls_iterations"),
     "evaluation": ("eval_every", "eval_episodes", "best_tie_band"),
 }
@@ -278,7 +282,7 @@ def validate(config: SACConfig) -> SACConfig:
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             _fail(name, value, "must be a positive integer")
     for name in ("learning_starts", "checkpoint_every", "seed", "solver_iterations",
-                 "ls_iterations", "renorm_warmup", "eval_every"):
+                 "ls_iterations", "renorm_warmup", "eval_every", "terminate_when_unsafe_from"):
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             _fail(name, value, "must be a non-negative integer")
@@ -345,6 +349,9 @@ def validate(config: SACConfig) -> SACConfig:
               f"the buffer must hold a batch ({config.batch_size}) when updates start")
     if config.driver not in ("scan", "loop"):
         _fail("driver", config.driver, "choose 'scan' or 'loop'")
+    if config.terminate_when_unsafe_from and not config.terminate_when_unsafe:
+        _fail("terminate_when_unsafe_from", config.terminate_when_unsafe_from,
+              "delays terminate_when_unsafe, which is off (--terminate-when-unsafe)")
     return config
 
 

@@ -104,7 +104,13 @@ class Trainer:
         else:
             action = jax.random.uniform(act_key, (cfg.num_envs, self.action_size),
                                         minval=-1.0, maxval=1.0)
-        nxt = env.step(run.env_state, action)
+        env_state = run.env_state
+        if cfg.terminate_when_unsafe_from:
+            # the safety part ends episodes only from this many env steps on
+            ends = jnp.full((cfg.num_envs,), run.env_steps >= cfg.terminate_when_unsafe_from)
+            env_state = env_state.replace(
+                info={**env_state.info, "unsafe_ends_episode": ends})
+        nxt = env.step(env_state, action)
         info = nxt.info
         terminated, truncated, valid = info["terminated"], info["truncated"], info["valid"]
         done = terminated | truncated

@@ -107,6 +107,10 @@ class STLEnv:
         metrics = {**state.metrics, "default_reward": jnp.zeros(())}
         info, metrics, _ = self._feed(state.info, metrics, None, state.pipeline_state, zero,
                                       fresh=True)
+        if self.terminate_when_unsafe:
+            # whether a violation ends the episode now: a caller (the trainer's
+            # terminate_when_unsafe_from) may switch it off for a while by editing the state
+            info["unsafe_ends_episode"] = jnp.array(True)
         return state.replace(reward=jnp.zeros(()), info=info, metrics=metrics)
 
     def step(self, state, action: jax.Array):
@@ -121,7 +125,9 @@ class STLEnv:
         if self.terminate_when_unsafe:
             # the spec's own safety part as the health check: a violation ends the episode,
             # and with it the positive rewards a shadow-lifting semantics would still pay
-            done = jnp.maximum(done, (metrics["safety"] < 0).astype(done.dtype))
+            ends = state.info["unsafe_ends_episode"]
+            info["unsafe_ends_episode"] = ends
+            done = jnp.maximum(done, ((metrics["safety"] < 0) & ends).astype(done.dtype))
         return nxt.replace(reward=rho, done=done, info=info, metrics=metrics)
 
 

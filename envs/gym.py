@@ -171,16 +171,18 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     With ``semantics="agm"`` and the default spec, the spec's normalised form is used.
     ``monitor``: ``"host"`` (default) or ``"jax"`` (see :data:`MONITORS`). ``spec_form``:
     the default spec as written or as the paper's code trained on it
-    (``envs.specs.SPEC_FORMS``).
+    (``envs.specs.SPEC_FORMS``). ``terminate_when_unsafe``: end the episode
+    (``terminated``, ``info["stl_unsafe"]``) at the first step whose safety value is
+    negative, as ``envs.make``'s option does for the Brax envs.
     """
 
     def __init__(self, env: gymnasium.Env, spec=None, signals: Optional[Callable] = None,
                  semantics="sss", safety=None, monitor: str = "host",
-                 spec_form: str = "as-written"):
+                 spec_form: str = "as-written", terminate_when_unsafe: bool = False):
         # recorded so that gymnasium can re-create the wrapped env (env_checker does)
         gymnasium.utils.RecordConstructorArgs.__init__(
             self, spec=spec, signals=signals, semantics=semantics, safety=safety,
-            monitor=monitor, spec_form=spec_form)
+            monitor=monitor, spec_form=spec_form, terminate_when_unsafe=terminate_when_unsafe)
         gymnasium.Wrapper.__init__(self, env)
         known = _known_spec(env)
         if spec is None and known is None:
@@ -191,6 +193,10 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         phi, safety, sem = _resolve(known, env, spec, semantics, safety,
                                     known.signal_doc if signals is None else None, spec_form)
         self.read_signals = mujoco_signals(known) if signals is None else signals
+        if terminate_when_unsafe and safety is None:
+            raise ValueError(f"terminate_when_unsafe needs a safety part to watch, and the spec "
+                             f"{phi} has none: pass safety=...")
+        self.terminate_when_unsafe = bool(terminate_when_unsafe)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
         scored = _scored_spec(known, env, spec, safety, phi, sem)
@@ -262,6 +268,8 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         episode[2] += classical
         if self.safety_formula is not None:
             episode[3] = episode[3] and info["stl_safety"] > 0
+            if self.terminate_when_unsafe and info["stl_safety"] < 0:
+                info["stl_unsafe"], terminated = True, True
         if terminated or truncated:
             # like RecordEpisodeStatistics' info["episode"]: the paper's SAT and MoS of the
             # episode (agents.evaluate.episode_metrics's definitions) and the STL return
@@ -492,7 +500,8 @@ class _VectorEpisodes:
 
 def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
                  spec_form: str = "as-written", signals=None,
-                 episode_steps: Optional[int] = None, **gym_kwargs) -> STLReward:
+                 episode_steps: Optional[int] = None, terminate_when_unsafe: bool = False,
+                 **gym_kwargs) -> STLReward:
     """What ``gymnasium.make("jaxstl/Hopper-v5", ...)`` builds (``envs.gym_ids``): the
     gymnasium env ``base_id`` (with ``gym_kwargs``) in :class:`STLReward`.
 
@@ -501,7 +510,8 @@ def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor:
     gymnasium's own ``max_episode_steps=`` wraps outside it, where it cannot."""
     inner = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
     return STLReward(inner, spec=spec, signals=signals, semantics=semantics, safety=safety,
-                     monitor=monitor, spec_form=spec_form)
+                     monitor=monitor, spec_form=spec_form,
+                     terminate_when_unsafe=terminate_when_unsafe)
 
 
 def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None,

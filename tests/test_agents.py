@@ -272,6 +272,34 @@ def test_resume_equals_uninterrupted(trainer2, tmp_path):
     assert (tmp_path / "cut" / "policy" / "policy.json").is_file()
 
 
+def test_terminate_when_unsafe_from_changes_nothing_before_its_step():
+    """With ``terminate_when_unsafe_from=800`` the run is the plain one, episode for
+    episode, up to env step 800; from there violations of the safety part (here a tight
+    |x| < 0.6, which random actions leave often) end episodes: more, shorter ones."""
+    from agents.train import prepare
+
+    tight = dict(spec="eventually[0,3](v > 0.2) and always[0,5](abs(x) < 0.6)",
+                 safety="always[0,5](abs(x) < 0.6)", semantics="classical", seeds=1,
+                 **SMALL)
+    histories = []
+    for extra in ({}, {"terminate_when_unsafe": True, "terminate_when_unsafe_from": 800}):
+        trainer = prepare(config_from("quick", "point", **tight, **extra))
+        runs, history = trainer.init(), []
+        for i in range(4):                      # random actions only: no update compiled
+            runs, acc = trainer.chunk(runs, False, env_steps=i * 400)
+            (only,) = jax.device_get(acc)             # one semantics
+            history.append({k: float(np.sum(v)) for k, v in only.items()})
+        histories.append(history)
+    plain, delayed = histories
+    assert plain[:2] == delayed[:2]                          # steps 0-800: the same run
+    for before, after in zip(plain[2:], delayed[2:]):        # steps 800-1600
+        assert after["episodes"] > before["episodes"]
+        assert after["episode_length"] / after["episodes"] < \
+            before["episode_length"] / max(before["episodes"], 1)
+    with pytest.raises(ConfigError, match="terminate_when_unsafe_from.*off"):
+        config_from("quick", "point", terminate_when_unsafe_from=800)
+
+
 def test_loop_driver_equals_scan(trainer2):
     from agents.train import prepare
 

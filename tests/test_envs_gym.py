@@ -151,6 +151,26 @@ def test_custom_env_custom_signals_and_nonfinite_signals():
     assert reward == 0.0 and terminated and info["stl_nonfinite"]
 
 
+def test_terminate_when_unsafe_ends_the_gym_episode_at_the_first_violation():
+    """Hopper with gym's health check off falls and lies there: the wrapper ends the
+    episode at the first step whose safety value is negative, where the plain wrapper,
+    given the same actions, runs on."""
+    def hopper(**kwargs):
+        return STLReward(gym.make("Hopper-v5", terminate_when_unhealthy=False), **kwargs)
+
+    watched = hopper(terminate_when_unsafe=True)
+    _, _, infos = rollout(watched, 400)
+    assert infos[-1]["stl_unsafe"] and infos[-1]["stl_safety"] < 0
+    assert all(i["stl_safety"] >= 0 and "stl_unsafe" not in i for i in infos[:-1])
+    assert infos[-1]["stl_episode"]["sat"] == 0.0
+    _, _, plain = rollout(hopper(), len(infos) + 5)
+    assert len(plain) == len(infos) + 5 and plain[len(infos) - 1]["stl_safety"] < 0
+    with pytest.raises(ValueError, match="needs a safety part"):
+        STLReward(gym.make("CartPole-v1"), spec="eventually[0,3](x > 1)",
+                  signals=lambda env, obs, action: {"x": float(obs[0])},
+                  terminate_when_unsafe=True)
+
+
 def test_spec_table():
     assert len(ENV_SPECS) == 6
     for spec in ENV_SPECS.values():
