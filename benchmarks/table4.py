@@ -39,6 +39,7 @@ if ROOT not in sys.path:
 import numpy as np  # noqa: E402
 
 from agents.compare import PAPER_TABLE4  # noqa: E402
+from agents.config import config_from  # noqa: E402
 from agents.metrics import TABLE4_METRICS  # noqa: E402
 from agents.rundir import RunDirError, load_config  # noqa: E402
 from jaxstl.atomic import write_text  # noqa: E402
@@ -257,7 +258,9 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
         if gaps:
             cause = KNOWN_CAUSES.get(sem) if has_safety or sem not in NEEDS_SAFETY else None
             if cause is None:
-                budget = f"{steps:,} env steps of our CrossQ against 1M of the paper's SAC"
+                theirs = config_from("paper", env).total_steps if env in PAPER_TABLE4 else 0
+                budget = (f"{steps:,} env steps of our CrossQ against {theirs // 10**6}M of "
+                          "the paper's SAC")
                 cause = (f"no cause known; ours is ahead with fewer steps ({budget})"
                          if all(ahead) else f"no cause known beyond the budget ({budget})")
             split = _seeds_split(sat, their_sat)
