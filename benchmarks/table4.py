@@ -181,22 +181,25 @@ def read_runs(runs, relative: str) -> dict:
 
 
 # What the paper's published code did differently (docs/paper.md), by semantics: the causes
-# a gap between its row and ours can be put down to.
+# a gap between its row and ours can be put down to. Each held the paper's own row back, so
+# each is offered only for a gap where ours is ahead of the paper's.
+_AGM_CAUSE = ("the paper's AGM `eventually` over an all-negative window returned -(G+1) "
+              "instead of 1-G, and a mostly negative reward with gym's termination on made "
+              "dying early pay (its saved AGM controllers ended episodes within 7-77 steps); "
+              "ours is the published AGM on the normalised spec")
+_SOFTMAX_CAUSE = ("the paper's SoftMax `always` over a positive window used exp(s) instead of "
+                  "exp(-nu s), a soft max where a soft min belongs; ours is the published "
+                  "SoftMax")
 KNOWN_CAUSES = {
-    "agm": "the paper's AGM `eventually` over an all-negative window returned -(G+1) instead "
-           "of 1-G, and a mostly negative reward with gym's termination on made dying early "
-           "pay (its saved AGM controllers ended episodes within 7-77 steps); ours is the "
-           "published AGM on the normalised spec",
-    "softmax": "the paper's SoftMax `always` over a positive window used exp(s) instead of "
-               "exp(-nu s), a soft max where a soft min belongs; ours is the published "
-               "SoftMax",
-    "lse": "unnormalised LSE with beta = 1 is offset by log(n) over an n-sample window, "
-           "which drowns the speed margin (DC about 0 in ours as in the paper's); the "
-           "paper's LSE controllers, with gym's termination on and a mostly negative "
-           "reward, learned to fall within 7-77 steps, which SAT counts as a violation, "
-           "while ours train with termination only where it is the spec's safety part and "
-           "may stand still safely",
+    "agm": {"SAT": _AGM_CAUSE, "DC": _AGM_CAUSE},
+    "softmax": {"SAT": _SOFTMAX_CAUSE, "DC": _SOFTMAX_CAUSE},
+    "lse": {"DC": "unnormalised LSE with beta = 1 is offset by log(n) over an n-sample "
+                  "window, which drowns the speed margin",
+            "SAT": "the paper's LSE controllers, with gym's termination on and a mostly "
+                   "negative reward from LSE's log(n) offset, learned to fall within 7-77 "
+                   "steps, which SAT counts as a violation"},
 }
+"""Semantics -> metric -> the cause of a gap in that metric where ours is ahead."""
 NEEDS_SAFETY = {"softmax", "lse"}
 """Semantics whose known cause acts through the spec's safety (``always``) part: the
 SoftMax bug is in ``always``, LSE's offset drowns a margin only in a conjunction. An env
@@ -216,8 +219,9 @@ def _leaders(values: dict) -> list:
 
 def paper_comparison(env: str, ours: dict, steps: int) -> list:
     """Sentences setting our last policies beside the paper's Table 4 (its final models):
-    whose lead agrees, and each row whose SAT or DC is far from the paper's, with the
-    known cause where docs/paper.md gives one."""
+    whose lead agrees, and each row whose SAT or DC is far from the paper's: where ours is
+    ahead, with the known cause where docs/paper.md gives one (the paper's bugs held its own
+    rows back); where ours is behind, the budget."""
     paper = PAPER_TABLE4.get(env, {})
     if not paper:
         return []
@@ -243,29 +247,36 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
         row = paper.get(sem)
         if row is None:
             continue
-        gaps, ahead = [], []
+        ahead, behind = [], []       # (metric, "SAT 99 vs 0")
         sat, their_sat = stat.get("SAT"), row[PAPER_INDEX["SAT"]]
         if sat is not None and their_sat is not None and \
                 abs(100 * sat["mean"] - their_sat) >= SAT_GAP:
-            gaps.append(f"SAT {100 * sat['mean']:.0f} vs {their_sat}")
-            ahead.append(100 * sat["mean"] > their_sat)
+            (ahead if 100 * sat["mean"] > their_sat else behind).append(
+                ("SAT", f"SAT {100 * sat['mean']:.0f} vs {their_sat}"))
         dc, their_dc = stat.get("DC"), row[PAPER_INDEX["DC"]]
         if dc is not None and their_dc is not None:
             low, high = sorted((dc["mean"], their_dc))
             if high - low >= DC_GAP and (low <= 0 or high >= 2 * low):
-                gaps.append(f"DC {dc['mean']:.3g} vs {their_dc:g} m")
-                ahead.append(dc["mean"] > their_dc)
-        if gaps:
-            cause = KNOWN_CAUSES.get(sem) if has_safety or sem not in NEEDS_SAFETY else None
-            if cause is None:
-                theirs = config_from("paper", env).total_steps if env in PAPER_TABLE4 else 0
-                budget = (f"{steps:,} env steps of our CrossQ against {theirs // 10**6}M of "
-                          "the paper's SAC")
-                cause = (f"no cause known; ours is ahead with fewer steps ({budget})"
-                         if all(ahead) else f"no cause known beyond the budget ({budget})")
-            split = _seeds_split(sat, their_sat)
-            lines.append(f"- {PRETTY.get(sem, sem)}: ours against the paper's, "
-                         f"{', '.join(gaps)}: {split + '; ' if split else ''}{cause}.")
+                (ahead if dc["mean"] > their_dc else behind).append(
+                    ("DC", f"DC {dc['mean']:.3g} vs {their_dc:g} m"))
+        if not (ahead or behind):
+            continue
+        theirs = config_from("paper", env).total_steps
+        budget = (f"{steps:,} env steps of our CrossQ against {theirs // 10**6}M of the "
+                  "paper's SAC")
+        causes = KNOWN_CAUSES.get(sem, {}) if has_safety or sem not in NEEDS_SAFETY else {}
+        parts, by_cause = [], {}
+        for metric, gap in ahead:      # gaps sharing a cause share its sentence
+            cause = causes.get(metric, f"no cause known; ours is ahead with fewer steps "
+                                       f"({budget})")
+            by_cause.setdefault(cause, []).append(gap)
+        parts += [f"ahead on {', '.join(gaps)}: {cause}" for cause, gaps in by_cause.items()]
+        if behind:
+            parts.append(f"behind on {', '.join(g for _, g in behind)}: no cause known beyond "
+                         f"the budget ({budget})")
+        split = _seeds_split(sat, their_sat)
+        lines.append(f"- {PRETTY.get(sem, sem)}: ours against the paper's, "
+                     f"{split + '; ' if split else ''}{'; '.join(parts)}.")
     return lines
 
 

@@ -302,7 +302,8 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
 
 def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
     """Leaders agree or differ against PAPER_TABLE4; a row far from the paper's (SAT by 20
-    episodes, DC by 2 m and a factor 2) is listed with its known cause, a close one not."""
+    episodes, DC by 2 m and a factor 2) is listed, with its known cause where ours is
+    ahead, a close one not."""
     from benchmarks.table4 import KNOWN_CAUSES, paper_comparison
 
     def stat(mean):
@@ -318,7 +319,7 @@ def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
     gaps = lines[1:]
     assert len(gaps) == 1 and gaps[0].startswith("- AGM:")
     assert "SAT 99 vs 0" in gaps[0] and "DC 20 vs -0.07 m" in gaps[0]
-    assert KNOWN_CAUSES["agm"] in gaps[0]
+    assert "ahead on SAT 99 vs 0, DC 20 vs -0.07 m: " + KNOWN_CAUSES["agm"]["SAT"] in gaps[0]
     # a gap without a known cause names the budget; an env the paper lacks gives nothing
     ours["classical"]["DC"] = stat(30.0)
     assert any("Classical" in g and "150,000 env steps" in g
@@ -336,6 +337,20 @@ def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
     cheetah = {"lse": {"SAT": None, "MoS": stat(8.0), "DC": stat(301.0)},   # paper 111.86
                "softmax": {"SAT": None, "MoS": stat(1.0), "DC": stat(100.0)}}  # paper 471
     lines = {g.split(":")[0]: g for g in paper_comparison("halfcheetah", cheetah, 150_000)[1:]}
-    assert KNOWN_CAUSES["lse"] not in lines["- LSE"] and "ours is ahead" in lines["- LSE"]
-    assert KNOWN_CAUSES["softmax"] not in lines["- SoftMax"] \
+    assert KNOWN_CAUSES["lse"]["DC"] not in lines["- LSE"] and "ours is ahead" in lines["- LSE"]
+    assert KNOWN_CAUSES["softmax"]["DC"] not in lines["- SoftMax"] \
         and "beyond the budget" in lines["- SoftMax"]
+    # the paper's bugs held its own rows back: they are no cause where ours is behind
+    # (Ant, whose paper AGM satisfied 100/100); a mixed row gets each its own; Humanoid's
+    # paper budget is 2M steps
+    ant = {"agm": {"SAT": stat(0.06), "MoS": stat(-0.2), "DC": stat(12.0)},    # paper 100, 40
+           "lse": {"SAT": stat(0.0), "MoS": stat(-0.5), "DC": stat(8.9)}}      # paper 100, 0.32
+    lines = {g.split(":")[0]: g for g in paper_comparison("ant", ant, 200_000)[1:]}
+    assert KNOWN_CAUSES["agm"]["SAT"] not in lines["- AGM"]
+    assert "behind on SAT 6 vs 100, DC 12 vs 40.04 m: no cause known beyond the budget" \
+        in lines["- AGM"]
+    assert "ahead on DC 8.9 vs 0.32 m: " + KNOWN_CAUSES["lse"]["DC"] in lines["- LSE"] \
+        and "behind on SAT 0 vs 100" in lines["- LSE"] \
+        and KNOWN_CAUSES["lse"]["SAT"] not in lines["- LSE"]
+    tall = {"sss": {"SAT": stat(0.3), "MoS": stat(0.0), "DC": stat(5.0)}}     # paper 100, 26.79
+    assert "against 2M of the paper's SAC" in paper_comparison("humanoid", tall, 200_000)[-1]
