@@ -10,7 +10,8 @@
   and one update per step of both (UTD 0.5), 3-step returns, actor every 3rd update,
   Adam(1e-3, beta1 0.5), 200k env steps (Walker2d, HalfCheetah: ``_CROSSQ_STEPS``),
   an evaluation every 10k steps; gym's unhealthy termination off where it is not the spec's
-  safety part; the reward spec in the
+  safety part (Swimmer: gamma 0.999, and its safety part ends episodes from 140k steps
+  on); the reward spec in the
   form the paper's code trained on (``spec_form="as-coded"``; evaluation scores the spec
   as written).
 - ``quick``: the SAC baseline sized sized so that ``jaxstl train --env hopper`` finishes in
@@ -239,7 +240,15 @@ def _crossq(env: str) -> dict:
     # spec). On Walker2d with it off, SSS's shadow lifting paid for a crouch below the
     # spec's 0.8 m (SAT 0/100 as written and as coded); with it on, seed 0 reached SAT
     # 100/100 (DC 16.0 m) in 100k steps (results/satisfy/README.md).
-    return dict(_quick(env), terminate_when_unhealthy=_health_is_safety(env),
+    # Swimmer: gamma 0.999 (rl-baselines3-zoo's since its pull request 447) and its safety
+    # part as the health check from 140k env steps on. With the paper's 0.9999 it never
+    # swam in 20 minutes; with 0.999 it found a stroke by 140k but past the 1 rad bound
+    # (SAT 0/100); with the check from the start it stayed safe and still. Switched on at
+    # 140k, seeds 0 and 1 kept the stroke within the bound: best policies SAT 99 and
+    # 100/100, DC 8.1 and 12 m (results/satisfy/README.md, Swimmer).
+    swimmer = dict(gamma=0.999, terminate_when_unsafe=True,
+                   terminate_when_unsafe_from=140_000) if env == "swimmer" else {}
+    return dict(_quick(env), **swimmer, terminate_when_unhealthy=_health_is_safety(env),
                 algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 200_000),
                 num_envs=2,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
@@ -367,6 +376,10 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
     values = {**PRESETS[preset](env), **overrides, "env": env}
     if overrides.get("spec") and "spec_form" not in overrides:
         values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs
+    if overrides.get("spec") and "terminate_when_unsafe" not in overrides:
+        values["terminate_when_unsafe"] = False   # so is its Swimmer safety check
+    if not values.get("terminate_when_unsafe") and "terminate_when_unsafe_from" not in overrides:
+        values["terminate_when_unsafe_from"] = 0  # the preset's delay of a check now off
     if isinstance(values.get("semantics"), str):
         values["semantics"] = tuple(s.strip() for s in values["semantics"].split(","))
     values["semantics"] = tuple(values.get("semantics", SACConfig.semantics))

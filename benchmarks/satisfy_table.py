@@ -41,7 +41,12 @@ def row(item: str) -> list[str]:
         out.append([cfg.env, f"`{os.path.relpath(eval_dir, ROOT)}`", label,
                     f"{cfg.algorithm} {list(cfg.hidden_sizes)} n={cfg.n_step}, "
                     f"UTD {cfg.utd:g}, spec {cfg.spec_form}"
+                    + (f", gamma {cfg.gamma:g}" if cfg.gamma != 0.99 else "")
                     + (", termination on" if cfg.terminate_when_unhealthy else "")
+                    + ((", unsafe ends episodes" + (f" from {cfg.terminate_when_unsafe_from:,}"
+                                                    f" steps" if cfg.terminate_when_unsafe_from
+                                                    else ""))
+                       if cfg.terminate_when_unsafe else "")
                     + (f", {cfg.time_budget_min:g}-min budget" if cfg.time_budget_min else ""),
                     f"{max(int(r['env_steps']) for r in rows):,}",
                     f"{r['env_steps']:,}" if "env_steps" in r else "–",

@@ -318,10 +318,12 @@ def env_section(configs: list, out_dir: str) -> str:
              f"{where}: {', '.join(config.semantics)}; seed(s) "
              f"{', '.join(map(str, seeds))}; {config.total_steps:,} env steps per "
              f"run, {config.algorithm} {list(config.hidden_sizes)}, UTD {config.utd:g}, reward "
-             f"spec {config.spec_form}"
+             f"spec {config.spec_form}, gamma {config.gamma:g}"
              + (", gym's termination on in training" if config.terminate_when_unhealthy
                 else "")
              + (", episodes ended at a safety violation in training"
+                + (f" from {config.terminate_when_unsafe_from:,} env steps on"
+                   if config.terminate_when_unsafe_from else "")
                 if config.terminate_when_unsafe else "") + ".", ""]
     header = ["semantics"]
     if best is not None:

@@ -197,6 +197,16 @@ def test_presets():
     assert (paper.learning_starts, paper.total_steps, paper.tau, paper.utd) == \
         (10_000, 1_000_000, 0.005, 1.0)
     assert config_from("paper", "humanoid").total_steps == 2_000_000
+    # crossq's Swimmer: gamma 0.999 and its safety check from 140k steps, both for the
+    # paper's spec: off for a spec of one's own, and turning the check off drops its delay
+    swim = config_from("crossq", "swimmer")
+    assert (swim.gamma, swim.terminate_when_unsafe, swim.terminate_when_unsafe_from) == \
+        (0.999, True, 140_000)
+    assert not config_from("crossq", "hopper").terminate_when_unsafe
+    own = config_from("crossq", "swimmer", spec="eventually[0,15](vx > 0.2)")
+    assert (own.terminate_when_unsafe, own.terminate_when_unsafe_from) == (False, 0)
+    assert config_from("crossq", "swimmer",
+                       terminate_when_unsafe=False).terminate_when_unsafe_from == 0
     with pytest.raises(ConfigError, match="preset"):
         config_from("fast", "hopper")
 
