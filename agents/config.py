@@ -245,7 +245,7 @@ def _crossq(env: str) -> dict:
     # swam in 20 minutes; with 0.999 it found a stroke by 140k but past the 1 rad bound
     # (SAT 0/100); with the check from the start it stayed safe and still. Switched on at
     # 140k, seeds 0 and 1 kept the stroke within the bound: best policies SAT 99 and
-    # 100/100, DC 8.1 and 12 m (results/satisfy/README.md, Swimmer).
+    # 100/100, DC 8.1 and 9.0 m (results/satisfy/README.md, Swimmer).
     swimmer = dict(gamma=0.999, terminate_when_unsafe=True,
                    terminate_when_unsafe_from=140_000) if env == "swimmer" else {}
     return dict(_quick(env), **swimmer, terminate_when_unhealthy=_health_is_safety(env),
