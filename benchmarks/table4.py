@@ -243,6 +243,8 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
                      + (f"agree on {', '.join(agree)}" if agree else "agree on none")
                      + (f"; they differ on {', '.join(differ)}" if differ else "") + ".")
     has_safety = any(stat.get("SAT") is not None for stat in ours.values())
+    theirs = config_from("paper", env).total_steps
+    budget = f"{steps:,} env steps of our CrossQ against {theirs // 10**6}M of the paper's SAC"
     for sem, stat in ours.items():
         row = paper.get(sem)
         if row is None:
@@ -261,9 +263,6 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
                     ("DC", f"DC {dc['mean']:.3g} vs {their_dc:g} m"))
         if not (ahead or behind):
             continue
-        theirs = config_from("paper", env).total_steps
-        budget = (f"{steps:,} env steps of our CrossQ against {theirs // 10**6}M of the "
-                  "paper's SAC")
         causes = KNOWN_CAUSES.get(sem, {}) if has_safety or sem not in NEEDS_SAFETY else {}
         parts, by_cause = [], {}
         for metric, gap in ahead:      # gaps sharing a cause share its sentence
