@@ -262,6 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="score the episodes on this spec instead of the one the run trained "
                          "on (its safety part: --score-safety, default its always part)")
     ev.add_argument("--score-safety", metavar="TEXT", help="the safety part SAT scores")
+    ev.add_argument("--solver-iterations", type=int, metavar="N",
+                    help="roll out under this many MJX solver iterations (default: as the run "
+                         "trained)")
+    ev.add_argument("--ls-iterations", type=int, metavar="N",
+                    help="... and this many line-search iterations (default: as the run)")
     ev.add_argument("--policy", choices=("last", "best"), default="last",
                     help="the last actors (policy/) or the best ones kept by the evaluations "
                          "during training (policy/best/)")
@@ -408,6 +413,9 @@ def cmd_evaluate(args) -> int:
                            score_spec=args.score_spec, score_safety=args.score_safety,
                            deterministic=args.deterministic, seed=args.seed, out=args.out,
                            which=args.policy,
+                           solver={k: v for k, v in (("iterations", args.solver_iterations),
+                                                     ("ls_iterations", args.ls_iterations))
+                                   if v is not None},
                            terminate_when_unhealthy={"run": None, "on": True,
                                                      "off": False}[args.termination])
     from rich.console import Console
@@ -418,7 +426,9 @@ def cmd_evaluate(args) -> int:
                         f"({args.policy} policy), "
                         f"{'deterministic' if args.deterministic else 'stochastic'} actions; "
                         f"scored on {summary['spec']}"
-                        + (f" (SAT: {summary['safety']})" if summary["safety"] else ""))
+                        + (f" (SAT: {summary['safety']})" if summary["safety"] else "")
+                        + (f"; MJX solver {summary['solver']}"
+                           if isinstance(summary["solver"], dict) else ""))
     table.add_column("policy")
     for m in shown:
         table.add_column(m, justify="right")

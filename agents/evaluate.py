@@ -41,7 +41,7 @@ from jaxstl.atomic import write_csv, write_json
 from agents import sac
 from agents.metrics import EPISODE_METRICS
 from agents.rundir import RunDirError, load_config, policy_dir, read_json, read_npz
-from agents.config import SACConfig
+from agents.config import SACConfig, validate
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
            "summarise_metrics"]
@@ -255,13 +255,18 @@ def _trained_steps(meta: dict, label: str) -> int:
 def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
              out: Optional[str] = None, random_baseline: bool = True,
              which: str = "last", terminate_when_unhealthy: Optional[bool] = None,
-             score_spec: Optional[str] = None, score_safety: Optional[str] = None) -> dict:
+             score_spec: Optional[str] = None, score_safety: Optional[str] = None,
+             solver: Optional[dict] = None) -> dict:
     """Evaluate every (semantics, seed) policy of a run; write ``evaluation.json`` and
     ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory).
 
     The episodes are scored on the spec the run trained on (its ``spec``, else the env's
     paper spec as written); ``score_spec`` (and ``score_safety``, default its always part)
-    scores them on another, checked before anything is built."""
+    scores them on another, checked before anything is built. ``solver``
+    (``{"iterations": N, "ls_iterations": M}``, either key optional) rolls the episodes out
+    under other MJX solver settings than the run trained with: Brax's Ant and Humanoid take
+    one Newton iteration, and a policy's SAT can hinge on it (results/satisfy/README.md,
+    Ant)."""
 
     config, meta, params = load_policy(run_dir, which)
     if score_spec is not None or score_safety is not None:
@@ -274,6 +279,17 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
                      signal_names=envs.signal_names(config.env))
     if terminate_when_unhealthy is not None:   # evaluate under another termination rule
         config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
+    if solver:                                 # ... or other physics solver settings
+        unknown = sorted(set(solver) - {"iterations", "ls_iterations"})
+        if unknown:
+            raise ValueError(f"unknown solver option {unknown[0]!r}; choose iterations, "
+                             "ls_iterations")
+        config = validate(config.replace(
+            solver_iterations=solver.get("iterations", config.solver_iterations),
+            ls_iterations=solver.get("ls_iterations", config.ls_iterations)))
+        # the env refuses solver options off MJX; build one now, before any compile
+        envs.make(config.env, semantics="classical", backend=config.env_backend,
+                  solver=config.solver, **config.env_spec)
     out = run_dir if out is None else out
     os.makedirs(out, exist_ok=True)
     key = jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
@@ -302,6 +318,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     summary = {"env": config.env, "spec": spec_text, "safety": safety_text,
                "episodes": episodes, "deterministic": deterministic,
                "policy": which, "terminate_when_unhealthy": config.terminate_when_unhealthy,
+               "solver": config.solver or "the env's own",
                "env_steps_trained": meta["env_steps"],
                "env_steps_note": "per policy: results[label]['env_steps'] (for the best "
                                  "policy: the step it was chosen at)",

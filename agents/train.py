@@ -53,8 +53,9 @@ def check_memory(config: SACConfig, obs_size: int, action_size: int) -> None:
         runs = config.seeds * len(config.semantics)
         raise ConfigError(
             f"config field 'buffer_size' = {config.buffer_size}: {runs} replay buffers need "
-            f"about {need / 2**30:.2f} GiB, more than the {free / 2**30:.2f} GiB available; "
-            "lower buffer_size, seeds or the number of semantics")
+            f"about {need / 2**30:.2f} GiB, more than 90% of the {free / 2**30:.2f} GiB "
+            "available now (other processes hold the rest); lower buffer_size, seeds or the "
+            "number of semantics")
 
 
 

@@ -424,3 +424,20 @@ def test_checkpoint_tree_with_zero_size_leaves(tmp_path):
     back = rebuild(abstract, got)
     assert jax.tree.structure(back) == jax.tree.structure(tree)
     assert _leaves_equal(back, tree) and back["empty"].shape == (2, 0)
+
+
+def test_memory_check_refuses_buffers_over_90_percent_of_free_memory(monkeypatch):
+    import agents.train as train_module
+
+    config = config_from("crossq", "hopper", semantics=("sss", "classical"))
+    one = replay.nbytes(config.buffer_size, 11, 3)
+    assert train_module.memory_needed(config, 11, 3) == 2 * 2 * one   # two runs, twice each
+    need = 4 * one
+    monkeypatch.setattr(train_module, "_available_memory", lambda: int(need / 0.9) + 1)
+    train_module.check_memory(config, 11, 3)                  # just under 90%: accepted
+    monkeypatch.setattr(train_module, "_available_memory", lambda: int(need / 0.9) - 4096)
+    with pytest.raises(ConfigError, match="'buffer_size' = 1000000: 2 replay buffers need "
+                                          r"about .* more than 90% of the"):
+        train_module.check_memory(config, 11, 3)
+    monkeypatch.setattr(train_module, "_available_memory", lambda: None)   # unknown: no check
+    train_module.check_memory(config, 11, 3)

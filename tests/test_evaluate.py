@@ -134,6 +134,33 @@ def test_command_errors_name_the_culprit(argv, words, capsys):
     assert words in capsys.readouterr().err
 
 
+def test_evaluate_rolls_out_under_the_solver_asked_for(monkeypatch, tmp_path):
+    # the committed Hopper run (trained under the env's own solver): the override must reach
+    # the rollout's config, be recorded, and a bad value be refused before any rollout
+    import agents.evaluate as evaluate_module
+
+    run = os.path.join(os.path.dirname(__file__), "..", "results", "satisfy", "hopper")
+    seen = []
+
+    def fake_rollout(config, *args, **kwargs):
+        seen.append(config.solver)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(evaluate_module, "rollout", fake_rollout)
+    with pytest.raises(RuntimeError, match="stop here"):
+        evaluate_module.evaluate(run, out=str(tmp_path), solver={"iterations": 4,
+                                                                 "ls_iterations": 20})
+    assert seen == [{"iterations": 4, "ls_iterations": 20}]
+    with pytest.raises(RuntimeError, match="stop here"):
+        evaluate_module.evaluate(run, out=str(tmp_path), solver={"iterations": 2})
+    assert seen[-1] == {"iterations": 2}
+    with pytest.raises(ValueError, match="'solver_iterations'"):
+        evaluate_module.evaluate(run, out=str(tmp_path), solver={"iterations": -1})
+    with pytest.raises(ValueError, match="unknown solver option 'tolerance'"):
+        evaluate_module.evaluate(run, out=str(tmp_path), solver={"tolerance": 1})
+    assert len(seen) == 2 and os.listdir(tmp_path) == []
+
+
 def _relabelled_copy(run: str, dest: str, seed: int, **changes) -> str:
     """A copy of a one-seed run directory whose config and evaluations say ``seed``."""
     import shutil
@@ -193,6 +220,11 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     other = _relabelled_copy(run, str(tmp_path / "cmp-other"), seed=2, gamma=0.5)
     with pytest.raises(SystemExit, match="differ in gamma"):
         table4([run, other, "--out", str(report)])
+    # the point mass has no MJX solver to set: refused by name, before any rollout
+    assert main(["evaluate", run, "--solver-iterations", "4", "--out",
+                 str(tmp_path / "solver")]) == 2
+    assert "solver options apply to the six benchmarks" in capsys.readouterr().err
+    assert not (tmp_path / "solver").exists()
     rows_before = (tmp_path / "cmp" / "metrics.csv").read_text()
     # the same command again is refused: the directory holds a run, and nothing is touched
     assert main(argv) == 2
