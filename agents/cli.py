@@ -405,6 +405,7 @@ def cmd_compare(args) -> int:
 
 def cmd_evaluate(args) -> int:
     _check_episodes(args)
+    from agents.config import describe_solver
     from agents.evaluate import evaluate
     from agents.metrics import EVALUATE_SHOWN
 
@@ -427,7 +428,7 @@ def cmd_evaluate(args) -> int:
                         f"{'deterministic' if args.deterministic else 'stochastic'} actions; "
                         f"scored on {summary['spec']}"
                         + (f" (SAT: {summary['safety']})" if summary["safety"] else "")
-                        + (f"; MJX solver {summary['solver']}"
+                        + (f"; MJX solver {describe_solver(summary['solver'])}"
                            if isinstance(summary["solver"], dict) else ""))
     table.add_column("policy")
     for m in shown:

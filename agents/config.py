@@ -248,7 +248,16 @@ def _crossq(env: str) -> dict:
     # 100/100, DC 8.1 and 9.0 m (results/satisfy/README.md, Swimmer).
     swimmer = dict(gamma=0.999, terminate_when_unsafe=True,
                    terminate_when_unsafe_from=140_000) if env == "swimmer" else {}
-    return dict(_quick(env), **swimmer, terminate_when_unhealthy=_health_is_safety(env),
+    # Ant: MJX's Newton solver at 4 iterations and 20 line-search steps, not the 1 and 4
+    # that Brax's Ant sets for speed (its model asks for 4). Under Brax's setting a
+    # trained gait bounced the torso past the spec's 1 m: the same last policy scored SAT
+    # 58/100 with 22 violations after step 200, against 85/100 and none after step 200
+    # under 4 iterations (benchmarks/safety_violations.py). Trained under 4 iterations,
+    # seed 0 walked from 90k steps (against 130k) and its last policy went 72 m with SAT
+    # 83/100, against 34 m and 66/100, in the same 30 minutes on one core
+    # (results/satisfy/README.md, Ant).
+    ant = dict(solver_iterations=4, ls_iterations=20) if env == "ant" else {}
+    return dict(_quick(env), **swimmer, **ant, terminate_when_unhealthy=_health_is_safety(env),
                 algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 200_000),
                 num_envs=2,
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
@@ -275,6 +284,13 @@ FIELD_GROUPS = {
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
 """Preset name -> (env name -> field values)."""
+
+
+def describe_solver(solver: dict) -> str:
+    """MJX solver options (``SACConfig.solver``) in words: ``{"iterations": 4,
+    "ls_iterations": 20}`` -> "4 iterations, 20 line-search steps"."""
+    words = {"iterations": "iterations", "ls_iterations": "line-search steps"}
+    return ", ".join(f"{value} {words[key]}" for key, value in solver.items())
 
 
 def _fail(name: str, value, why: str):

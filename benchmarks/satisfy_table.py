@@ -18,6 +18,7 @@ import os
 
 from _common import ROOT, write_section
 from agents.config import ConfigError
+from agents.config import describe_solver
 from agents.rundir import load_config
 
 
@@ -43,6 +44,7 @@ def row(item: str) -> list[str]:
                     f"UTD {cfg.utd:g}, spec {cfg.spec_form}"
                     + (f", gamma {cfg.gamma:g}" if cfg.gamma != 0.99 else "")
                     + (", termination on" if cfg.terminate_when_unhealthy else "")
+                    + (f", MJX solver {describe_solver(cfg.solver)}" if cfg.solver else "")
                     + ((", unsafe ends episodes" + (f" from {cfg.terminate_when_unsafe_from:,}"
                                                     f" steps" if cfg.terminate_when_unsafe_from
                                                     else ""))
@@ -52,7 +54,10 @@ def row(item: str) -> list[str]:
                     f"{r['env_steps']:,}" if "env_steps" in r else "–",
                     f"{wall / 60:.1f}" + (f" ({cfg.seeds} seeds)" if cfg.seeds > 1 else ""),
                     ev.get("policy", "last") + ("" if ev.get("terminate_when_unhealthy") is False
-                                                else ", termination on"), sat_text,
+                                                else ", termination on")
+                    + (f", rolled out under MJX solver {describe_solver(ev['solver'])}"
+                       if isinstance(ev.get("solver"), dict) and ev["solver"] != cfg.solver
+                       else ""), sat_text,
                     f"{r['DC']['mean']:.2f} ± {r['DC']['std']:.2f}",
                     f"{r['MoS']['mean']:.3f} ± {r['MoS']['std']:.3f}"])
     return out

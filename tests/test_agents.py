@@ -203,6 +203,13 @@ def test_presets():
     assert (swim.gamma, swim.terminate_when_unsafe, swim.terminate_when_unsafe_from) == \
         (0.999, True, 140_000)
     assert not config_from("crossq", "hopper").terminate_when_unsafe
+    # crossq's Ant: MJX's solver at 4 iterations, 20 line-search steps; the others: the env's
+    assert config_from("crossq", "ant").solver == {"iterations": 4, "ls_iterations": 20}
+    from agents.config import describe_solver
+
+    assert describe_solver(config_from("crossq", "ant").solver) == \
+        "4 iterations, 20 line-search steps"
+    assert config_from("crossq", "hopper").solver == {} == config_from("paper", "ant").solver
     own = config_from("crossq", "swimmer", spec="eventually[0,15](vx > 0.2)")
     assert (own.terminate_when_unsafe, own.terminate_when_unsafe_from) == (False, 0)
     assert config_from("crossq", "swimmer",

@@ -220,6 +220,15 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     other = _relabelled_copy(run, str(tmp_path / "cmp-other"), seed=2, gamma=0.5)
     with pytest.raises(SystemExit, match="differ in gamma"):
         table4([run, other, "--out", str(report)])
+    # the safety-violation census replays evaluate's episodes: the same SAT count
+    from benchmarks.safety_violations import first_violations, summary as census
+
+    found = first_violations(run, "last", "sss", 4, {})
+    assert found["SAT"] == summary["results"]["sss/seed0"]["SAT"]["count"]
+    assert all(0 <= v["step"] < 1000 and "x" in v for v in found["violations"])
+    assert f"SAT {found['SAT']}/4" in census(found)
+    still = first_violations(run, "last", "sss", 4, {}, zero_action=True)
+    assert still["policy"] == "zero action" and "(zero action)" in census(still)
     # the point mass has no MJX solver to set: refused by name, before any rollout
     assert main(["evaluate", run, "--solver-iterations", "4", "--out",
                  str(tmp_path / "solver")]) == 2

@@ -1,0 +1,128 @@
+"""Where and how a trained policy breaks its spec's safety part: for each episode, the first
+step whose safety robustness is not positive, and the safety signals' values there.
+
+The episodes are the ones ``jaxstl evaluate RUN --termination off`` rolls out (the same
+random stream, ``agents.evaluate.EVAL_STREAM``, so the SAT count is the same), under the
+run's own MJX solver or another (``--solver-iterations``, ``--ls-iterations``). On Ant it
+tells a launch from the reset pose (a violation in the first steps) from a gait that
+bounces the torso past 1 m later on. ``--zero-action`` rolls out the run's env with every
+action 0 instead (how often the reset states alone break the safety part).
+
+    python benchmarks/safety_violations.py RUN [--policy last|best] [--semantics sss]
+        [--episodes 100] [--solver-iterations N --ls-iterations M] [--zero-action]
+        [--json OUT]
+
+Prints a Markdown summary; ``--json`` keeps every episode's first violation and values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
+from agents import sac
+from agents.config import validate
+from agents.evaluate import EVAL_STREAM, load_policy
+from jaxstl.atomic import write_json
+
+STEP_BINS = (0, 50, 200, 1_000_000)
+"""First-violation steps are counted in [0, 50), [50, 200) and from 200 on: the reset
+transient, the early gait, the rest."""
+
+
+def first_violations(run: str, policy: str, semantics: str, episodes: int, solver: dict,
+                     seed: int = 0, zero_action: bool = False) -> dict:
+    config, meta, params = load_policy(run, policy)
+    config = validate(config.replace(
+        terminate_when_unhealthy=False,
+        solver_iterations=solver.get("iterations", config.solver_iterations),
+        ls_iterations=solver.get("ls_iterations", config.ls_iterations)))
+    env = envs.make(config.env, semantics="classical", backend=config.env_backend,
+                    terminate_when_unhealthy=False, solver=config.solver or None,
+                    **config.env_spec)
+    if env.safety_monitor is None:
+        raise SystemExit(f"{config.env}'s spec has no safety part to break")
+    safety_text = envs.spec_texts(config.env, config.spec or None, config.safety or None)[1]
+    names = [n for n in envs.signal_names(config.env)
+             if re.search(rf"\b{re.escape(n)}\b", safety_text)]
+    nets = sac.make_networks(config, env.action_size)
+    actor = params[semantics][0]
+
+    def one_episode(k):      # agents.evaluate.rollout_program's stream, step for step
+        reset_key, k = jax.random.split(k)
+        state = env.reset(reset_key)
+
+        def body(state, k):
+            action = jnp.zeros(env.action_size) if zero_action else \
+                sac.policy_action(nets, actor, state.obs, k)
+            nxt = env.step(state, action)
+            return nxt, (nxt.metrics["safety"], {n: nxt.info["signals"][n] for n in names})
+
+        _, trace = jax.lax.scan(body, state, jax.random.split(k, config.episode_length))
+        return trace
+
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
+    safety, signals = jax.device_get(jax.jit(jax.vmap(one_episode))(
+        jax.random.split(key, episodes)))
+    broken = ~(safety > 0)
+    rows = []
+    for e in range(episodes):
+        if broken[e].any():
+            t = int(np.argmax(broken[e]))
+            rows.append({"episode": e, "step": t,
+                         **{n: float(signals[n][e, t]) for n in names}})
+    return {"run": run, "policy": "zero action" if zero_action else policy,
+            "semantics": semantics, "env": config.env,
+            "episodes": episodes, "safety": safety_text, "solver": config.solver or
+            "the env's own", "SAT": episodes - len(rows), "violations": rows}
+
+
+def summary(result: dict) -> str:
+    rows = result["violations"]
+    steps = np.array([r["step"] for r in rows])
+    bins = [f"{int(np.sum((steps >= lo) & (steps < hi)))} in [{lo}, "
+            f"{hi if hi < 1_000_000 else 'end'})" for lo, hi in zip(STEP_BINS, STEP_BINS[1:])]
+    who = "zero action" if result["policy"] == "zero action" else \
+        f"{result['policy']} policy, {result['semantics']}"
+    lines = [f"{result['run']} ({who}), "
+             f"{result['episodes']} episodes, MJX solver {result['solver']}: "
+             f"SAT {result['SAT']}/{result['episodes']}; safety part `{result['safety']}`.",
+             f"- first violation steps: {', '.join(bins)}"]
+    names = [k for k in (rows[0] if rows else {}) if k not in ("episode", "step")]
+    for n in names:
+        values = np.array([r[n] for r in rows])
+        lines.append(f"- `{n}` at the first violation: min {values.min():.3g}, median "
+                     f"{np.median(values):.3g}, max {values.max():.3g}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("run")
+    parser.add_argument("--policy", choices=("last", "best"), default="last")
+    parser.add_argument("--semantics", default="sss")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0, help="evaluation seed (as evaluate)")
+    parser.add_argument("--solver-iterations", type=int)
+    parser.add_argument("--ls-iterations", type=int)
+    parser.add_argument("--zero-action", action="store_true",
+                        help="act 0 at every step instead of the policy")
+    parser.add_argument("--json", help="write every episode's first violation here")
+    args = parser.parse_args(argv)
+    solver = {k: v for k, v in (("iterations", args.solver_iterations),
+                                ("ls_iterations", args.ls_iterations)) if v is not None}
+    result = first_violations(args.run, args.policy, args.semantics, args.episodes, solver,
+                              args.seed, args.zero_action)
+    print(summary(result))
+    if args.json:
+        write_json(args.json, result)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
