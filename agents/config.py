@@ -254,8 +254,8 @@ def _crossq(env: str) -> dict:
     # 58/100 with 22 violations after step 200, against 85/100 and none after step 200
     # under 4 iterations (benchmarks/safety_violations.py). Trained under 4 iterations,
     # seed 0 walked from 90k steps (against 130k) and its last policy went 72 m with SAT
-    # 83/100, against 34 m and 66/100, in the same 30 minutes on one core
-    # (results/satisfy/README.md, Ant).
+    # 83/100, against 34 m and 66/100, in the same 30 minutes on one core; seed 1: 67 m,
+    # 77/100 (results/satisfy/README.md, Ant).
     ant = dict(solver_iterations=4, ls_iterations=20) if env == "ant" else {}
     return dict(_quick(env), **swimmer, **ant, terminate_when_unhealthy=_health_is_safety(env),
                 algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 200_000),
