@@ -286,6 +286,18 @@ FIELD_GROUPS = {
 """Preset name -> (env name -> field values)."""
 
 
+def with_solver(config: SACConfig, solver: dict) -> SACConfig:
+    """``config`` with the MJX solver options of ``solver`` (the keys of
+    ``SACConfig.solver``, either optional) set, validated; an unknown key is a ValueError."""
+    unknown = sorted(set(solver) - {"iterations", "ls_iterations"})
+    if unknown:
+        raise ValueError(f"unknown solver option {unknown[0]!r}; choose iterations, "
+                         "ls_iterations")
+    return validate(config.replace(
+        solver_iterations=solver.get("iterations", config.solver_iterations),
+        ls_iterations=solver.get("ls_iterations", config.ls_iterations)))
+
+
 def describe_solver(solver: dict) -> str:
     """MJX solver options (``SACConfig.solver``) in words: ``{"iterations": 4,
     "ls_iterations": 20}`` -> "4 iterations, 20 line-search steps"."""

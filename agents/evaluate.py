@@ -41,7 +41,7 @@ from jaxstl.atomic import write_csv, write_json
 from agents import sac
 from agents.metrics import EPISODE_METRICS
 from agents.rundir import RunDirError, load_config, policy_dir, read_json, read_npz
-from agents.config import SACConfig, validate
+from agents.config import SACConfig, with_solver
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
            "summarise_metrics"]
@@ -280,18 +280,8 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     if terminate_when_unhealthy is not None:   # evaluate under another termination rule
         config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
     if solver:                                 # ... or other physics solver settings
-        unknown = sorted(set(solver) - {"iterations", "ls_iterations"})
-        if unknown:
-            raise ValueError(f"unknown solver option {unknown[0]!r}; choose iterations, "
-                             "ls_iterations")
-        config = validate(config.replace(
-            solver_iterations=solver.get("iterations", config.solver_iterations),
-            ls_iterations=solver.get("ls_iterations", config.ls_iterations)))
-        # the env refuses solver options off MJX; build one now, before any compile
-        envs.make(config.env, semantics="classical", backend=config.env_backend,
-                  solver=config.solver, **config.env_spec)
+        config = with_solver(config, solver)
     out = run_dir if out is None else out
-    os.makedirs(out, exist_ok=True)
     key = jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
     results, rows, traces = {}, [], {}
     for name, seeds in params.items():
@@ -324,6 +314,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
                                  "policy: the step it was chosen at)",
                "results": results,
                "traces": traces}
+    os.makedirs(out, exist_ok=True)    # here: a rollout that refused leaves nothing behind
     write_json(os.path.join(out, "evaluation.json"), summary)
     write_csv(os.path.join(out, "evaluation.csv"),
                          ["semantics", "seed", "episode", *METRICS], rows)

@@ -26,7 +26,7 @@ import numpy as np
 
 import envs
 from agents import sac
-from agents.config import validate
+from agents.config import with_solver
 from agents.evaluate import EVAL_STREAM, load_policy
 from jaxstl.atomic import write_json
 
@@ -38,10 +38,7 @@ transient, the early gait, the rest."""
 def first_violations(run: str, policy: str, semantics: str, episodes: int, solver: dict,
                      seed: int = 0, zero_action: bool = False) -> dict:
     config, meta, params = load_policy(run, policy)
-    config = validate(config.replace(
-        terminate_when_unhealthy=False,
-        solver_iterations=solver.get("iterations", config.solver_iterations),
-        ls_iterations=solver.get("ls_iterations", config.ls_iterations)))
+    config = with_solver(config.replace(terminate_when_unhealthy=False), solver)
     env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=False, solver=config.solver or None,
                     **config.env_spec)
