@@ -137,10 +137,18 @@ class SACConfig:
         0, "Env steps between evaluations during training (at the next log point, with gym's "
            "unhealthy termination off; 0 = none).")
     eval_episodes: int = _field(10, "Stochastic episodes per evaluation during training.")
+    eval_episode_length: int = _field(
+        0, "Steps of a scored episode, in the evaluations during training and in jaxstl "
+           "evaluate (0: episode_length), so that training episodes may be shorter.")
     best_tie_band: float = _field(
         0.02,
         "Best-policy choice: at equal SAT, an evaluation whose MoS is within this fraction "
         "of the top MoS ties with it, and the larger DC wins (0: SAT, then MoS strictly).")
+
+    @property
+    def scored_steps(self) -> int:
+        """Steps of an evaluation episode: ``eval_episode_length``, or ``episode_length``."""
+        return self.eval_episode_length or self.episode_length
 
     @property
     def iterations_per_log(self) -> int:
@@ -280,7 +288,7 @@ FIELD_GROUPS = {
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
             "solver_iterations",
             "ls_iterations"),
-    "evaluation": ("eval_every", "eval_episodes", "best_tie_band"),
+    "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
 """Preset name -> (env name -> field values)."""
@@ -305,6 +313,30 @@ def describe_solver(solver: dict) -> str:
     return ", ".join(f"{value} {words[key]}" for key, value in solver.items())
 
 
+def describe_training(config: SACConfig) -> str:
+    """How a run trained, in words, for the tables of results/: the learner, its reward
+    spec and the settings that differ from the plain defaults (gamma, termination, the MJX
+    solver, shorter training episodes, a time budget)."""
+    parts = [f"{config.algorithm} {list(config.hidden_sizes)} n={config.n_step}",
+             f"UTD {config.utd:g}", f"reward spec {config.spec_form}"]
+    if config.gamma != 0.99:
+        parts.append(f"gamma {config.gamma:g}")
+    if config.terminate_when_unhealthy:
+        parts.append("gym's termination on in training")
+    if config.solver:
+        parts.append(f"MJX solver {describe_solver(config.solver)}")
+    if config.terminate_when_unsafe:
+        parts.append("episodes ended at a safety violation in training"
+                     + (f" from {config.terminate_when_unsafe_from:,} env steps on"
+                        if config.terminate_when_unsafe_from else ""))
+    if config.scored_steps != config.episode_length:
+        parts.append(f"training episodes of {config.episode_length:,} steps, scored ones "
+                     f"of {config.scored_steps:,}")
+    if config.time_budget_min:
+        parts.append(f"{config.time_budget_min:g}-min budget")
+    return ", ".join(parts)
+
+
 def _fail(name: str, value, why: str):
     raise ConfigError(f"config field {name!r} = {value!r}: {why}")
 
@@ -319,7 +351,8 @@ def validate(config: SACConfig) -> SACConfig:
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             _fail(name, value, "must be a positive integer")
     for name in ("learning_starts", "checkpoint_every", "seed", "solver_iterations",
-                 "ls_iterations", "renorm_warmup", "eval_every", "terminate_when_unsafe_from"):
+                 "ls_iterations", "renorm_warmup", "eval_every", "terminate_when_unsafe_from",
+                 "eval_episode_length"):
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
             _fail(name, value, "must be a non-negative integer")

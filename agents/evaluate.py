@@ -104,24 +104,35 @@ def scored_formula(config: SACConfig, semantics: str = "classical"):
 
 
 def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
-            deterministic: bool = False, steps: Optional[int] = None, policy=None):
+            deterministic: bool = False, steps: Optional[int] = None, policy=None,
+            signals: tuple = ()):
     """Per-episode metrics of ``episodes`` vmapped episodes (a dict of [episodes] arrays)
-    plus the per-step traces (``robustness``, ``alive``) of each.
+    plus the per-step traces (``robustness``, ``alive``, ``safety``, and the env signals
+    named in ``signals``) of each.
 
-    ``policy="random"`` rolls out uniformly random actions instead of the actor. The
-    program is compiled once per (config, semantics, episodes, steps, mode) and takes the
-    actor's parameters as an argument, so evaluating another policy does not re-compile."""
+    ``policy="random"`` rolls out uniformly random actions instead of the actor,
+    ``policy="zero"`` every action 0. The program is compiled once per (config, semantics,
+    episodes, steps, mode, signals) and takes the actor's parameters as an argument, so
+    evaluating another policy does not re-compile."""
+    if policy not in (None, "random", "zero"):
+        raise ValueError(f"policy must be None (the actor), 'random' or 'zero', got {policy!r}")
     program = rollout_program(config, semantics, episodes,
-                              config.episode_length if steps is None else steps,
-                              deterministic, random=policy == "random")
+                              config.scored_steps if steps is None else steps,
+                              deterministic, actions=policy or "actor", signals=tuple(signals))
     return program(actor_params, key)
 
 
 @functools.lru_cache(maxsize=16)
 def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int,
-                    deterministic: bool = False, random: bool = False, over_seeds: bool = False):
-    """The jitted ``(actor_params, key) -> (metrics, traces)`` behind :func:`rollout`; with
-    ``over_seeds`` the parameters carry a leading seed axis (one key for all seeds)."""
+                    deterministic: bool = False, actions: str = "actor",
+                    over_seeds: bool = False, signals: tuple = ()):
+    """The jitted ``(actor_params, key) -> (metrics, traces)`` behind :func:`rollout`
+    (``actions``: "actor", "random" or "zero"); with ``over_seeds`` the parameters carry a
+    leading seed axis (one key for all seeds)."""
+    unknown = sorted(set(signals) - set(envs.signal_names(config.env)))
+    if unknown:
+        raise ValueError(f"{config.env} has no signal {unknown[0]!r}; its signals: "
+                         f"{', '.join(envs.signal_names(config.env))}")
     env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
                     solver=config.solver or None, **config.env_spec)
@@ -131,8 +142,10 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
     cc_code_scale = _gym_action_high(config.env)
 
     def act(actor_params, obs, k):
-        if random:
+        if actions == "random":
             return jax.random.uniform(k, (env.action_size,), minval=-1.0, maxval=1.0)
+        if actions == "zero":
+            return jnp.zeros(env.action_size)
         return sac.policy_action(nets, actor_params, obs, None if deterministic else k)
 
     def one_episode(actor_params, k):
@@ -154,7 +167,8 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
                       "distance": _distance(config.env, nxt.info["signals"]),
                       "default_reward": nxt.metrics["default_reward"],
                       "own_reward": own_reward, "alive": counted,
-                      "broke": alive & ~finite}
+                      "broke": alive & ~finite,
+                      **{f"signal/{n}": nxt.info["signals"][n] for n in signals}}
             still = counted & (nxt.done == 0)
             return (nxt, own_state, still), record
 
@@ -165,7 +179,8 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
                                   trace["own_reward"], trace["alive"], has_safety,
                                   cc_code_scale)
         metrics["nonfinite"] = jnp.any(trace["broke"]).astype(jnp.float32)
-        return metrics, {"robustness": trace["robustness"], "alive": trace["alive"]}
+        traced = ("robustness", "alive", "safety") + tuple(f"signal/{n}" for n in signals)
+        return metrics, {name: trace[name] for name in traced}
 
     def episodes_of(actor_params, key):
         keys = jax.random.split(key, episodes)

@@ -114,7 +114,7 @@ def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str]
     if semantics not in params:
         raise ValueError(f"the run has no {semantics!r} policy; it has "
                          f"{', '.join(params)}")
-    steps = config.episode_length if steps is None else steps
+    steps = config.scored_steps if steps is None else steps
     env, episode = _episode_program(config, steps, deterministic)
     mj_model = getattr(getattr(env.env, "sys", None), "mj_model", None)
     if mj_model is None:

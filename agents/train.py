@@ -155,7 +155,7 @@ class BestPolicies:
         # violation the spec sees, not an early exit (the protocol of results/satisfy/)
         protocol = cfg.replace(terminate_when_unhealthy=False)
         for s, (name, run) in enumerate(zip(cfg.semantics, runs)):
-            program = rollout_program(protocol, name, cfg.eval_episodes, cfg.episode_length,
+            program = rollout_program(protocol, name, cfg.eval_episodes, cfg.scored_steps,
                                       over_seeds=True)
             metrics, _ = program(run.learner.actor_params, key)
             metrics = jax.device_get(metrics)

@@ -21,13 +21,11 @@ import argparse
 import re
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import envs
-from agents import sac
 from agents.config import with_solver
-from agents.evaluate import EVAL_STREAM, load_policy
+from agents.evaluate import EVAL_STREAM, load_policy, rollout
 from jaxstl.atomic import write_json
 
 STEP_BINS = (0, 50, 200, 1_000_000)
@@ -39,34 +37,19 @@ def first_violations(run: str, policy: str, semantics: str, episodes: int, solve
                      seed: int = 0, zero_action: bool = False) -> dict:
     config, meta, params = load_policy(run, policy)
     config = with_solver(config.replace(terminate_when_unhealthy=False), solver)
-    env = envs.make(config.env, semantics="classical", backend=config.env_backend,
-                    terminate_when_unhealthy=False, solver=config.solver or None,
-                    **config.env_spec)
-    if env.safety_monitor is None:
-        raise SystemExit(f"{config.env}'s spec has no safety part to break")
     safety_text = envs.spec_texts(config.env, config.spec or None, config.safety or None)[1]
-    names = [n for n in envs.signal_names(config.env)
-             if re.search(rf"\b{re.escape(n)}\b", safety_text)]
-    nets = sac.make_networks(config, env.action_size)
-    actor = params[semantics][0]
-
-    def one_episode(k):      # agents.evaluate.rollout_program's stream, step for step
-        reset_key, k = jax.random.split(k)
-        state = env.reset(reset_key)
-
-        def body(state, k):
-            action = jnp.zeros(env.action_size) if zero_action else \
-                sac.policy_action(nets, actor, state.obs, k)
-            nxt = env.step(state, action)
-            return nxt, (nxt.metrics["safety"], {n: nxt.info["signals"][n] for n in names})
-
-        _, trace = jax.lax.scan(body, state, jax.random.split(k, config.episode_length))
-        return trace
-
+    if safety_text is None:
+        raise SystemExit(f"{config.env}'s spec has no safety part to break")
+    names = tuple(n for n in envs.signal_names(config.env)
+                  if re.search(rf"\b{re.escape(n)}\b", safety_text))
+    # evaluate's own rollout and random stream, with the safety signals traced
     key = jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
-    safety, signals = jax.device_get(jax.jit(jax.vmap(one_episode))(
-        jax.random.split(key, episodes)))
-    broken = ~(safety > 0)
+    _, trace = jax.device_get(rollout(
+        config, semantics, params[semantics][0], episodes, key,
+        policy="zero" if zero_action else None, signals=names))
+    safety, alive = trace["safety"], trace["alive"]
+    signals = {n: trace[f"signal/{n}"] for n in names}
+    broken = alive & ~(safety > 0)
     rows = []
     for e in range(episodes):
         if broken[e].any():

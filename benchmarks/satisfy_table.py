@@ -18,7 +18,7 @@ import os
 
 from _common import ROOT, write_section
 from agents.config import ConfigError
-from agents.config import describe_solver
+from agents.config import describe_solver, describe_training
 from agents.rundir import load_config
 
 
@@ -40,16 +40,7 @@ def row(item: str) -> list[str]:
         sat = r["SAT"]
         sat_text = "–" if sat["mean"] is None else f"{sat['count']}/{ev['episodes']}"
         out.append([cfg.env, f"`{os.path.relpath(eval_dir, ROOT)}`", label,
-                    f"{cfg.algorithm} {list(cfg.hidden_sizes)} n={cfg.n_step}, "
-                    f"UTD {cfg.utd:g}, spec {cfg.spec_form}"
-                    + (f", gamma {cfg.gamma:g}" if cfg.gamma != 0.99 else "")
-                    + (", termination on" if cfg.terminate_when_unhealthy else "")
-                    + (f", MJX solver {describe_solver(cfg.solver)}" if cfg.solver else "")
-                    + ((", unsafe ends episodes" + (f" from {cfg.terminate_when_unsafe_from:,}"
-                                                    f" steps" if cfg.terminate_when_unsafe_from
-                                                    else ""))
-                       if cfg.terminate_when_unsafe else "")
-                    + (f", {cfg.time_budget_min:g}-min budget" if cfg.time_budget_min else ""),
+                    describe_training(cfg),
                     f"{max(int(r['env_steps']) for r in rows):,}",
                     f"{r['env_steps']:,}" if "env_steps" in r else "–",
                     f"{wall / 60:.1f}" + (f" ({cfg.seeds} seeds)" if cfg.seeds > 1 else ""),

@@ -39,7 +39,7 @@ if ROOT not in sys.path:
 import numpy as np  # noqa: E402
 
 from agents.compare import PAPER_TABLE4  # noqa: E402
-from agents.config import config_from, describe_solver  # noqa: E402
+from agents.config import config_from, describe_training  # noqa: E402
 from agents.metrics import TABLE4_METRICS  # noqa: E402
 from agents.rundir import RunDirError, load_config  # noqa: E402
 from jaxstl.atomic import write_text  # noqa: E402
@@ -316,15 +316,7 @@ def env_section(configs: list, out_dir: str) -> str:
     lines = [f"## {env}", "",
              f"{where}: {', '.join(config.semantics)}; seed(s) "
              f"{', '.join(map(str, seeds))}; {config.total_steps:,} env steps per "
-             f"run, {config.algorithm} {list(config.hidden_sizes)}, UTD {config.utd:g}, reward "
-             f"spec {config.spec_form}, gamma {config.gamma:g}"
-             + (", gym's termination on in training" if config.terminate_when_unhealthy
-                else "")
-             + (f", MJX solver {describe_solver(config.solver)}" if config.solver else "")
-             + (", episodes ended at a safety violation in training"
-                + (f" from {config.terminate_when_unsafe_from:,} env steps on"
-                   if config.terminate_when_unsafe_from else "")
-                if config.terminate_when_unsafe else "") + ".", ""]
+             f"run, {describe_training(config)}.", ""]
     header = ["semantics"]
     if best is not None:
         header += [f"best {m}" for m in SHOWN]

@@ -247,10 +247,47 @@ def test_sac_polyak_averages_the_target_critics():
     ("policy_delay", 0, "policy_delay"), ("adam_beta1", 1.0, "adam_beta1"),
     ("spec_form", "rtamt", "spec_form"), ("eval_every", -1, "eval_every"),
     ("time_budget_min", -1.0, "time_budget_min"), ("time_budget_min", float("nan"), "minutes"),
-    ("critic_hidden_sizes", (0,), "critic_hidden_sizes")])
+    ("critic_hidden_sizes", (0,), "critic_hidden_sizes"),
+    ("eval_episode_length", -1, "eval_episode_length")])
 def test_new_config_errors_name_the_field(field, value, words):
     with pytest.raises(ConfigError, match=words):
         config_from("quick", "point", **{**SMALL, field: value})
+
+
+def test_scored_episodes_take_eval_episode_length_steps():
+    """Training episodes of episode_length steps, scored ones of eval_episode_length (when
+    set): evaluation's rollouts (during training and jaxstl evaluate) take the latter."""
+    from agents.evaluate import rollout
+
+    cfg = config_from("quick", "point", **SMALL)
+    assert cfg.scored_steps == cfg.episode_length == 50
+    cfg = cfg.replace(eval_episode_length=30)
+    assert cfg.scored_steps == 30
+    metrics, traces = rollout(cfg, "classical", None, 3, jax.random.PRNGKey(0), policy="random",
+                              signals=("x",))
+    assert traces["robustness"].shape == traces["signal/x"].shape == (3, 30)
+    assert np.all(np.asarray(metrics["length"]) <= 30)
+    # a traced signal the env lacks, or an unknown kind of policy, is refused by name
+    with pytest.raises(ValueError, match="point has no signal 'speed'"):
+        rollout(cfg, "classical", None, 3, jax.random.PRNGKey(0), signals=("speed",))
+    with pytest.raises(ValueError, match="'greedy'"):
+        rollout(cfg, "classical", None, 3, jax.random.PRNGKey(0), policy="greedy")
+
+
+def test_describe_training_names_what_differs_from_the_defaults():
+    from agents.config import describe_training
+
+    hopper = describe_training(config_from("crossq", "hopper"))
+    assert hopper == "crossq [256, 256] n=3, UTD 0.5, reward spec as-coded"
+    swimmer = describe_training(config_from("crossq", "swimmer", time_budget_min=20))
+    assert swimmer == ("crossq [256, 256] n=3, UTD 0.5, reward spec as-coded, gamma 0.999, "
+                       "episodes ended at a safety violation in training from 140,000 env "
+                       "steps on, 20-min budget")
+    ant = describe_training(config_from("crossq", "ant", episode_length=200,
+                                        eval_episode_length=1000))
+    assert ant.endswith("gym's termination on in training, MJX solver 4 iterations, 20 "
+                        "line-search steps, training episodes of 200 steps, scored ones of "
+                        "1,000")
 
 
 def test_crossq_preset():
