@@ -292,8 +292,32 @@ def _seeds_split(sat, their_sat) -> str:
             "match the paper's, the gap is the others'")
 
 
-def env_section(configs: list, out_dir: str) -> str:
-    """One env's section from its ``[(run dir, its config), ...]`` (:func:`group_by_env`)."""
+def overview_row(env: str, last: dict) -> str:
+    """One env's line of the overview: per metric, the semantics whose last policies lead,
+    ours against the paper's, and SSS's SAT and DC beside the paper's."""
+    paper = PAPER_TABLE4.get(env, {})
+    names = lambda group: "/".join(PRETTY.get(s, s) for s in group) or "–"  # noqa: E731
+    cells = [env]
+    for name in SHOWN:
+        mine = _leaders({s: (st[name]["mean"] if st.get(name) else None)
+                         for s, st in last.items()})
+        theirs = _leaders({s: r[PAPER_INDEX[name]] for s, r in paper.items()})
+        cells.append(f"{names(mine)} / {names(theirs)}")
+    sss = last.get("sss", {})
+    cells += [_cell(sss.get("SAT"), "SAT") + " / " + _paper(env, "sss", "SAT"),
+              _cell(sss.get("DC"), "DC") + " / " + _paper(env, "sss", "DC")]
+    return "| " + " | ".join(cells) + " |"
+
+
+def paper_order(groups: dict) -> list:
+    """The envs of ``groups`` in the paper's Table 4 order, any others after them."""
+    known = list(PAPER_TABLE4)
+    return sorted(groups, key=lambda env: known.index(env) if env in known else len(known))
+
+
+def env_section(configs: list, out_dir: str) -> tuple:
+    """One env's section from its ``[(run dir, its config), ...]`` (:func:`group_by_env`),
+    and its overview line (:func:`overview_row`)."""
     from agents.plot import plot_runs
 
     runs = [run for run, _ in configs]
@@ -334,9 +358,8 @@ def env_section(configs: list, out_dir: str) -> str:
     comparison = paper_comparison(env, last, config.total_steps)
     if comparison:
         lines += comparison + [""]
-    lines += [
-              f"![{env} curves]({os.path.relpath(curves, out_dir)})", ""]
-    return "\n".join(lines)
+    lines += [f"![{env} curves]({os.path.relpath(curves, out_dir)})", ""]
+    return "\n".join(lines), overview_row(env, last)
 
 
 def main(argv=None) -> int:
@@ -347,8 +370,9 @@ def main(argv=None) -> int:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(out_dir, exist_ok=True)
     try:
-        sections = [env_section(configs, out_dir)
-                    for configs in group_by_env(args.runs).values()]
+        groups = group_by_env(args.runs)
+        sections, overview = zip(*(env_section(groups[env], out_dir)
+                                   for env in paper_order(groups)))
     except RunDirError as err:
         raise SystemExit(f"table4: {err}") from None
     head = ["# Table 4, ours beside the paper's", "",
@@ -360,8 +384,15 @@ def main(argv=None) -> int:
             "paper did. SAT counts the episodes whose safety part holds at every step; DC "
             "is the distance covered (m). Paper: SB3's SAC at 1M steps (Humanoid 2M), one "
             "seed, its code's AGM and SoftMax (docs/paper.md). With several seeds a cell "
-            "gives the range of the per-seed means.", ""]
-    write_text(args.out, "\n".join(head + sections))
+            "gives the range of the per-seed means.", "",
+            "## Overview: who leads", "",
+            "Per metric, the semantics whose last policies lead, ours / the paper's; then "
+            "SSS's last policies beside the paper's SSS. Each env's section below has the "
+            "whole table, the best policies, and whether a lead is beyond the seed spread.",
+            "",
+            "| env | SAT leader | MoS leader | DC leader | SSS SAT | SSS DC (m) |",
+            "|---|---|---|---|---|---|", *overview, ""]
+    write_text(args.out, "\n".join(head + list(sections)))
     print(f"wrote {args.out}")
     return 0
 

@@ -207,6 +207,7 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     text = report.read_text()
     assert "| SSS |" in text and "| Classical |" in text and "best SAT" in text
     assert "Best policies: SAT:" in text and "Last policies:" in text
+    assert "## Overview: who leads" in text and text.count("\n| point | ") == 1
     assert (tmp_path / "table4" / "point-curves.png").is_file()
     # one env's seeds from two run directories are pooled (here a copy of the run relabelled
     # as seed 1); the same seed twice, or two different experiments, are refused by name
