@@ -259,7 +259,7 @@ def _crossq(env: str) -> dict:
     # Ant: MJX's Newton solver at 4 iterations and 20 line-search steps, not the 1 and 4
     # that Brax's Ant sets for speed (its model asks for 4). Under Brax's setting a
     # trained gait bounced the torso past the spec's 1 m: the same last policy scored SAT
-    # 58/100 with 22 violations after step 200, against 85/100 and none after step 200
+    # 66/100 with 13 violations after step 200, against 86/100 and none after step 200
     # under 4 iterations (benchmarks/safety_violations.py). Trained under 4 iterations,
     # seed 0 walked from 90k steps (against 130k) and its last policy went 72 m with SAT
     # 83/100, against 34 m and 66/100, in the same 30 minutes on one core; seed 1: 67 m,
