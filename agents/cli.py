@@ -405,7 +405,7 @@ def cmd_compare(args) -> int:
 
 def cmd_evaluate(args) -> int:
     _check_episodes(args)
-    from agents.config import describe_solver
+    from agents.config import describe_solver, solver_options
     from agents.evaluate import evaluate
     from agents.metrics import EVALUATE_SHOWN
 
@@ -414,9 +414,7 @@ def cmd_evaluate(args) -> int:
                            score_spec=args.score_spec, score_safety=args.score_safety,
                            deterministic=args.deterministic, seed=args.seed, out=args.out,
                            which=args.policy,
-                           solver={k: v for k, v in (("iterations", args.solver_iterations),
-                                                     ("ls_iterations", args.ls_iterations))
-                                   if v is not None},
+                           solver=solver_options(args.solver_iterations, args.ls_iterations),
                            terminate_when_unhealthy={"run": None, "on": True,
                                                      "off": False}[args.termination])
     from rich.console import Console

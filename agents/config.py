@@ -294,6 +294,14 @@ FIELD_GROUPS = {
 """Preset name -> (env name -> field values)."""
 
 
+def solver_options(iterations: Optional[int] = None,
+                   ls_iterations: Optional[int] = None) -> dict:
+    """The ``solver`` dict of :func:`with_solver` from the ``--solver-iterations`` and
+    ``--ls-iterations`` flags (None: not given, left out)."""
+    return {k: v for k, v in (("iterations", iterations), ("ls_iterations", ls_iterations))
+            if v is not None}
+
+
 def with_solver(config: SACConfig, solver: dict) -> SACConfig:
     """``config`` with the MJX solver options of ``solver`` (the keys of
     ``SACConfig.solver``, either optional) set, validated; an unknown key is a ValueError."""

@@ -216,6 +216,12 @@ EVAL_STREAM = 0x5E1EC7
 seed 0 does not replay the random stream that seed 0's training started from
 (``PRNGKey(0)``)."""
 
+
+def evaluation_key(seed: int = 0) -> jax.Array:
+    """The root key of :func:`evaluate`'s episodes for evaluation ``seed``."""
+    return jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
+
+
 _POLICY_KEYS = ("semantics", "seeds", "seed", "obs_size", "action_size", "env_steps")
 
 
@@ -297,7 +303,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     if solver:                                 # ... or other physics solver settings
         config = with_solver(config, solver)
     out = run_dir if out is None else out
-    key = jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
+    key = evaluation_key(seed)
     results, rows, traces = {}, [], {}
     for name, seeds in params.items():
         for index, actor in enumerate(seeds):

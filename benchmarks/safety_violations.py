@@ -18,14 +18,14 @@ Prints a Markdown summary; ``--json`` keeps every episode's first violation and 
 from __future__ import annotations
 
 import argparse
-import re
 
 import jax
 import numpy as np
 
 import envs
-from agents.config import with_solver
-from agents.evaluate import EVAL_STREAM, load_policy, rollout
+import jaxstl
+from agents.config import solver_options, with_solver
+from agents.evaluate import evaluation_key, load_policy, rollout
 from jaxstl.atomic import write_json
 
 STEP_BINS = (0, 50, 200, 1_000_000)
@@ -40,12 +40,10 @@ def first_violations(run: str, policy: str, semantics: str, episodes: int, solve
     safety_text = envs.spec_texts(config.env, config.spec or None, config.safety or None)[1]
     if safety_text is None:
         raise SystemExit(f"{config.env}'s spec has no safety part to break")
-    names = tuple(n for n in envs.signal_names(config.env)
-                  if re.search(rf"\b{re.escape(n)}\b", safety_text))
+    names = jaxstl.parse(safety_text).signals
     # evaluate's own rollout and random stream, with the safety signals traced
-    key = jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
     _, trace = jax.device_get(rollout(
-        config, semantics, params[semantics][0], episodes, key,
+        config, semantics, params[semantics][0], episodes, evaluation_key(seed),
         policy="zero" if zero_action else None, signals=names))
     safety, alive = trace["safety"], trace["alive"]
     signals = {n: trace[f"signal/{n}"] for n in names}
@@ -94,8 +92,7 @@ def main(argv=None) -> int:
                         help="act 0 at every step instead of the policy")
     parser.add_argument("--json", help="write every episode's first violation here")
     args = parser.parse_args(argv)
-    solver = {k: v for k, v in (("iterations", args.solver_iterations),
-                                ("ls_iterations", args.ls_iterations)) if v is not None}
+    solver = solver_options(args.solver_iterations, args.ls_iterations)
     result = first_violations(args.run, args.policy, args.semantics, args.episodes, solver,
                               args.seed, args.zero_action)
     print(summary(result))

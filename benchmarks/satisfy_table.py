@@ -17,8 +17,7 @@ import json
 import os
 
 from _common import ROOT, write_section
-from agents.config import ConfigError
-from agents.config import describe_solver, describe_training
+from agents.config import ConfigError, describe_solver, describe_training
 from agents.rundir import load_config
 
 

@@ -217,6 +217,20 @@ def _leaders(values: dict) -> list:
     return [s for s, v in present.items() if v == top]
 
 
+def _names(group) -> str:
+    return "/".join(PRETTY.get(s, s) for s in group)
+
+
+def leaders_beside_paper(env: str, ours: dict, name: str) -> tuple[list, list]:
+    """The semantics whose policies in ``ours`` lead on metric ``name``, and those whose
+    rows lead in the paper's Table 4 (either empty where there are no values)."""
+    mine = _leaders({s: (st[name]["mean"] if st.get(name) else None)
+                     for s, st in ours.items()})
+    theirs = _leaders({s: r[PAPER_INDEX[name]]
+                       for s, r in PAPER_TABLE4.get(env, {}).items()})
+    return mine, theirs
+
+
 def paper_comparison(env: str, ours: dict, steps: int) -> list:
     """Sentences setting our last policies beside the paper's Table 4 (its final models):
     whose lead agrees, and each row whose SAT or DC is far from the paper's: where ours is
@@ -227,16 +241,13 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
         return []
     agree, differ = [], []
     for name in SHOWN:
-        theirs = _leaders({s: r[PAPER_INDEX[name]] for s, r in paper.items()})
-        mine = _leaders({s: (st[name]["mean"] if st.get(name) else None)
-                         for s, st in ours.items()})
+        mine, theirs = leaders_beside_paper(env, ours, name)
         if not theirs or not mine:
             continue
-        names = lambda group: "/".join(PRETTY.get(s, s) for s in group)  # noqa: E731
         if set(mine) & set(theirs):
-            agree.append(f"{name} ({names(mine)})")
+            agree.append(f"{name} ({_names(mine)})")
         else:
-            differ.append(f"{name} (ours {names(mine)}, the paper's {names(theirs)})")
+            differ.append(f"{name} (ours {_names(mine)}, the paper's {_names(theirs)})")
     lines = []
     if agree or differ:
         lines.append("Beside the paper's final models, our last policies' leaders "
@@ -295,14 +306,10 @@ def _seeds_split(sat, their_sat) -> str:
 def overview_row(env: str, last: dict) -> str:
     """One env's line of the overview: per metric, the semantics whose last policies lead,
     ours against the paper's, and SSS's SAT and DC beside the paper's."""
-    paper = PAPER_TABLE4.get(env, {})
-    names = lambda group: "/".join(PRETTY.get(s, s) for s in group) or "–"  # noqa: E731
     cells = [env]
     for name in SHOWN:
-        mine = _leaders({s: (st[name]["mean"] if st.get(name) else None)
-                         for s, st in last.items()})
-        theirs = _leaders({s: r[PAPER_INDEX[name]] for s, r in paper.items()})
-        cells.append(f"{names(mine)} / {names(theirs)}")
+        mine, theirs = leaders_beside_paper(env, last, name)
+        cells.append(f"{_names(mine) or '–'} / {_names(theirs) or '–'}")
     sss = last.get("sss", {})
     cells += [_cell(sss.get("SAT"), "SAT") + " / " + _paper(env, "sss", "SAT"),
               _cell(sss.get("DC"), "DC") + " / " + _paper(env, "sss", "DC")]
