@@ -151,6 +151,13 @@ class SACConfig:
         return self.eval_episode_length or self.episode_length
 
     @property
+    def replay_capacity(self) -> int:
+        """Transitions the replay buffer holds: ``buffer_size``, or ``total_steps`` where
+        the run takes fewer (a run writes at most one transition per env step, so the rest
+        would never be written)."""
+        return min(self.buffer_size, self.total_steps)
+
+    @property
     def iterations_per_log(self) -> int:
         return self.log_every // self.num_envs
 

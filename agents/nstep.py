@@ -39,11 +39,13 @@ class Pending:
     count: jax.Array        # transitions pending (0..n-1 between steps)
 
 
-def init(n: int, obs_size: int, action_size: int) -> Pending:
+def init(n: int, obs_size, action_size: int) -> Pending:
+    """An empty queue of ``n`` steps. ``obs_size=None``: observations are int32 references
+    into the replay buffer (``agents.buffer.refs``), which the queue carries as they are."""
     f32 = jnp.float32
-    return Pending(jnp.zeros((n, obs_size), f32), jnp.zeros((n, action_size), f32),
-                   jnp.zeros((n,), f32), jnp.zeros((n,), f32), jnp.zeros((n, obs_size), f32),
-                   jnp.zeros((), jnp.int32))
+    obs = jnp.zeros((n,), jnp.int32) if obs_size is None else jnp.zeros((n, obs_size), f32)
+    return Pending(obs, jnp.zeros((n, action_size), f32), jnp.zeros((n,), f32),
+                   jnp.zeros((n,), f32), obs, jnp.zeros((), jnp.int32))
 
 
 def push(pending: Pending, obs: chex.Array, action: chex.Array, reward: chex.Array,

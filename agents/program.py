@@ -19,6 +19,7 @@ directories are :mod:`agents.rundir`; the command line is :mod:`agents.cli`.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import jax
@@ -69,41 +70,44 @@ class Trainer:
         self.obs_size, self.action_size = env.observation_size, env.action_size
         self.nets = sac.make_networks(config, self.action_size)
         self.seed_sharding = _seed_sharding(config.seeds)
-        donate = dict(donate_argnums=0)
         self._init = jax.jit(self._init_all)
-        self._chunk = {train: jax.jit(lambda runs, f, t=train: self._chunk_all(runs, t, f),
-                                      **donate) for train in (False, True)}
-        self._iteration = {train: jax.jit(lambda runs, i, t=train: self._iteration_all(runs, i, t),
-                                          **donate) for train in (False, True)}
+        # one program for the learning-starts chunks and the training ones: whether a chunk
+        # learns is an argument, so that start-up compiles the env and learner once
+        self._chunk = jax.jit(self._chunk_all, donate_argnums=0)
+        self._iteration = jax.jit(self._iteration_all, donate_argnums=0)
+        self._compiled = None   # the chunk program compiled ahead of time (compile())
 
     # ---- one run -------------------------------------------------------------------
     def _init_run(self, env, key) -> RunState:
         learner_key, env_key, key = jax.random.split(key, 3)
         learner = sac.init(learner_key, self.nets, self.obs_size, self.action_size,
                            self.config.init_alpha)
-        buf = replay.init(self.config.buffer_size, self.obs_size, self.action_size)
         env_state = env.reset(env_key)
+        buf = replay.init(self.config.replay_capacity, env_state.obs, self.action_size,
+                          self.config.n_step)
         n = self.config.num_envs
         episode = {name: jnp.zeros(n, jnp.float32) for name in EPISODE_FIELDS}
-        pending = jax.vmap(lambda _: nstep.init(self.config.n_step, self.obs_size,
+        # the n-step queues carry observations as references into the buffer
+        pending = jax.vmap(lambda _: nstep.init(self.config.n_step, None,
                                                 self.action_size))(jnp.arange(n))
         return RunState(learner, buf, env_state, key, jnp.zeros((), jnp.int32), episode,
                         pending)
 
-    def _iteration_run(self, env, run: RunState, acc: dict, train: bool, index):
-        """One iteration; ``index`` (the number of updates done before it, the same for
-        every seed, so unbatched under ``jax.vmap``) sets which of its updates also step
-        the actor (the policy delay)."""
+    def _iteration_run(self, env, run: RunState, acc: dict, learning, index):
+        """One iteration; ``learning`` (a bool, traced) says whether the actor acts and the
+        learner updates, or uniform random actions fill the buffer (learning starts);
+        ``index`` (the number of updates done before it, the same for every seed, so
+        unbatched under ``jax.vmap``) sets which of its updates also step the actor (the
+        policy delay)."""
         cfg = self.config
         key, act_key, update_key = jax.random.split(run.key, 3)
         obs = run.env_state.obs
-        if train:
-            act_keys = jax.random.split(act_key, cfg.num_envs)
-            action = jax.vmap(lambda o, k: sac.policy_action(self.nets, run.learner.actor_params,
-                                                             o, k))(obs, act_keys)
-        else:
-            action = jax.random.uniform(act_key, (cfg.num_envs, self.action_size),
-                                        minval=-1.0, maxval=1.0)
+        act_keys = jax.random.split(act_key, cfg.num_envs)
+        policy = jax.vmap(lambda o, k: sac.policy_action(self.nets, run.learner.actor_params,
+                                                         o, k))(obs, act_keys)
+        explore = jax.random.uniform(act_key, (cfg.num_envs, self.action_size),
+                                     minval=-1.0, maxval=1.0)
+        action = jnp.where(learning, policy, explore)
         env_state = run.env_state
         if cfg.terminate_when_unsafe_from:
             # the safety part ends episodes only from this many env steps on
@@ -114,13 +118,18 @@ class Trainer:
         info = nxt.info
         terminated, truncated, valid = info["terminated"], info["truncated"], info["valid"]
         done = terminated | truncated
+        # an episode that ended with a finite last observation keeps it in the buffer's
+        # terminal ring; every other next observation is the next iteration's frame
+        ended = done & valid
+        obs_ref, next_ref = replay.refs(run.buffer, ended)
         # n-step transitions leave the per-env queues as they complete (agents/nstep.py)
         pending, out, mask = jax.vmap(
             lambda p, *x: nstep.push(p, *x, gamma=cfg.gamma))(
-                run.pending, obs, action, nxt.reward, terminated.astype(jnp.float32),
-                info["terminal_obs"], done, valid)
+                run.pending, obs_ref, action, nxt.reward, terminated.astype(jnp.float32),
+                next_ref, done, valid)
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), out)
-        buf = replay.add(run.buffer, flat, mask.reshape(-1))
+        buf = replay.add(run.buffer, flat, mask.reshape(-1), nxt.obs, info["terminal_obs"],
+                         ended)
 
         # episode bookkeeping: finished episodes' totals go to the chunk's accumulator
         episode = {"stl_return": run.episode["stl_return"] + nxt.reward,
@@ -135,8 +144,7 @@ class Trainer:
                **{name: acc[name] + jnp.sum(finished * episode[name]) for name in episode}}
         episode = {name: jnp.where(done, 0.0, value) for name, value in episode.items()}
 
-        learner = run.learner
-        if train:
+        def updates(carry):
             def one_update(carry, xs):
                 learner, sums = carry
                 k, u = xs
@@ -148,20 +156,22 @@ class Trainer:
                                               actor_step)
                 return (learner, jax.tree.map(jnp.add, sums, metrics)), None
 
-            sums = {name: acc[name] for name in _LOSS_FIELDS}
-            (learner, sums), _ = jax.lax.scan(
-                one_update, (learner, sums),
-                (jax.random.split(update_key, cfg.updates_per_step),
-                 jnp.arange(cfg.updates_per_step)))
-            acc = {**acc, **sums}
+            return jax.lax.scan(one_update, carry,
+                                (jax.random.split(update_key, cfg.updates_per_step),
+                                 jnp.arange(cfg.updates_per_step)))[0]
+
+        sums = {name: acc[name] for name in _LOSS_FIELDS}
+        learner, sums = jax.lax.cond(learning, updates, lambda carry: carry,
+                                     (run.learner, sums))
+        acc = {**acc, **sums}
         run = RunState(learner, buf, nxt, key, run.env_steps + cfg.num_envs, episode, pending)
         return run, acc
 
-    def _chunk_run(self, env, run: RunState, train: bool, first_update):
+    def _chunk_run(self, env, run: RunState, learning, first_update):
         acc = _empty_accumulator()
 
         def body(carry, index):
-            return self._iteration_run(env, *carry, train, index), None
+            return self._iteration_run(env, *carry, learning, index), None
 
         u = self.config.updates_per_step
         (run, acc), _ = jax.lax.scan(
@@ -187,14 +197,15 @@ class Trainer:
         return tuple(self._over_seeds(lambda k, e=env: self._init_run(e, k), keys)
                      for env in self.envs)
 
-    def _chunk_all(self, runs, train: bool, first_update):
-        out = [self._over_seeds(lambda r, e=env: self._chunk_run(e, r, train, first_update), run)
+    def _chunk_all(self, runs, first_update, learning):
+        out = [self._over_seeds(lambda r, e=env: self._chunk_run(e, r, learning, first_update),
+                                run)
                for env, run in zip(self.envs, runs)]
         return tuple(r for r, _ in out), tuple(a for _, a in out)
 
-    def _iteration_all(self, carry, index, train: bool):
+    def _iteration_all(self, carry, index, learning):
         runs, accs = carry
-        out = [self._over_seeds(lambda r, a, e=env: self._iteration_run(e, r, a, train, index),
+        out = [self._over_seeds(lambda r, a, e=env: self._iteration_run(e, r, a, learning, index),
                                 run, acc)
                for env, run, acc in zip(self.envs, runs, accs)]
         return tuple(r for r, _ in out), tuple(a for _, a in out)
@@ -232,16 +243,29 @@ class Trainer:
         # the policy delay's phase: only its remainder matters (and it fits in int32)
         first = jnp.asarray(iterations_before * cfg.updates_per_step % cfg.policy_delay,
                             jnp.int32)
+        learning = jnp.asarray(bool(train))
         if self.config.driver == "scan":
-            return self._chunk[train](runs, first)
+            program = self._chunk if self._compiled is None else self._compiled
+            return program(runs, first, learning)
         n = self.config.seeds
         accs = tuple(jax.tree.map(lambda x: jnp.broadcast_to(x, (n,)), _empty_accumulator())
                      for _ in self.envs)
         carry = (runs, self.place(accs))
         for index in range(self.config.iterations_per_log):
             number = first + index * cfg.updates_per_step
-            carry = self._iteration[train](carry, number)
+            carry = self._iteration(carry, number, learning)
         return carry
+
+    def compile(self, runs) -> float:
+        """Compile the chunk program for ``runs`` now (ahead of the first chunk, which then
+        runs without compiling); returns the seconds it took. With ``driver='loop'`` the
+        iteration compiles at its first call instead (0 s here)."""
+        if self.config.driver != "scan" or self._compiled is not None:
+            return 0.0
+        start = time.perf_counter()
+        self._compiled = self._chunk.lower(runs, jnp.zeros((), jnp.int32),
+                                           jnp.asarray(True)).compile()
+        return time.perf_counter() - start
 
     def abstract_runs(self):
         """Shapes and dtypes of ``init()``'s output (for restoring checkpoints)."""

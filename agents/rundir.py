@@ -40,6 +40,7 @@ from typing import Optional
 import jax
 import numpy as np
 
+from agents import buffer as replay
 from agents.config import ConfigError, SACConfig, validate
 from agents.metrics import EVAL_METRICS, LOG_COLUMNS
 from jaxstl.atomic import atomic_write, fsync_directory, is_temporary, write_json
@@ -284,6 +285,11 @@ def save(manager, step: int, runs, host: dict, best=None) -> None:
     the JSON-able ``host`` state."""
     import orbax.checkpoint as ocp
 
+    # the replay buffers' filled rows only (host views of them: no copy on a CPU)
+    extents = [replay.filled_extents(run.buffer) for run in runs]
+    runs = tuple(run.replace(buffer=replay.trimmed(jax.tree.map(np.asarray, run.buffer), e))
+                 for run, e in zip(runs, extents))
+    host = {**host, "buffer_rows": extents}
     items = dict(state=ocp.args.StandardSave(nonempty_leaves(runs)),
                  host=ocp.args.JsonSave(host))
     if best is not None:
@@ -302,28 +308,47 @@ def restore(manager, trainer, best_abstract=None):
     if step is None:
         return None
     path = os.path.join(str(manager.directory), str(step))
-    abstract = trainer.abstract_runs()
-    sharding = trainer.seed_sharding
-    if sharding is not None:
-        abstract = jax.tree.map(
-            lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), abstract)
-    items = dict(state=ocp.args.StandardRestore(nonempty_leaves(abstract)),
-                 host=ocp.args.JsonRestore())
+    full = trainer.abstract_runs()
+
+    def unreadable(err):
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        return RunDirError(f"checkpoint {path} cannot be read ({type(err).__name__}: "
+                           f"{first[:200]}); delete that directory to resume from the one "
+                           "before it")
+
+    try:   # the host state first: it says how many rows of each replay buffer were saved
+        host = dict(manager.restore(step, args=ocp.args.Composite(
+            host=ocp.args.JsonRestore()))["host"])
+        int(host["env_steps"]), float(host["wall_s"])
+    except Exception as err:  # orbax raises many kinds (ValueError, KeyError, OSError, ...)
+        raise unreadable(err) from None
+    extents = host.get("buffer_rows")
+    if extents is None:
+        raise RunDirError(f"checkpoint {path} holds a replay buffer of (obs, next_obs) pairs, "
+                          "written by a jaxstl before 2026-12-17: resume it with that version, "
+                          "or start the run anew")
+    for run, e in zip(full, extents):
+        if e["data"] > run.buffer.capacity:
+            raise RunDirError(
+                f"checkpoint {path} holds {e['data']:,} transitions per replay buffer, more "
+                f"than the {run.buffer.capacity:,} that total_steps = "
+                f"{trainer.config.total_steps:,} keeps: resume with total_steps >= "
+                f"{int(host['env_steps']):,}")
+    abstract = tuple(jax.eval_shape(lambda r, e=e: r.replace(buffer=replay.trimmed(r.buffer, e)),
+                                    run) for run, e in zip(full, extents))
+    items = dict(state=ocp.args.StandardRestore(nonempty_leaves(abstract)))
     with_best = best_abstract is not None and os.path.isdir(os.path.join(path, "best"))
     if with_best:
         items["best"] = ocp.args.StandardRestore(nonempty_leaves(best_abstract))
     try:
         restored = manager.restore(step, args=ocp.args.Composite(**items))
-        runs = rebuild(abstract, restored["state"], sharding)
+        cut = rebuild(abstract, restored["state"])
         best = rebuild(best_abstract, restored["best"]) if with_best else None
-        host = dict(restored["host"])
-        int(host["env_steps"]), float(host["wall_s"])
-    except Exception as err:  # orbax raises many kinds (ValueError, KeyError, OSError, ...)
-        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
-        raise RunDirError(f"checkpoint {path} cannot be read ({type(err).__name__}: "
-                          f"{first[:200]}); delete that directory to resume from the one "
-                          "before it") from None
-    return runs, host, best
+    except Exception as err:
+        raise unreadable(err) from None
+    runs = tuple(c.replace(buffer=replay.restored(f.buffer, c.buffer, e))
+                 for f, c, e in zip(full, cut, extents))
+    return trainer.place(runs), host, best
 
 
 # ---- policies: versioned directories behind one symbolic link ---------------------------------

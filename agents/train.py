@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
 import warnings
 from typing import Optional
@@ -41,10 +42,11 @@ def _available_memory() -> Optional[int]:
 
 
 def memory_needed(config: SACConfig, obs_size: int, action_size: int) -> int:
-    """Bytes of the replay buffers of all runs, twice (XLA may hold an input and an output
-    copy around a chunk, and a checkpoint save stages one more)."""
+    """Bytes of the replay buffers of all runs (``config.replay_capacity`` transitions
+    each, :func:`agents.buffer.nbytes`)."""
     runs = config.seeds * len(config.semantics)
-    return 2 * runs * replay.nbytes(config.buffer_size, obs_size, action_size)
+    return runs * replay.nbytes(config.replay_capacity, obs_size, action_size,
+                                config.num_envs, config.n_step)
 
 
 def check_memory(config: SACConfig, obs_size: int, action_size: int) -> None:
@@ -52,7 +54,8 @@ def check_memory(config: SACConfig, obs_size: int, action_size: int) -> None:
     if free is not None and need > 0.9 * free:
         runs = config.seeds * len(config.semantics)
         raise ConfigError(
-            f"config field 'buffer_size' = {config.buffer_size}: {runs} replay buffers need "
+            f"config field 'buffer_size' = {config.buffer_size}: {runs} replay buffers of "
+            f"{config.replay_capacity:,} transitions need "
             f"about {need / 2**30:.2f} GiB, more than 90% of the {free / 2**30:.2f} GiB "
             "available now (other processes hold the rest); lower buffer_size, seeds or the "
             "number of semantics")
@@ -105,6 +108,50 @@ class BestPolicies:
         cfg = trainer.config
         self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (top MoS, step, result)
         self.params = [None] * len(cfg.semantics)                   # host copies, seed axis
+        self.programs: Optional[list] = None   # the rollout programs, compiled (compile())
+        self.compile_s = 0.0                    # the seconds their compile took
+        self._compiling: Optional[threading.Thread] = None
+        self._compile_error: Optional[BaseException] = None
+
+    def _programs(self):
+        cfg = self.trainer.config
+        # gym's unhealthy termination off whatever the training used: a fall is then a
+        # violation the spec sees, not an early exit (the protocol of results/satisfy/)
+        protocol = cfg.replace(terminate_when_unhealthy=False)
+        return [rollout_program(protocol, name, cfg.eval_episodes, cfg.scored_steps,
+                                over_seeds=True) for name in cfg.semantics]
+
+    def compile(self, runs, background: bool = False) -> None:
+        """Compile every semantics' rollout program for the shapes of ``runs``' actors, now
+        or (``background``) in a thread, so that the first evaluation runs without
+        compiling; :meth:`evaluate` waits for it."""
+        shapes = [jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype),
+                               run.learner.actor_params) for run in runs]
+        key = jax.ShapeDtypeStruct((2,), np.uint32)
+
+        def work():
+            try:
+                start = time.perf_counter()
+                self.programs = [program.lower(shape, key).compile()
+                                 for program, shape in zip(self._programs(), shapes)]
+                self.compile_s = time.perf_counter() - start
+            except BaseException as err:   # re-raised by evaluate, in the main thread
+                self._compile_error = err
+
+        if background:
+            self._compiling = threading.Thread(target=work, name="compile-evaluation",
+                                               daemon=True)
+            self._compiling.start()
+        else:
+            work()
+
+    def _wait(self) -> None:
+        if self._compiling is not None:
+            self._compiling.join()
+            self._compiling = None
+        if self._compile_error is not None:
+            err, self._compile_error = self._compile_error, None
+            raise err
 
     # -- checkpointed state
     def host_state(self) -> list:
@@ -151,13 +198,12 @@ class BestPolicies:
         cfg = self.trainer.config
         key = jax.random.PRNGKey(cfg.seed * 1_000_003 + env_steps)
         out, improved = [], False
-        # gym's unhealthy termination off whatever the training used: a fall is then a
-        # violation the spec sees, not an early exit (the protocol of results/satisfy/)
-        protocol = cfg.replace(terminate_when_unhealthy=False)
+        if self.programs is None:
+            self._wait()
+        if self.programs is None:
+            self.compile(runs)
         for s, (name, run) in enumerate(zip(cfg.semantics, runs)):
-            program = rollout_program(protocol, name, cfg.eval_episodes, cfg.scored_steps,
-                                      over_seeds=True)
-            metrics, _ = program(run.learner.actor_params, key)
+            metrics, _ = self.programs[s](run.learner.actor_params, key)
             metrics = jax.device_get(metrics)
             actors = jax.device_get(run.learner.actor_params)
             per_seed = []
@@ -265,8 +311,31 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                 else:
                     best.load_written()
         logs = rundir.MetricsLog(run_dir, done_steps)
+    # Compile ahead of the first chunk: the chunk program (warm-up and training in one) and,
+    # where this process has a second core, the evaluation programs beside it in a thread
+    # and the chunk program beside the init. On one core, threads would only share it: the
+    # evaluations then compile at the first one. Their compiles are timed apart, so that
+    # the time budget estimates what a chunk or an evaluation costs without them.
+    spare_core = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") \
+        else (os.cpu_count() or 1) > 1
+    if progress:
+        print("compiling the training program ...", file=sys.stderr, flush=True)
+    compile_start = time.perf_counter()
+    if runs is None and spare_core and trainer.seed_sharding is None:
+        abstract = trainer.abstract_runs()
+        ahead = threading.Thread(target=trainer.compile, args=(abstract,),
+                                 name="compile-chunk", daemon=True)
+        ahead.start()
+        runs = trainer.init()
+        ahead.join()
     if runs is None:
         runs = trainer.init()
+    trainer.compile(runs)
+    if best is not None and spare_core and best.programs is None:
+        best.compile(runs, background=True)
+    if progress:
+        print(f"compiled it in {time.perf_counter() - compile_start:.0f} s",
+              file=sys.stderr, flush=True)
 
     per_chunk = config.iterations_per_log * config.num_envs
     # the budget is per run; the runs of one device take their turns (Trainer.runs_in_turn)
@@ -279,13 +348,18 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
     last_checkpoint = done_steps
     # the latest durations of a chunk, an evaluation and a checkpoint: the estimates of the
     # next ones, so that the run ends within its budget rather than one chunk after it
+    # (compiles not included: they are done by then)
     took = {"chunk": 0.0, "evaluate": 0.0, "save": 0.0}
 
     def out_of_time(wall: float, evaluating_now: bool = False) -> bool:
         if budget_s <= 0:
             return False
-        left = budget_s - wall - (took["evaluate"] if evaluating_now else 0.0)
-        return left < took["chunk"] + took["evaluate"] + took["save"]
+        evaluation = took["evaluate"]
+        if best is not None and best.programs is None and not evaluation:
+            # no evaluation has run: its compile is still ahead, and costs about a chunk's
+            evaluation = took["chunk"]
+        left = budget_s - wall - (evaluation if evaluating_now else 0.0)
+        return left < took["chunk"] + evaluation + took["save"]
 
     final = done_steps >= config.total_steps or out_of_time(wall_before)
     if final and done_steps < config.total_steps:
@@ -293,22 +367,15 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                       f"spent at {done_steps:,} env steps ({wall_before / 60:.1f} min by its "
                       "clock): nothing more trains; resume with a larger --time-budget-min "
                       "(it counts the run's whole clock) or 0 (no limit)", stacklevel=2)
-    compiled: set = set()
     try:
         while not final:
             learning = done_steps >= config.learning_starts
             chunk_start = time.perf_counter()
-            compiling = progress and learning not in compiled
-            if compiling:   # the first chunk of each kind compiles for a minute or two first
-                print(f"compiling the {'training' if learning else 'warm-up'} chunk ...",
-                      file=sys.stderr, flush=True)
             runs, accs = trainer.chunk(runs, learning, done_steps)
             accs = jax.device_get(accs)
             seconds = time.perf_counter() - chunk_start
-            if compiling:
-                compiled.add(learning)
-                print(f"compiled and ran it in {seconds:.0f} s", file=sys.stderr, flush=True)
-            took["chunk"] = seconds
+            if learning or not took["chunk"]:   # the estimate: a training chunk's time
+                took["chunk"] = seconds
             done_steps += per_chunk
             wall = wall_before + time.perf_counter() - start
             # at the first log point on or after each multiple of eval_every, and at the end
@@ -327,8 +394,11 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                     rows.append(row)
             if eval_due or (final and best is not None and learning):
                 eval_start = time.perf_counter()
+                compiled_before = best.compile_s
                 results = best.evaluate(runs, done_steps)
                 took["evaluate"] = time.perf_counter() - eval_start
+                if best.compile_s != compiled_before:   # it compiled the programs first
+                    took["evaluate"] = max(took["evaluate"] - best.compile_s, 0.0)
                 flat = [r for per_seed in results for r in per_seed]
                 wall = wall_before + time.perf_counter() - start
                 for row, result in zip(rows, flat):

@@ -21,6 +21,7 @@ reset can feed the new ``s_0`` to exactly the streams that restart.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 from typing import Callable, Optional, Sequence
 
@@ -28,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 import jaxstl
+from envs import quiet
 from envs.specs import EnvSpec, get_spec, resolve_spec
 
 __all__ = ["make", "register", "default_formula", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
@@ -81,7 +83,12 @@ class STLEnv:
         self.terminate_when_unsafe = terminate_when_unsafe
         self.read_signals = signals
 
-    observation_size = property(lambda self: self.env.observation_size)
+    @functools.cached_property
+    def observation_size(self) -> int:
+        # Brax's own property runs a reset op by op, which on a CPU compiles some 800 small
+        # programs (27 s for Hopper); the shape of a traced reset costs no compile
+        return int(jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
+
     action_size = property(lambda self: self.env.action_size)
     dt = property(lambda self: self.env.dt)
 
@@ -218,14 +225,16 @@ def import_env(name: str) -> str:
     import importlib
 
     try:
-        module = importlib.import_module(module_name)
+        with quiet.physics_imports():   # a user's env module imports Brax
+            module = importlib.import_module(module_name)
     except ImportError as err:
         raise ValueError(f"--env {name!r}: cannot import {module_name!r} ({err}); is it on "
                          "the Python path (run from its folder, or install it)?") from None
     function = getattr(module, attribute, None)
     if not callable(function):
         raise ValueError(f"--env {name!r}: {module_name} has no function {attribute!r}")
-    definition = function()
+    with quiet.physics_imports():
+        definition = function()
     if not isinstance(definition, EnvDefinition):
         raise ValueError(f"--env {name!r}: {attribute}() returned "
                          f"{type(definition).__name__}, not an envs.EnvDefinition")
@@ -306,7 +315,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     else:
         if bench.name == "swimmer" and backend != "generalized":
             raise ValueError("Brax's swimmer supports only backend='generalized'")
-        from brax import envs as brax_envs
+        with quiet.physics_imports():
+            from brax import envs as brax_envs
 
         if bench.name == "swimmer":
             from envs import brax_fluid

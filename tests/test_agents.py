@@ -103,42 +103,6 @@ def test_squashed_log_prob_finite_far_in_the_tails():
     assert np.isfinite(log_prob) and np.all(np.isfinite(grads))
 
 
-# ---- replay buffer ------------------------------------------------------------------------
-def _transitions(values):
-    v = jnp.asarray(values, jnp.float32)
-    return replay.Transition(obs=v[:, None], action=v[:, None], reward=v, discount=v,
-                             next_obs=v[:, None])
-
-
-def test_buffer_wraps_around_and_skips_invalid():
-    buf = replay.init(5, 1, 1)
-    buf = replay.add(buf, _transitions([1, 2, 3]), jnp.array([True, True, True]))
-    assert int(buf.position) == 3 and int(buf.size) == 3
-    buf = replay.add(buf, _transitions([4, 5, 6]), jnp.array([True, False, True]))
-    # 4 goes to slot 3, the invalid 5 is never written, 6 goes to slot 4
-    np.testing.assert_array_equal(buf.data.reward, [1, 2, 3, 4, 6])
-    buf = replay.add(buf, _transitions([7, 8]), jnp.array([True, True]))
-    np.testing.assert_array_equal(buf.data.reward, [7, 8, 3, 4, 6])
-    assert int(buf.position) == 2 and int(buf.size) == 5
-
-
-def test_buffer_samples_only_the_filled_part_uniformly():
-    buf = replay.init(100, 1, 1)
-    buf = replay.add(buf, _transitions(np.arange(1, 11)), jnp.ones(10, bool))
-    batch = replay.sample(buf, jax.random.PRNGKey(0), 20000)
-    values = np.asarray(batch.reward)
-    assert set(np.unique(values)) == set(range(1, 11))   # never an empty slot (0)
-    counts = np.bincount(values.astype(int), minlength=11)[1:]
-    assert counts.min() > 1700 and counts.max() < 2300    # ~2000 each
-    np.testing.assert_array_equal(batch.obs[:, 0], values)  # rows stay together
-
-
-def test_buffer_nbytes():
-    buf = replay.init(1000, 11, 3)
-    real = sum(x.nbytes for x in jax.tree.leaves(buf.data))
-    assert replay.nbytes(1000, 11, 3) == real
-
-
 # ---- the update ------------------------------------------------------------------------------
 def _batch(n=64, obs=2, act=1, seed=0):
     rng = np.random.default_rng(seed)

@@ -1,0 +1,165 @@
+"""The trainer's memory and start-up, measured beside an older version of the code.
+
+    python benchmarks/trainer_footprint.py --baseline be4390e [--core 1] [--only ...]
+
+Each measurement is one process (``benchmarks/footprint_child.py``) pinned to one core with
+a cold XLA cache, run once against this checkout and once against ``--baseline`` (a git
+worktree of that commit, made under ``/tmp``), on the same machine:
+
+- ``cell ENV``: peak RSS of a Table 4 cell (crossq, five semantics, the preset's budget
+  and replay capacity) through start-up, its first two training chunks, an evaluation and
+  two checkpoint saves (the buffers are preallocated, so the peak is reached by then), and
+  the seconds of each save;
+- ``first-update ENV``: ``jaxstl train --env ENV``'s time to its first gradient update;
+- ``budget hopper``: a 15-minute ``--time-budget-min`` run (both versions at once, one core
+  each): env steps reached and the minutes left unused.
+
+Results go to ``benchmarks/results/trainer_footprint.json`` (kept between invocations:
+``--only`` re-measures some) and the table to docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+
+from _common import ROOT, write_readme_section
+
+RESULTS = ROOT / "benchmarks" / "results" / "trainer_footprint.json"
+CHILD = ROOT / "benchmarks" / "footprint_child.py"
+MEASUREMENTS = ("cell hopper", "cell humanoid", "first-update hopper", "first-update humanoid",
+                "budget hopper")
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.machine()
+
+
+def worktree(ref: str) -> str:
+    """A checkout of ``ref`` under /tmp (made once)."""
+    sha = subprocess.run(["git", "rev-parse", ref], cwd=ROOT, check=True, capture_output=True,
+                         text=True).stdout.strip()
+    path = os.path.join(tempfile.gettempdir(), f"jaxstl-{sha[:10]}")
+    if not os.path.isdir(path):
+        subprocess.run(["git", "worktree", "add", "--detach", path, sha], cwd=ROOT, check=True,
+                       capture_output=True)
+    return path
+
+
+def launch(code: str, mode: str, env: str, core: int, out: str) -> subprocess.Popen:
+    environment = {**os.environ, "PYTHONPATH": code, "JAXSTL_XLA_CACHE": ""}
+    return subprocess.Popen(["taskset", "-c", str(core), sys.executable, str(CHILD), mode, env,
+                             out], env=environment, cwd=code, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def measure(code: str, mode: str, env: str, core: int) -> dict:
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as fh:
+        out = fh.name
+    process = launch(code, mode, env, core, out)
+    _, err = process.communicate()
+    if process.returncode:
+        raise SystemExit(f"{mode} {env} on {code} failed:\n{err[-2000:]}")
+    with open(out) as fh:
+        return json.load(fh)
+
+
+def measure_side_by_side(codes: dict, mode: str, env: str) -> dict:
+    """Both versions at once, one per core (the 15-minute budget runs)."""
+    outs, running = {}, {}
+    for core, (name, code) in enumerate(codes.items()):
+        with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as fh:
+            outs[name] = fh.name
+        running[name] = launch(code, mode, env, core, outs[name])
+    results = {}
+    for name, process in running.items():
+        _, err = process.communicate()
+        if process.returncode:
+            raise SystemExit(f"{mode} {env} ({name}) failed:\n{err[-2000:]}")
+        with open(outs[name]) as fh:
+            results[name] = json.load(fh)
+    return results
+
+
+def table(results: dict, baseline: str) -> str:
+    def get(name, key):
+        entry = results.get(name)
+        return None if entry is None else entry.get(key)
+
+    def pair(metric, fmt, *names):
+        old, new = (get(f"{v} {n}", metric) for v in ("baseline", "current") for n in names)
+        if old is None or new is None:
+            return "not measured", "", ""
+        return fmt.format(old), fmt.format(new), f"{new / old:.2f}x"
+
+    lines = [f"Measured by `python benchmarks/trainer_footprint.py --baseline {baseline}` on "
+             f"{results.get('machine', 'this machine')}: each figure is one process pinned "
+             "to one core, cold XLA cache, the baseline commit's code beside today's on the "
+             "same machine in the same invocation.", "",
+             f"| measurement | {baseline} | now | now / then |", "|---|---|---|---|"]
+    for env in ("hopper", "humanoid"):
+        lines.append("| peak RSS, Table 4 cell (crossq, 5 semantics), %s | %s GiB | %s GiB | %s |"
+                     % (env, *pair("peak_rss_gib", "{:.2f}", f"cell {env}")))
+        old = get(f"baseline cell {env}", "checkpoint_save_s")
+        new = get(f"current cell {env}", "checkpoint_save_s")
+        if old and new:
+            lines.append(f"| checkpoint save, {env} cell (first, second) | "
+                         + ", ".join(f"{x:.1f} s" for x in old) + " | "
+                         + ", ".join(f"{x:.1f} s" for x in new) + f" | "
+                         f"{sum(new) / sum(old):.2f}x |")
+    for env in ("hopper", "humanoid"):
+        lines.append("| time to first update, `jaxstl train --env %s` | %s s | %s s | %s |"
+                     % (env, *pair("first_update_s", "{:.0f}", f"first-update {env}")))
+    lines.append("| 15-min budget, hopper: env steps reached | %s | %s | %s |"
+                 % pair("env_steps", "{:,}", "budget hopper"))
+    lines.append("| 15-min budget, hopper: minutes left unused | %s | %s | %s |"
+                 % pair("unused_min", "{:.1f}", "budget hopper"))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--baseline", required=True, help="git ref of the code to compare with")
+    parser.add_argument("--core", type=int, default=1, help="core of the one-core runs")
+    parser.add_argument("--only", nargs="*", choices=MEASUREMENTS, default=None,
+                        help="measure these again (default: those not in the results yet)")
+    parser.add_argument("--versions", nargs="*", choices=("baseline", "current"),
+                        default=("baseline", "current"))
+    args = parser.parse_args(argv)
+    results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    codes = {"baseline": worktree(args.baseline), "current": str(ROOT)}
+    for measurement in MEASUREMENTS:
+        wanted = [v for v in args.versions if args.only is None and f"{v} {measurement}"
+                  not in results or args.only is not None and measurement in args.only]
+        if not wanted:
+            continue
+        mode, env = measurement.split()
+        print(f"measuring {measurement} ({', '.join(wanted)}) ...", flush=True)
+        if mode == "budget":
+            got = measure_side_by_side({v: codes[v] for v in wanted}, mode, env)
+        else:
+            got = {v: measure(codes[v], mode, env, args.core) for v in wanted}
+        for version, result in got.items():
+            results[f"{version} {measurement}"] = result
+        results["machine"] = f"{cpu_model()}, {os.cpu_count()} cores"
+        results["baseline"] = args.baseline
+        RESULTS.write_text(json.dumps(results, indent=1) + "\n")
+    text = table(results, args.baseline)
+    print(text)
+    write_readme_section("trainer-footprint", text)
+
+
+if __name__ == "__main__":
+    main()
