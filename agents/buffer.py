@@ -120,8 +120,9 @@ def init(capacity: int, first_obs: jax.Array, action_size: int, n_step: int = 1)
     data = Stored(obs=jnp.zeros((capacity,), i32), action=jnp.zeros((capacity, action_size), f32),
                   reward=jnp.zeros((capacity,), f32), discount=jnp.zeros((capacity,), f32),
                   next_obs=jnp.zeros((capacity,), i32))
-    frames = jnp.zeros((frame_iterations * num_envs, obs_size), f32)
-    frames = frames.at[:num_envs].set(first_obs.astype(f32))
+    # one concatenation, not zeros then an update: XLA writes it into the output once
+    frames = jnp.concatenate([first_obs.astype(f32),
+                              jnp.zeros(((frame_iterations - 1) * num_envs, obs_size), f32)])
     zero = jnp.zeros((), i32)
     return ReplayBuffer(data, frames, jnp.zeros((terminal_slots, obs_size), f32),
                         position=zero, size=zero, written=zero, iterations=jnp.ones((), i32),

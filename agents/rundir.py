@@ -285,9 +285,13 @@ def save(manager, step: int, runs, host: dict, best=None) -> None:
     the JSON-able ``host`` state."""
     import orbax.checkpoint as ocp
 
-    # the replay buffers' filled rows only (host views of them: no copy on a CPU)
+    # the replay buffers' filled rows only, as arrays that alias the buffers' memory on a
+    # CPU: orbax then writes them without a copy (a numpy array, view or not, it copies
+    # whole; a sliced jax array is itself a copy of the filled part)
+    # (and one buffer per seed: orbax copies an array whose leading axis is the seed axis)
     extents = [replay.filled_extents(run.buffer) for run in runs]
-    runs = tuple(run.replace(buffer=replay.trimmed(jax.tree.map(np.asarray, run.buffer), e))
+    runs = tuple(run.replace(buffer=[jax.tree.map(_aliased, replay.trimmed(seed, e))
+                                     for seed in _seeds(jax.tree.map(_host_view, run.buffer))])
                  for run, e in zip(runs, extents))
     host = {**host, "buffer_rows": extents}
     items = dict(state=ocp.args.StandardSave(nonempty_leaves(runs)),
@@ -296,6 +300,23 @@ def save(manager, step: int, runs, host: dict, best=None) -> None:
         items["best"] = ocp.args.StandardSave(nonempty_leaves(best))
     manager.save(step, args=ocp.args.Composite(**items), force=True)
     manager.wait_until_finished()
+
+
+def _seeds(buffer) -> list:
+    """A buffer with a leading seed axis as one buffer per seed (views where numpy)."""
+    return [jax.tree.map(lambda x, i=i: x[i], buffer) for i in range(buffer.size.shape[0])]
+
+
+def _host_view(x):
+    """A CPU array as a numpy view of its memory (no copy); other arrays as they are."""
+    on_cpu = isinstance(x, jax.Array) and all(d.platform == "cpu" for d in x.devices())
+    return np.asarray(x) if on_cpu else x
+
+
+def _aliased(x):
+    """A numpy view back as a jax array that aliases it (``device_put`` of host memory on
+    a CPU copies nothing); a jax array as it is."""
+    return jax.device_put(x) if isinstance(x, np.ndarray) else x
 
 
 def restore(manager, trainer, best_abstract=None):
@@ -334,8 +355,9 @@ def restore(manager, trainer, best_abstract=None):
                 f"than the {run.buffer.capacity:,} that total_steps = "
                 f"{trainer.config.total_steps:,} keeps: resume with total_steps >= "
                 f"{int(host['env_steps']):,}")
-    abstract = tuple(jax.eval_shape(lambda r, e=e: r.replace(buffer=replay.trimmed(r.buffer, e)),
-                                    run) for run, e in zip(full, extents))
+    abstract = tuple(jax.eval_shape(
+        lambda r, e=e: r.replace(buffer=[replay.trimmed(b, e) for b in _seeds(r.buffer)]), run)
+        for run, e in zip(full, extents))
     items = dict(state=ocp.args.StandardRestore(nonempty_leaves(abstract)))
     with_best = best_abstract is not None and os.path.isdir(os.path.join(path, "best"))
     if with_best:
@@ -346,8 +368,9 @@ def restore(manager, trainer, best_abstract=None):
         best = rebuild(best_abstract, restored["best"]) if with_best else None
     except Exception as err:
         raise unreadable(err) from None
-    runs = tuple(c.replace(buffer=replay.restored(f.buffer, c.buffer, e))
-                 for f, c, e in zip(full, cut, extents))
+    runs = tuple(c.replace(buffer=replay.restored(
+        f.buffer, jax.tree.map(lambda *x: np.stack(x), *c.buffer), e))
+        for f, c, e in zip(full, cut, extents))
     return trainer.place(runs), host, best
 
 

@@ -13,6 +13,28 @@ from jaxstl.atomic import write_text
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
+def random_buffer(capacity: int, obs_size: int, action_size: int, seed: int = 7):
+    """A full replay buffer (agents/buffer.py) of random transitions, one env: random
+    frames, actions, rewards and weights, and each transition's next observation the frame
+    after its own; for timing the updates that sample from it."""
+    import jax.numpy as jnp
+
+    from agents import buffer as replay
+
+    key = jax.random.PRNGKey(seed)
+    buf = replay.init(capacity, jnp.zeros((1, obs_size)), action_size)
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    rows = jnp.arange(capacity, dtype=jnp.int32)
+    data = replay.Stored(obs=rows, action=jax.random.uniform(k2, (capacity, action_size),
+                                                             minval=-1, maxval=1),
+                         reward=jax.random.normal(k3, (capacity,)),
+                         discount=jax.random.uniform(k4, (capacity,)), next_obs=rows + 1)
+    frames = jax.random.normal(k1, buf.frames.shape)
+    full = jnp.asarray(capacity, jnp.int32)
+    return buf.replace(data=data, frames=frames, size=full, written=full,
+                       iterations=full + 1)
+
+
 def best_time(fn, repeats: int) -> float:
     """The fastest of ``repeats`` runs of ``fn`` (its result waited for), in seconds."""
     best = float("inf")

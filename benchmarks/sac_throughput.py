@@ -26,10 +26,9 @@ import warnings
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxstl.atomic import write_json
-from _common import ROOT, best_time, write_readme_section
+from _common import ROOT, best_time, random_buffer, write_readme_section
 from agents import buffer as replay
 from agents import sac
 from agents.config import config_from
@@ -68,12 +67,7 @@ def update_flops(config) -> dict:
     """FLOPs of one update (XLA cost analysis) and the achieved rate of a scan of updates."""
     nets = sac.make_networks(config, 3)
     state = sac.init(jax.random.PRNGKey(0), nets, 11, 3)
-    buf = replay.init(10_000, 11, 3)
-    rng = np.random.default_rng(0)
-    batch = replay.Transition(*(jnp.asarray(rng.normal(size=s), jnp.float32) for s in
-                                ((10_000, 11), (10_000, 3), (10_000,), (10_000,),
-                                 (10_000, 11))))
-    buf = replay.add(buf, batch, jnp.ones(10_000, bool))
+    buf = random_buffer(10_000, 11, 3)
     one = jax.jit(lambda s, k: sac.update(nets, s, replay.sample(buf, k, config.batch_size),
                                           k))
     cost = one.lower(state, jax.random.PRNGKey(0)).compile().cost_analysis()

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxstl.atomic import write_json
-from _common import ROOT, best_time, write_readme_section
+from _common import ROOT, best_time, random_buffer, write_readme_section
 from agents import buffer as replay
 from agents import sac
 from agents.config import config_from
@@ -27,11 +27,7 @@ from agents.config import config_from
 
 def program(config, seeds: int, variant: str, updates: int):
     nets = sac.make_networks(config, 3)
-    buf = replay.init(100_000, 11, 3)
-    rng = jax.random.PRNGKey(7)
-    buf = buf.replace(data=jax.tree.map(
-        lambda x: jax.random.normal(rng, x.shape, x.dtype), buf.data),
-        size=jnp.asarray(100_000, jnp.int32))
+    buf = random_buffer(100_000, 11, 3)
 
     def one_seed(state, key):
         def body(s, xs):

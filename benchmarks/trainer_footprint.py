@@ -98,11 +98,11 @@ def table(results: dict, baseline: str) -> str:
         entry = results.get(name)
         return None if entry is None else entry.get(key)
 
-    def pair(metric, fmt, *names):
-        old, new = (get(f"{v} {n}", metric) for v in ("baseline", "current") for n in names)
-        if old is None or new is None:
-            return "not measured", "", ""
-        return fmt.format(old), fmt.format(new), f"{new / old:.2f}x"
+    def pair(metric, fmt, name):
+        old, new = (get(f"{v} {name}", metric) for v in ("baseline", "current"))
+        shown = ["not measured" if x is None else fmt.format(x) for x in (old, new)]
+        ratio = f"{new / old:.2f}x" if old and new is not None else ""
+        return (*shown, ratio)
 
     lines = [f"Measured by `python benchmarks/trainer_footprint.py --baseline {baseline}` on "
              f"{results.get('machine', 'this machine')}: each figure is one process pinned "
@@ -110,8 +110,8 @@ def table(results: dict, baseline: str) -> str:
              "same machine in the same invocation.", "",
              f"| measurement | {baseline} | now | now / then |", "|---|---|---|---|"]
     for env in ("hopper", "humanoid"):
-        lines.append("| peak RSS, Table 4 cell (crossq, 5 semantics), %s | %s GiB | %s GiB | %s |"
-                     % (env, *pair("peak_rss_gib", "{:.2f}", f"cell {env}")))
+        lines.append("| peak RSS, Table 4 cell (crossq, 5 semantics), %s | %s | %s | %s |"
+                     % (env, *pair("peak_rss_gib", "{:.2f} GiB", f"cell {env}")))
         old = get(f"baseline cell {env}", "checkpoint_save_s")
         new = get(f"current cell {env}", "checkpoint_save_s")
         if old and new:
@@ -120,8 +120,8 @@ def table(results: dict, baseline: str) -> str:
                          + ", ".join(f"{x:.1f} s" for x in new) + f" | "
                          f"{sum(new) / sum(old):.2f}x |")
     for env in ("hopper", "humanoid"):
-        lines.append("| time to first update, `jaxstl train --env %s` | %s s | %s s | %s |"
-                     % (env, *pair("first_update_s", "{:.0f}", f"first-update {env}")))
+        lines.append("| time to first update, `jaxstl train --env %s` | %s | %s | %s |"
+                     % (env, *pair("first_update_s", "{:.0f} s", f"first-update {env}")))
     lines.append("| 15-min budget, hopper: env steps reached | %s | %s | %s |"
                  % pair("env_steps", "{:,}", "budget hopper"))
     lines.append("| 15-min budget, hopper: minutes left unused | %s | %s | %s |"

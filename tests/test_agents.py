@@ -186,7 +186,8 @@ def test_memory_check_refuses_before_building(monkeypatch):
     from agents import train as run
 
     monkeypatch.setattr(run, "_available_memory", lambda: 1 << 30)
-    cfg = config_from("quick", "point", **{**SMALL, "buffer_size": 50_000_000})
+    cfg = config_from("quick", "point", **{**SMALL, "buffer_size": 50_000_000,
+                                           "total_steps": 50_000_000})
     with pytest.raises(ConfigError, match="buffer_size.*GiB"):
         run.prepare(cfg)
 
@@ -361,9 +362,14 @@ def test_trainer_stores_true_next_states_and_cuts_bootstraps_only_at_termination
                          batch_size=16, episode_length=5, buffer_size=1000, gamma=0.9)
     trainer = prepare(config)
     runs, _ = trainer.chunk(trainer.init(), False)
-    buffer = jax.device_get(runs[0].buffer)
-    size = int(buffer.size[0])
-    data = jax.tree.map(lambda x: np.asarray(x)[0, :size], buffer.data)
+    buffer = jax.tree.map(lambda x: x[0], runs[0].buffer)      # the one seed
+    size = int(buffer.size)
+    stored = jax.tree.map(lambda x: x[:size], buffer.data)
+    # the observations the references name (agents/buffer.py stores each once)
+    data = replay.Transition(obs=np.asarray(replay.observations(buffer, stored.obs)),
+                             action=np.asarray(stored.action), reward=np.asarray(stored.reward),
+                             discount=np.asarray(stored.discount),
+                             next_obs=np.asarray(replay.observations(buffer, stored.next_obs)))
     assert size == 200
     x, v = data.obs[:, 0], data.obs[:, 1]
     dt = 0.1
@@ -398,17 +404,19 @@ def test_checkpoint_tree_with_zero_size_leaves(tmp_path):
 
 
 def test_memory_check_refuses_buffers_over_90_percent_of_free_memory(monkeypatch):
+    """The refusal's threshold and message; what memory_needed counts is checked against a
+    measured peak RSS in tests/test_memory.py."""
     import agents.train as train_module
 
     config = config_from("crossq", "hopper", semantics=("sss", "classical"))
-    one = replay.nbytes(config.buffer_size, 11, 3)
-    assert train_module.memory_needed(config, 11, 3) == 2 * 2 * one   # two runs, twice each
-    need = 4 * one
+    need = train_module.memory_needed(config, 11, 3)
+    # the buffers hold total_steps transitions, not buffer_size (a run writes no more)
+    assert need < 0.3 * train_module.memory_needed(config.replace(total_steps=10**6), 11, 3)
     monkeypatch.setattr(train_module, "_available_memory", lambda: int(need / 0.9) + 1)
     train_module.check_memory(config, 11, 3)                  # just under 90%: accepted
     monkeypatch.setattr(train_module, "_available_memory", lambda: int(need / 0.9) - 4096)
-    with pytest.raises(ConfigError, match="'buffer_size' = 1000000: 2 replay buffers need "
-                                          r"about .* more than 90% of the"):
+    with pytest.raises(ConfigError, match="'buffer_size' = 1000000: 2 replay buffers of "
+                                          r"200,000 transitions need about .* more than 90%"):
         train_module.check_memory(config, 11, 3)
     monkeypatch.setattr(train_module, "_available_memory", lambda: None)   # unknown: no check
     train_module.check_memory(config, 11, 3)
