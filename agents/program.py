@@ -7,11 +7,11 @@ One *run* is one seed of one semantics. Its whole state is a :class:`RunState`; 
 iterations between two host syncs, as one ``lax.scan`` (or, with ``driver='loop'``, a
 Python loop over the jitted iteration).
 
-:class:`Trainer` compiles one chunk program per semantics (a static Python object with
-its own env), run one after another, and in it the seeds of that semantics one after
-another (``lax.map``, see ``Trainer._over_seeds``); with several devices the seed axis is
-vmapped and sharded over them. The learning-starts chunks (uniform random actions, no
-updates) run the same program with its ``learning`` flag off.
+:class:`Trainer` puts every run of a config into one program: the semantics (static
+Python objects with their own envs) are unrolled inside one ``jit``, and the seeds of each
+run one after another (``lax.map``, see ``Trainer._over_seeds``); with several devices
+the seed axis is vmapped and sharded over them. The
+learning-starts chunks (uniform random actions, no updates) are a second program.
 
 The host loop that drives it (logs, evaluations, checkpoints) is :mod:`agents.train`; run
 directories are :mod:`agents.rundir`; the command line is :mod:`agents.cli`.
@@ -19,7 +19,6 @@ directories are :mod:`agents.rundir`; the command line is :mod:`agents.cli`.
 
 from __future__ import annotations
 
-import functools
 import time
 from typing import Any
 
@@ -72,17 +71,11 @@ class Trainer:
         self.nets = sac.make_networks(config, self.action_size)
         self.seed_sharding = _seed_sharding(config.seeds)
         self._init = jax.jit(self._init_all)
-        # One chunk program per semantics, and one for the learning-starts chunks and the
-        # training ones: whether a chunk learns is an argument, so that start-up compiles
-        # each env and learner once. Per semantics, not all unrolled in one program: XLA's
-        # compile of a program holds about 1 GB per MJX env in it at its peak (Hopper), and
-        # five at once held most of a five-semantics cell's memory; one after another they
-        # reuse it. Run one after another they cost 4% more time than unrolled
-        # (benchmarks/sac_throughput.py), compile as long in all, and train bit for bit alike.
-        self._chunk = [jax.jit(functools.partial(self._chunk_one, env), donate_argnums=0)
-                       for env in self.envs]
+        # one program for the learning-starts chunks and the training ones: whether a chunk
+        # learns is an argument, so that start-up compiles the env and learner once
+        self._chunk = jax.jit(self._chunk_all, donate_argnums=0)
         self._iteration = jax.jit(self._iteration_all, donate_argnums=0)
-        self._compiled = None   # the chunk programs compiled ahead of time (compile())
+        self._compiled = None   # the chunk program compiled ahead of time (compile())
 
     # ---- one run -------------------------------------------------------------------
     def _init_run(self, env, key) -> RunState:
@@ -204,9 +197,11 @@ class Trainer:
         return tuple(self._over_seeds(lambda k, e=env: self._init_run(e, k), keys)
                      for env in self.envs)
 
-    def _chunk_one(self, env, run, first_update, learning):
-        """One semantics' runs (its seeds) through one chunk."""
-        return self._over_seeds(lambda r: self._chunk_run(env, r, learning, first_update), run)
+    def _chunk_all(self, runs, first_update, learning):
+        out = [self._over_seeds(lambda r, e=env: self._chunk_run(e, r, learning, first_update),
+                                run)
+               for env, run in zip(self.envs, runs)]
+        return tuple(r for r, _ in out), tuple(a for _, a in out)
 
     def _iteration_all(self, carry, index, learning):
         runs, accs = carry
@@ -250,9 +245,8 @@ class Trainer:
                             jnp.int32)
         learning = jnp.asarray(bool(train))
         if self.config.driver == "scan":
-            programs = self._chunk if self._compiled is None else self._compiled
-            out = [program(run, first, learning) for program, run in zip(programs, runs)]
-            return tuple(r for r, _ in out), tuple(a for _, a in out)
+            program = self._chunk if self._compiled is None else self._compiled
+            return program(runs, first, learning)
         n = self.config.seeds
         accs = tuple(jax.tree.map(lambda x: jnp.broadcast_to(x, (n,)), _empty_accumulator())
                      for _ in self.envs)
@@ -263,15 +257,14 @@ class Trainer:
         return carry
 
     def compile(self, runs) -> float:
-        """Compile the chunk programs for ``runs`` now (ahead of the first chunk, which then
+        """Compile the chunk program for ``runs`` now (ahead of the first chunk, which then
         runs without compiling); returns the seconds it took. With ``driver='loop'`` the
         iteration compiles at its first call instead (0 s here)."""
         if self.config.driver != "scan" or self._compiled is not None:
             return 0.0
         start = time.perf_counter()
-        first, learning = jnp.zeros((), jnp.int32), jnp.asarray(True)
-        self._compiled = [program.lower(run, first, learning).compile()
-                          for program, run in zip(self._chunk, runs)]
+        self._compiled = self._chunk.lower(runs, jnp.zeros((), jnp.int32),
+                                           jnp.asarray(True)).compile()
         return time.perf_counter() - start
 
     def abstract_runs(self):

@@ -168,9 +168,8 @@ def main() -> None:
           f"({out['seeds_speedup']:.2f}x one seed)", flush=True)
 
     if not args.skip_semantics:
-        # five semantics in one trainer (a chunk program per semantics, run one after
-        # another, since the trainer stopped unrolling them in one jit for its compile's
-        # memory) against five trainers, at the quick preset's sizes
+        # five semantics in one program (unrolled in one jit) against five programs run one
+        # after another, at the quick preset's sizes
         quick = dict(semantics="classical,agm,lse,softmax,sss", hidden_sizes=(128, 128),
                      batch_size=128, num_envs=4, updates_per_step=4, **base)
         _, together = time_trainer(paper_sized(**quick), True)
@@ -180,7 +179,7 @@ def main() -> None:
             apart += seconds
         out["five_semantics_one_program_s"] = together
         out["five_semantics_separate_s"] = apart
-        print(f"five semantics: one trainer {together:.2f}s per chunk, five trainers "
+        print(f"five semantics: one program {together:.2f}s per chunk, five programs "
               f"{apart:.2f}s ({apart / together:.2f}x)", flush=True)
 
     if not args.skip_peers:
@@ -227,8 +226,8 @@ def render(r: dict) -> str:
     if "five_semantics_one_program_s" in r:
         lines.append(
             f"- All five semantics at the quick preset's sizes (4 envs, UTD 1, [128, 128]): "
-            f"one trainer {r['five_semantics_one_program_s']:.2f} s "
-            f"per {r['steps']} steps of every run, five separate trainers "
+            f"one program (unrolled in one `jit`) {r['five_semantics_one_program_s']:.2f} s "
+            f"per {r['steps']} steps of every run, five separate programs "
             f"{r['five_semantics_separate_s']:.2f} s "
             f"({r['five_semantics_separate_s'] / r['five_semantics_one_program_s']:.2f}x).")
     return "\n".join(lines)
