@@ -29,6 +29,7 @@ import sys
 import tempfile
 
 from _common import ROOT, write_readme_section
+from jaxstl.atomic import write_text
 
 RESULTS = ROOT / "benchmarks" / "results" / "trainer_footprint.json"
 CHILD = ROOT / "benchmarks" / "footprint_child.py"
@@ -106,8 +107,9 @@ def table(results: dict, baseline: str) -> str:
 
     lines = [f"Measured by `python benchmarks/trainer_footprint.py --baseline {baseline}` on "
              f"{results.get('machine', 'this machine')}: each figure is one process pinned "
-             "to one core, cold XLA cache, the baseline commit's code beside today's on the "
-             "same machine in the same invocation.", "",
+             "to one core, cold XLA cache, the baseline commit's code and today's on the "
+             "same machine in one session (at most one other measurement on the other core).",
+             "",
              f"| measurement | {baseline} | now | now / then |", "|---|---|---|---|"]
     for env in ("hopper", "humanoid"):
         lines.append("| peak RSS, Table 4 cell (crossq, 5 semantics), %s | %s | %s | %s |"
@@ -122,10 +124,24 @@ def table(results: dict, baseline: str) -> str:
     for env in ("hopper", "humanoid"):
         lines.append("| time to first update, `jaxstl train --env %s` | %s | %s | %s |"
                      % (env, *pair("first_update_s", "{:.0f} s", f"first-update {env}")))
+    for env in ("hopper", "humanoid"):
+        lines.append("| time to first update, Table 4 cell (5 semantics), %s | %s | %s | %s |"
+                     % (env, *pair("first_update_s", "{:.0f} s", f"cell {env}")))
     lines.append("| 15-min budget, hopper: env steps reached | %s | %s | %s |"
                  % pair("env_steps", "{:,}", "budget hopper"))
     lines.append("| 15-min budget, hopper: minutes left unused | %s | %s | %s |"
                  % pair("unused_min", "{:.1f}", "budget hopper"))
+    tried = results.get("per-semantics-programs cell hopper")
+    if tried:
+        lines += ["", f"Tried and not kept: one chunk program per semantics instead of the five "
+                  f"unrolled in one (the Hopper cell measured the same way): peak "
+                  f"{tried['peak_rss_gib']:.2f} GiB, time to first update "
+                  f"{tried['first_update_s']:.0f} s (five compiles one after another)."]
+    for env in ("hopper", "humanoid"):
+        old, new = (get(f"{v} first-update {env}", "chunk_s") for v in ("baseline", "current"))
+        if old and new:
+            lines.append(f"- A training chunk of `jaxstl train --env {env}` (5,000 env steps) "
+                         f"took {new:.1f} s against {old:.1f} s ({new / old:.2f}x).")
     return "\n".join(lines)
 
 
@@ -137,8 +153,21 @@ def main(argv=None) -> None:
                         help="measure these again (default: those not in the results yet)")
     parser.add_argument("--versions", nargs="*", choices=("baseline", "current"),
                         default=("baseline", "current"))
+    parser.add_argument("--merge", nargs="*", default=(),
+                        help="file these footprint_child.py outputs (JSON) into the results, "
+                             "under today's code or the baseline by the code they ran: for "
+                             "measurements of two invocations that ran at once")
     args = parser.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    for path in args.merge:
+        with open(path) as fh:
+            result = json.load(fh)
+        version = "current" if os.path.samefile(result["code"], ROOT) else "baseline"
+        results[f"{version} {result['mode']} {result['env']}"] = result
+    if args.merge:
+        write_text(RESULTS, json.dumps(results, indent=1) + "\n")
+        if args.only is None:
+            args.only = []     # merging only
     codes = {"baseline": worktree(args.baseline), "current": str(ROOT)}
     for measurement in MEASUREMENTS:
         wanted = [v for v in args.versions if args.only is None and f"{v} {measurement}"
@@ -151,11 +180,13 @@ def main(argv=None) -> None:
             got = measure_side_by_side({v: codes[v] for v in wanted}, mode, env)
         else:
             got = {v: measure(codes[v], mode, env, args.core) for v in wanted}
+        # read again before writing: another invocation may have measured something else
+        results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
         for version, result in got.items():
             results[f"{version} {measurement}"] = result
         results["machine"] = f"{cpu_model()}, {os.cpu_count()} cores"
         results["baseline"] = args.baseline
-        RESULTS.write_text(json.dumps(results, indent=1) + "\n")
+        write_text(RESULTS, json.dumps(results, indent=1) + "\n")
     text = table(results, args.baseline)
     print(text)
     write_readme_section("trainer-footprint", text)

@@ -407,8 +407,9 @@ def test_training_off_a_terminal_prints_a_line_per_log_point_and_plots(tmp_path,
     lines = [l for l in captured.out.splitlines() if l.startswith("steps ")]
     assert [l.split()[1] for l in lines] == ["400/1,200", "800/1,200", "1,200/1,200"]
     assert "steps/s" in lines[1] and "sss: STL return" in lines[1] and "eval SAT" in lines[1]
-    assert "compiling the training chunk" in captured.err and "compiled and ran it in" in \
-        captured.err
+    # one compile before the first chunk (warm-up and training are one program), said once
+    assert captured.err.count("compiling the training program") == 1
+    assert "compiled it in" in captured.err
     out = str(tmp_path / "curves.png")
     assert main(["plot", run, run, "--label", "a", "--label", "b", "--out", out]) == 0
     with open(out, "rb") as fh:
