@@ -27,7 +27,7 @@ invalid steps thin out the transitions), those oldest transitions are no longer 
 :func:`sample` draws from the newest ``window`` transitions only. ``frame_iterations`` is
 sized so that this never happens without invalid steps, and ``terminals`` holds a quarter
 of ``capacity`` (episodes of 4 steps on average before any eviction), so that in runs like
-ours the buffer behaves exactly as a pair-storing one (``tests/test_agents.py`` checks it
+ours the buffer behaves exactly as a pair-storing one (``tests/test_buffer.py`` checks it
 against one, batch by batch).
 """
 
@@ -40,7 +40,8 @@ import numpy as np
 from flax import struct
 
 __all__ = ["Transition", "Stored", "ReplayBuffer", "init", "refs", "add", "sample", "nbytes",
-           "layout", "window", "observations", "trimmed", "restored", "filled_extents", "TERMINAL_FRACTION"]
+           "layout", "window", "observations", "trimmed", "restored", "filled_extents",
+           "TERMINAL_FRACTION"]
 
 TERMINAL_FRACTION = 4
 """``terminals`` holds ``capacity // TERMINAL_FRACTION`` episode ends (at least one
@@ -152,8 +153,14 @@ def refs(buffer: ReplayBuffer, ended: jax.Array) -> tuple[jax.Array, jax.Array]:
     env = jnp.arange(n, dtype=jnp.int32)
     now = ((buffer.iterations - 1) % buffer.frame_iterations) * n + env
     following = (buffer.iterations % buffer.frame_iterations) * n + env
-    slot = (buffer.ends + jnp.cumsum(ended.astype(jnp.int32)) - 1) % buffer.terminal_slots
+    slot = _end_numbers(buffer, ended) % buffer.terminal_slots
     return now, jnp.where(ended, -1 - slot, following)
+
+
+def _end_numbers(buffer: ReplayBuffer, ended: jax.Array) -> jax.Array:
+    """The number (counting every end written before) that each ``ended`` env's episode end
+    gets, in env order; meaningless where not ended."""
+    return buffer.ends + jnp.cumsum(ended.astype(jnp.int32)) - 1
 
 
 def add(buffer: ReplayBuffer, batch: Stored, valid: jax.Array, next_obs: jax.Array,
@@ -179,9 +186,9 @@ def add(buffer: ReplayBuffer, batch: Stored, valid: jax.Array, next_obs: jax.Arr
 
     # the episode ends' last observations; a slot that comes round again evicts every
     # transition written up to the iteration that filled it before
-    ends = ended.astype(jnp.int32)
-    slot = jnp.where(ended, (buffer.ends + jnp.cumsum(ends) - 1) % slots, slots)
-    reused = ended & (buffer.ends + jnp.cumsum(ends) - 1 >= slots)
+    number = _end_numbers(buffer, ended)
+    slot = jnp.where(ended, number % slots, slots)
+    reused = ended & (number >= slots)
     evicted = jnp.maximum(buffer.evicted, jnp.max(jnp.where(
         reused, buffer.terminal_written_after[jnp.minimum(slot, slots - 1)], 0)))
     terminals = buffer.terminals.at[slot].set(last_obs.astype(buffer.terminals.dtype),
@@ -202,7 +209,8 @@ def add(buffer: ReplayBuffer, batch: Stored, valid: jax.Array, next_obs: jax.Arr
 
     return ReplayBuffer(data, frames, terminals, (buffer.position + count) % capacity,
                         jnp.minimum(buffer.size + count, capacity), written,
-                        buffer.iterations + 1, buffer.ends + jnp.sum(ends), evicted,
+                        buffer.iterations + 1, buffer.ends + jnp.sum(ended.astype(jnp.int32)),
+                        evicted,
                         written_after, terminal_written_after, n_step=buffer.n_step)
 
 
@@ -271,10 +279,8 @@ def restored(full: ReplayBuffer, cut: ReplayBuffer, extents: dict) -> ReplayBuff
     more ``total_steps``): that buffer never wrapped, so its rows keep their places; its
     terminal ring may have, and is laid out again for the larger ring."""
     cut = _reslot_terminals(cut, full.terminal_slots, extents)
-    changes = {}
+    changes, axis = {}, _axis(full)
     for field in _FIELDS:
-        axis = _axis(full)
-
         def place(store, saved):
             pad = [(0, 0)] * store.ndim
             pad[axis] = (0, store.shape[axis] - saved.shape[axis])

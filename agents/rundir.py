@@ -265,18 +265,14 @@ def nonempty_leaves(tree) -> dict:
     return {str(i): x for i, x in enumerate(jax.tree.leaves(tree)) if np.size(x)}
 
 
-def rebuild(abstract, kept: dict, sharding=None):
-    """Inverse of :func:`nonempty_leaves` given the tree's abstract shapes."""
+def rebuild(abstract, kept: dict):
+    """Inverse of :func:`nonempty_leaves` given the tree's abstract shapes (placing the
+    result on the devices is the caller's: ``Trainer.place``)."""
     import jax.numpy as jnp
 
     leaves, treedef = jax.tree.flatten(abstract)
-    out = []
-    for i, leaf in enumerate(leaves):
-        if str(i) in kept:
-            out.append(kept[str(i)])
-        else:
-            zeros = jnp.zeros(leaf.shape, leaf.dtype)
-            out.append(zeros if sharding is None else jax.device_put(zeros, sharding))
+    out = [kept[str(i)] if str(i) in kept else jnp.zeros(leaf.shape, leaf.dtype)
+           for i, leaf in enumerate(leaves)]
     return jax.tree.unflatten(treedef, out)
 
 
