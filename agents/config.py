@@ -440,6 +440,14 @@ def validate(config: SACConfig) -> SACConfig:
     return config
 
 
+def canonical_env(name: str) -> str:
+    """The benchmark's own name for ``Ant``, ``Ant-v5`` and the like (so that its preset,
+    metrics and paper figures apply); any other env name as given."""
+    from envs.specs import canonical_name  # here, not at import: the CLI parses before the rl check
+
+    return canonical_name(name)
+
+
 def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACConfig:
     """The preset's config for ``env`` with ``overrides`` on top, validated."""
     if preset not in PRESETS:
@@ -449,6 +457,7 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
         if name not in fields:
             raise ConfigError(f"unknown config field {name!r}; fields are: "
                               f"{', '.join(sorted(fields))}")
+    env = canonical_env(env)
     values = {**PRESETS[preset](env), **overrides, "env": env}
     if overrides.get("spec") and "spec_form" not in overrides:
         values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs

@@ -41,7 +41,7 @@ import jax
 import numpy as np
 
 from agents import buffer as replay
-from agents.config import ConfigError, SACConfig, validate
+from agents.config import ConfigError, SACConfig, canonical_env, validate
 from agents.metrics import EVAL_METRICS, LOG_COLUMNS
 from jaxstl.atomic import atomic_write, fsync_directory, is_temporary, write_json
 
@@ -106,6 +106,8 @@ def load_config(run_dir: str) -> SACConfig:
                           "version of jaxstl?)")
     try:
         values["semantics"] = tuple(values.get("semantics", SACConfig.semantics))
+        if isinstance(values.get("env"), str):   # runs of older versions kept "Ant" as typed
+            values["env"] = canonical_env(values["env"])
         for name in ("hidden_sizes", "critic_hidden_sizes"):
             if name in values:
                 values[name] = tuple(values[name])

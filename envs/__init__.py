@@ -10,10 +10,11 @@
 from envs.brax_envs import (BACKENDS, BatchedSTLEnv, EnvDefinition, STLEnv, default_formula,
                             import_env, spec_texts, make, register, signal_names)
 from envs.gym_ids import GYM_IDS, register_gym_ids
-from envs.specs import ENV_SPECS, SPEC_FORMS, EnvSpec, get_spec, normalised_for_agm
+from envs.specs import (ENV_SPECS, SPEC_FORMS, EnvSpec, canonical_name, get_spec,
+                        normalised_for_agm)
 
 register_gym_ids()   # gymnasium.make("jaxstl/Hopper-v5", semantics="sss") after `import envs`
 
-__all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "normalised_for_agm", "make", "register",
+__all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "canonical_name", "normalised_for_agm", "make", "register",
            "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS",
            "signal_names", "EnvDefinition", "import_env", "spec_texts", "GYM_IDS"]

@@ -46,6 +46,8 @@ def _known_spec(env: gymnasium.Env) -> Optional[EnvSpec]:
     env_id = getattr(getattr(env, "spec", None), "id", None)
     if env_id is None:
         return None
+    # our own ids (jaxstl/Hopper-v5) wrap the benchmark of the same name
+    env_id = env_id.removeprefix("jaxstl/")
     try:
         return get_spec(env_id)
     except ValueError:
@@ -502,16 +504,42 @@ def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor:
                  spec_form: str = "as-written", signals=None,
                  episode_steps: Optional[int] = None, terminate_when_unsafe: bool = False,
                  **gym_kwargs) -> STLReward:
-    """What ``gymnasium.make("jaxstl/Hopper-v5", ...)`` builds (``envs.gym_ids``): the
-    gymnasium env ``base_id`` (with ``gym_kwargs``) in :class:`STLReward`.
+    """The gymnasium env ``base_id`` (with ``gym_kwargs``) in :class:`STLReward`, as
+    ``gymnasium.make("jaxstl/Hopper-v5", ...)`` builds it without the checker wrappers.
 
     ``episode_steps``: the episode length (default the env's own, 1000), enforced inside the
-    STL wrapper so that it sees the truncation and reports ``info["stl_episode"]``;
-    gymnasium's own ``max_episode_steps=`` wraps outside it, where it cannot."""
+    STL wrapper so that it sees the truncation and reports ``info["stl_episode"]``."""
     inner = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
     return STLReward(inner, spec=spec, signals=signals, semantics=semantics, safety=safety,
                      monitor=monitor, spec_form=spec_form,
                      terminate_when_unsafe=terminate_when_unsafe)
+
+
+_STL_OPTIONS = "jaxstl_stl_options"
+"""The attribute on which :func:`base_for_stl` leaves the STL options for
+:func:`stl_reward_outside_time_limit`."""
+
+
+def base_for_stl(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
+                 spec_form: str = "as-written", signals=None,
+                 episode_steps: Optional[int] = None, terminate_when_unsafe: bool = False,
+                 **gym_kwargs) -> gymnasium.Env:
+    """The entry point of the ``jaxstl/<Env>-v5`` ids (``envs.gym_ids``): the gymnasium env
+    ``base_id`` alone, with the STL options kept on it. Their registration applies
+    :class:`STLReward` as an *additional wrapper*, which ``gymnasium.make`` puts outside
+    its own ``TimeLimit``: so with ``max_episode_steps=N`` the STL wrapper sees the
+    truncation at step ``N`` and reports ``info["stl_episode"]`` there."""
+    env = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
+    setattr(env, _STL_OPTIONS, dict(
+        semantics=semantics, spec=spec, safety=safety, monitor=monitor, spec_form=spec_form,
+        signals=signals, terminate_when_unsafe=terminate_when_unsafe))
+    return env
+
+
+def stl_reward_outside_time_limit(env: gymnasium.Env) -> STLReward:
+    """The additional wrapper of the ``jaxstl/<Env>-v5`` ids: :class:`STLReward` with the
+    options that :func:`base_for_stl` kept, around whatever ``gymnasium.make`` added."""
+    return STLReward(env, **env.get_wrapper_attr(_STL_OPTIONS))
 
 
 def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None,

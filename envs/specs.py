@@ -179,14 +179,30 @@ ENV_SPECS: dict[str, EnvSpec] = {s.name: s for s in [
 ]}
 
 
+def _folded(name: str) -> str:
+    return name.lower().replace("-", "").replace("_", "")
+
+
 def get_spec(name: str) -> EnvSpec:
-    key = name.lower().replace("-", "").replace("_", "")
-    aliases = {s.gym_id.lower().replace("-", "").replace("_", ""): s.name
-               for s in ENV_SPECS.values()}
+    """The benchmark that ``name`` spells in any case, as its gymnasium id or not
+    (``ant``, ``Ant``, ``Ant-v5``); ValueError naming the six for any other name."""
+    key = _folded(name)
+    aliases = {_folded(s.gym_id): s.name for s in ENV_SPECS.values()}
     key = aliases.get(key, key)
     if key not in ENV_SPECS:
         raise ValueError(f"unknown env {name!r}; choose one of {', '.join(ENV_SPECS)}")
     return ENV_SPECS[key]
+
+
+def canonical_name(name: str) -> str:
+    """The benchmark's own name (a key of ``ENV_SPECS``) for any spelling of it that
+    :func:`get_spec` accepts; any other name (a registered or ``module:function`` env)
+    unchanged. Everything keyed by env name (presets, metrics, the paper's table) reads
+    this one."""
+    try:
+        return get_spec(name).name
+    except ValueError:
+        return name
 
 
 def normalised_for_agm(phi: S.Formula, scales: Mapping[str, float]) -> S.Formula:

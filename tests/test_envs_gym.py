@@ -80,15 +80,15 @@ def test_passes_gymnasiums_env_checker():
 
 @pytest.mark.parametrize("gym_id", sorted(envs.GYM_IDS.values()))
 def test_registered_ids_pass_gymnasiums_env_checker(gym_id):
-    """gymnasium.make("jaxstl/<Env>-v5") (our STLReward inside gym.make's own wrappers, of
-    which only OrderEnforcing is outside it) passes check_env, reset and step included."""
+    """gymnasium.make("jaxstl/<Env>-v5") (our STLReward outside gym.make's own wrappers, so
+    that it sees a max_episode_steps truncation) passes check_env, reset and step included."""
     from gymnasium.utils.env_checker import check_env
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         env = gym.make(gym_id, semantics="sss", disable_env_checker=True)
-        assert isinstance(env.env, STLReward)
-        check_env(env.env, skip_render_check=True)
+        assert isinstance(env, STLReward)
+        check_env(env, skip_render_check=True)
         env.close()
 
 
@@ -320,7 +320,7 @@ def test_every_benchmark_has_a_gymnasium_id():
     for name, gym_id in envs.GYM_IDS.items():
         env = gymnasium.make(gym_id, semantics="classical")
         try:
-            assert isinstance(env.env.env, STLReward), gym_id   # inside OrderEnforcing, checker
+            assert isinstance(env, STLReward), gym_id   # outside gymnasium.make's wrappers
             assert env.unwrapped.spec.id == gym_id
             obs, info = env.reset(seed=0)
             assert np.isfinite(info["stl_robustness"])
@@ -384,6 +384,37 @@ def test_episode_statistics_equal_the_jax_metrics_of_the_trace():
     for _ in range(3):
         *_, info = vec.step(np.zeros((2, 3)))
     assert info["_stl_episode"].all() and info["stl_episode"]["length"].tolist() == [3, 3]
+    vec.close()
+
+
+@pytest.mark.parametrize("name", ["halfcheetah", "hopper", "ant", "walker2d", "swimmer",
+                                  "humanoid"])
+def test_max_episode_steps_reports_the_episode_at_its_end(name):
+    """gymnasium's own ``max_episode_steps=`` (what rl-zoo, CleanRL and make_vec users
+    pass) adds a TimeLimit; the STL wrapper must sit outside it to see the truncation and
+    report ``stl_episode`` at that step, in the single and the vector forms (issue 33)."""
+    import gymnasium
+
+    from envs import GYM_IDS
+
+    steps = 6
+    env = gymnasium.make(GYM_IDS[name], semantics="sss", max_episode_steps=steps)
+    assert env.spec.max_episode_steps == steps
+    env.reset(seed=0)
+    zero = np.zeros(env.action_space.shape)
+    for step in range(1, steps + 1):
+        _, _, terminated, truncated, info = env.step(zero)
+        assert not terminated, step
+        assert truncated == (step == steps) and ("stl_episode" in info) == (step == steps)
+    assert info["stl_episode"]["length"] == steps
+    env.close()
+    vec = gymnasium.make_vec(GYM_IDS[name], num_envs=2, semantics="classical",
+                             max_episode_steps=steps)
+    vec.reset(seed=0)
+    for step in range(1, steps + 1):
+        *_, info = vec.step(np.zeros((2,) + zero.shape))
+        assert ("stl_episode" in info) == (step == steps), step
+    assert info["_stl_episode"].all() and info["stl_episode"]["length"].tolist() == [steps] * 2
     vec.close()
 
 

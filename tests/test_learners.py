@@ -314,6 +314,37 @@ def test_crossq_preset():
     assert config_from("crossq", "swimmer").env_backend is None
 
 
+@pytest.mark.parametrize("preset", ["crossq", "paper", "quick"])
+@pytest.mark.parametrize("env, spellings", [
+    ("ant", ["Ant", "ANT", "Ant-v5", "ant_v5"]),
+    ("humanoid", ["Humanoid", "Humanoid-v5"]),
+    ("halfcheetah", ["HalfCheetah", "HalfCheetah-v5", "half_cheetah"]),
+    ("walker2d", ["Walker2d-v5"]), ("swimmer", ["Swimmer"]), ("hopper", ["Hopper-v5"])])
+def test_every_spelling_of_an_env_gets_its_canonical_config(preset, env, spellings):
+    # a preset's per-env rules (solver, termination, steps) key on the canonical name: a
+    # name as typed once got Ant none of them (issue 33, defect 1)
+    canonical = config_from(preset, env)
+    for name in spellings:
+        assert config_from(preset, name) == canonical, name
+
+
+def test_a_run_directory_of_an_alias_loads_canonical(tmp_path):
+    import json
+
+    from agents.rundir import load_config
+
+    values = config_from("crossq", "ant").to_dict()
+    (tmp_path / "config.json").write_text(json.dumps({**values, "env": "Ant-v5"}))
+    assert load_config(str(tmp_path)).env == "ant"
+
+
+def test_the_paper_distance_follows_the_canonical_name():
+    from agents.evaluate import _distance
+
+    signals = {"x": jnp.asarray(3.0), "y": jnp.asarray(4.0)}
+    assert float(_distance(config_from("crossq", "Ant-v5").env, signals)) == 5.0
+
+
 # ---- the trainer's wiring on the point mass ----------------------------------------------------------
 CROSSQ_SMALL = dict(SMALL, algorithm="crossq", n_step=3, policy_delay=3, adam_beta1=0.5,
                     renorm_warmup=100)
