@@ -248,16 +248,17 @@ def build_parser() -> argparse.ArgumentParser:
         description="Roll out every policy of a training run (each semantics and seed) on "
                     "N vmapped episodes and report CC, cc_code, DC, MoS, SAT and DR (see "
                     "agents/evaluate.py), beside a uniformly random policy; writes "
-                    "evaluation.json and evaluation.csv (per episode).")
+                    "evaluation.json and evaluation.csv (per episode) into RUN_DIR/eval-POLICY.")
     ev.add_argument("run_dir", help="a run directory written by `jaxstl train`")
     ev.add_argument("--episodes", type=int, default=100, help="episodes per policy (100)")
     ev.add_argument("--deterministic", action="store_true",
                     help="the actor's mean action (default: sampled, as the paper)")
     ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
-    ev.add_argument("--out", help="output directory (default: the run directory)")
-    ev.add_argument("--termination", choices=("run", "on", "off"), default="run",
-                    help="gym's unhealthy termination during the evaluation: as in training "
-                         "(run), or forced on/off")
+    ev.add_argument("--out", help="output directory (default: RUN_DIR/eval-POLICY)")
+    ev.add_argument("--termination", choices=("off", "on", "run"), default="off",
+                    help="gym's unhealthy termination during the evaluation: off (default, "
+                         "the paper's protocol: a fall is a violation the spec sees), on, or "
+                         "as in training (run)")
     ev.add_argument("--score-spec", metavar="TEXT",
                     help="score the episodes on this spec instead of the one the run trained "
                          "on (its safety part: --score-safety, default its always part)")
@@ -443,6 +444,10 @@ def cmd_evaluate(args) -> int:
                 cells.append(f"{r['mean']:.3g} ± {r['std']:.2g}")
         table.add_row(label, *cells)
     Console(width=200).print(table)
+    from agents.rundir import evaluation_dir
+
+    print(f"evaluation.json and evaluation.csv in "
+          f"{args.out or evaluation_dir(args.run_dir, args.policy)}")
     return 0
 
 

@@ -12,8 +12,8 @@ and writes into ``run_dir``:
 - ``robustness_traces.{png,svg}``: the classical robustness of the spec over one
   evaluation episode per semantics;
 - ``metrics.{png,svg}``: the metrics as bars;
-- ``evaluation.{json,csv}`` of the last policies and, where the run kept best policies
-  (``eval_every`` > 0), ``eval-best/evaluation.{json,csv}`` of those: 100 stochastic
+- ``eval-last/evaluation.{json,csv}`` of the last policies and, where the run kept best
+  policies (``eval_every`` > 0), ``eval-best/evaluation.{json,csv}`` of those: 100 stochastic
   episodes each by default, with gym's unhealthy termination off.
 
 ``benchmarks/table4.py`` gathers such run directories (one per env) into one report.
@@ -295,21 +295,23 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
           start_if_new=start_if_new, started=started)
     # the paper's protocol: stochastic episodes, gym's unhealthy termination off (a fall is
     # a violation the spec sees), MoS and SAT under classical semantics; the last policies
-    # into the run directory (the table), the best ones into eval-best/
+    # into eval-last/ (the table), the best ones into eval-best/
     protocol = dict(episodes=episodes, deterministic=deterministic,
                     terminate_when_unhealthy=False)
     summary = evaluate(run_dir, **protocol)
     if config.eval_every:
-        evaluate(run_dir, which="best", out=os.path.join(run_dir, "eval-best"), **protocol)
+        evaluate(run_dir, which="best", **protocol)
     rows, note = tabulate(run_dir, config, summary)
     return {"rows": rows, "config": config, "summary": summary, "note": note}
 
 
 def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
-    """Table 4 and the plots from a run directory's evaluation (evaluation.csv/json)."""
+    """Table 4 and the plots from a run directory's evaluation of its last policies
+    (``eval-last/evaluation.csv``)."""
+    from agents.rundir import evaluation_file
 
     per_semantics: dict = {}
-    with open(os.path.join(run_dir, "evaluation.csv"), newline="") as fh:
+    with open(evaluation_file(run_dir, "last"), newline="") as fh:
         for row in csv.DictReader(fh):
             if row["semantics"] == "random":
                 continue

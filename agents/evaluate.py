@@ -40,7 +40,8 @@ import jaxstl
 from jaxstl.atomic import write_csv, write_json
 from agents import sac
 from agents.metrics import EPISODE_METRICS
-from agents.rundir import RunDirError, load_config, policy_dir, read_json, read_npz
+from agents.rundir import (RunDirError, evaluation_dir, load_config, policy_dir, read_json,
+                           read_npz)
 from agents.config import SACConfig, with_solver
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
@@ -275,11 +276,17 @@ def _trained_steps(meta: dict, label: str) -> int:
 
 def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
              out: Optional[str] = None, random_baseline: bool = True,
-             which: str = "last", terminate_when_unhealthy: Optional[bool] = None,
+             which: str = "last", terminate_when_unhealthy: Optional[bool] = False,
              score_spec: Optional[str] = None, score_safety: Optional[str] = None,
              solver: Optional[dict] = None) -> dict:
     """Evaluate every (semantics, seed) policy of a run; write ``evaluation.json`` and
-    ``evaluation.csv`` (per-episode values) into ``out`` (default: the run directory).
+    ``evaluation.csv`` (per-episode values) into ``out`` (default: ``RUN/eval-<which>/``,
+    :func:`agents.rundir.evaluation_dir`).
+
+    The paper's protocol by default: gym's unhealthy termination off
+    (``terminate_when_unhealthy=False``), whatever the run trained with, so that a fall is
+    a violation the spec sees and not the end of the episode; ``True`` forces it on,
+    ``None`` keeps the run's setting.
 
     The episodes are scored on the spec the run trained on (its ``spec``, else the env's
     paper spec as written); ``score_spec`` (and ``score_safety``, default its always part)
@@ -302,7 +309,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
         config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
     if solver:                                 # ... or other physics solver settings
         config = with_solver(config, solver)
-    out = run_dir if out is None else out
+    out = evaluation_dir(run_dir, which) if out is None else out
     key = evaluation_key(seed)
     results, rows, traces = {}, [], {}
     for name, seeds in params.items():

@@ -46,6 +46,7 @@ from agents.metrics import EVAL_METRICS, LOG_COLUMNS
 from jaxstl.atomic import atomic_write, fsync_directory, is_temporary, write_json
 
 __all__ = ["METRIC_COLUMNS", "EVAL_COLUMNS", "RunDirError", "RunLock", "holds_run",
+           "EVALUATIONS", "evaluation_dir", "evaluation_file",
            "check_run_dir", "load_config", "read_json", "read_npz", "write_policy",
            "save_policy", "policy_dir", "MetricsLog", "nonempty_leaves", "rebuild",
            "clean_stranded", "RESUMABLE_FIELDS", "resume_config"]
@@ -502,6 +503,29 @@ def clean_stranded(run_dir: str) -> list[str]:
     return removed
 
 
+EVALUATIONS = ("last", "best")
+"""The policies a run keeps, and so the evaluations it can hold (``RUN/eval-<policy>/``)."""
+
+
+def evaluation_dir(run_dir: str, which: str = "last") -> str:
+    """Where ``jaxstl evaluate --policy WHICH`` writes by default: ``RUN/eval-WHICH/``, so
+    that evaluating one policy never overwrites the other's files."""
+    if which not in EVALUATIONS:
+        raise ValueError(f"unknown policy {which!r}; choose one of {', '.join(EVALUATIONS)}")
+    return os.path.join(run_dir, f"eval-{which}")
+
+
+def evaluation_file(run_dir: str, which: str = "last", name: str = "evaluation.csv") -> str:
+    """The path of ``name`` in the run's evaluation of its ``which`` policies. Runs
+    evaluated by versions before ``eval-last/`` kept the last policies' files in the run
+    directory itself: where only that file exists, it is the one returned."""
+    path = os.path.join(evaluation_dir(run_dir, which), name)
+    legacy = os.path.join(run_dir, name)
+    if which == "last" and not os.path.exists(path) and os.path.exists(legacy):
+        return legacy
+    return path
+
+
 def clear_outputs(run_dir: str) -> None:
     """Remove a run's outputs before it starts again from scratch (``--resume-or-start``
     on a run that never reached its first checkpoint)."""
@@ -513,6 +537,8 @@ def clear_outputs(run_dir: str) -> None:
     for name in ("metrics.csv", "evaluation.json", "evaluation.csv"):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(os.path.join(run_dir, name))
+    for which in EVALUATIONS:
+        shutil.rmtree(evaluation_dir(run_dir, which), ignore_errors=True)
     shutil.rmtree(os.path.join(run_dir, "tb"), ignore_errors=True)
     clean_stranded(run_dir)
 

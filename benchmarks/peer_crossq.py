@@ -32,6 +32,7 @@ import time
 import numpy as np
 
 from _common import ROOT
+from agents.rundir import evaluation_file
 from jaxstl.atomic import write_json
 
 
@@ -45,7 +46,7 @@ def run_ours(env: str, minutes: float, episodes: int, run_dir: str) -> dict:
         last = list(csv.DictReader(fh))[-1]
     subprocess.run([sys.executable, "-m", "agents", "evaluate", run_dir, "--policy",
                     "best", "--episodes", str(episodes)], check=True, cwd=ROOT)
-    with open(os.path.join(run_dir, "evaluation.json")) as fh:
+    with open(evaluation_file(run_dir, "best", "evaluation.json")) as fh:
         results = json.load(fh)["results"]
     label = next(k for k in results if k != "random")
     r = results[label]

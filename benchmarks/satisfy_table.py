@@ -1,6 +1,6 @@
 """The table of results/satisfy/README.md, from each run directory's own files: the run's
 wall-clock (its metrics.csv, compile and evaluations during training included), its config,
-and ``evaluation.json`` (written by ``jaxstl evaluate RUN --policy best``).
+and ``eval-best/evaluation.json`` (written by ``jaxstl evaluate RUN --policy best``).
 
     python benchmarks/satisfy_table.py results/satisfy/hopper results/satisfy/walker2d ...
     (an item RUN@EVAL_DIR reads the evaluation from EVAL_DIR, e.g. one with termination on)
@@ -18,18 +18,29 @@ import os
 
 from _common import ROOT, write_section
 from agents.config import ConfigError, describe_solver, describe_training
-from agents.rundir import load_config
+from agents.rundir import evaluation_file, load_config
+
+
+def _best_evaluation(run_dir: str) -> str:
+    """The run's evaluation of its best policies: ``eval-best/evaluation.json``, or in runs
+    evaluated before that layout the run directory's own, when it says it is of those."""
+    path = evaluation_file(run_dir, "best", "evaluation.json")
+    legacy = os.path.join(run_dir, "evaluation.json")
+    if not os.path.isfile(path) and os.path.isfile(legacy):
+        with open(legacy) as fh:
+            if json.load(fh).get("policy") == "best":
+                return legacy
+    return path
 
 
 def row(item: str) -> list[str]:
     """``RUN_DIR`` or ``RUN_DIR@EVAL_DIR`` (an evaluation written elsewhere with ``--out``)."""
     run_dir, _, eval_dir = item.partition("@")
-    eval_dir = eval_dir or run_dir
     cfg = load_config(run_dir)   # the trainer's own reader: defaults for older runs' fields
     with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
         rows = list(csv.DictReader(fh))
     wall = max(float(r["wall_s"]) for r in rows)
-    path = os.path.join(eval_dir, "evaluation.json")
+    path = os.path.join(eval_dir, "evaluation.json") if eval_dir else _best_evaluation(run_dir)
     with open(path) as fh:
         ev = json.load(fh)
     out = []

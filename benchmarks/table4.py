@@ -8,8 +8,9 @@ One env's seeds may come from several runs (``jaxstl compare --env hopper --seed
 --run-dir results/table4/hopper-seed1``: a seed per run fits a working session where three
 seeds in one program do not); they are pooled, and must be the same experiment.
 
-For each run directory it reads the evaluations of the last policies (``evaluation.csv``)
-and of the best ones (``eval-best/evaluation.csv``), the config and ``metrics.csv``, and
+For each run directory it reads the evaluations of the last policies
+(``eval-last/evaluation.csv``; in runs evaluated before that layout, ``evaluation.csv``) and
+of the best ones (``eval-best/evaluation.csv``), the config and ``metrics.csv``, and
 writes, per env:
 
 - a table: per semantics, SAT, MoS and DC of the best and of the last policies (pooled over
@@ -41,7 +42,7 @@ import numpy as np  # noqa: E402
 from agents.compare import PAPER_TABLE4  # noqa: E402
 from agents.config import config_from, describe_training  # noqa: E402
 from agents.metrics import TABLE4_METRICS  # noqa: E402
-from agents.rundir import RunDirError, load_config  # noqa: E402
+from agents.rundir import RunDirError, evaluation_file, load_config  # noqa: E402
 from jaxstl.atomic import write_text  # noqa: E402
 
 PRETTY = {"classical": "Classical", "agm": "AGM", "lse": "LSE", "softmax": "SoftMax",
@@ -164,13 +165,14 @@ def group_by_env(run_dirs) -> dict:
     return groups
 
 
-def read_runs(runs, relative: str) -> dict:
-    """:func:`read_episodes` of ``relative`` in each run, the seeds merged; a seed of a
-    semantics found in two runs is refused."""
+def read_runs(runs, which: str) -> dict:
+    """:func:`read_episodes` of each run's evaluation of its ``which`` policies (``last``,
+    ``best``: ``agents.rundir.evaluation_file``), the seeds merged; a seed of a semantics
+    found in two runs is refused."""
     merged: dict = {}
     where: dict = {}
     for run in runs:
-        for sem, seeds in read_episodes(os.path.join(run, relative)).items():
+        for sem, seeds in read_episodes(evaluation_file(run, which)).items():
             for seed, metrics in seeds.items():
                 if (sem, seed) in where:
                     raise RunDirError(f"{sem} seed {seed} is in both {where[sem, seed]} and "
@@ -330,15 +332,13 @@ def env_section(configs: list, out_dir: str) -> tuple:
     runs = [run for run, _ in configs]
     config = configs[0][1]
     env = config.env
-    last = {s: summarise(v) for s, v in read_runs(runs, "evaluation.csv").items()}
-    has_best = [os.path.isfile(os.path.join(run, "eval-best", "evaluation.csv"))
-                for run in runs]
+    last = {s: summarise(v) for s, v in read_runs(runs, "last").items()}
+    has_best = [os.path.isfile(evaluation_file(run, "best")) for run in runs]
     if any(has_best) and not all(has_best):
         missing = runs[has_best.index(False)]
         raise RunDirError(f"{missing}: no eval-best/evaluation.csv, which the other {env} "
                           "runs have")
-    best = ({s: summarise(v) for s, v in
-             read_runs(runs, os.path.join("eval-best", "evaluation.csv")).items()}
+    best = ({s: summarise(v) for s, v in read_runs(runs, "best").items()}
             if all(has_best) else None)
     curves = plot_runs(runs, os.path.join(out_dir, f"{env}-curves.png"), [env] * len(runs),
                        f"{env}: evaluations during training, one colour per semantics")

@@ -134,6 +134,29 @@ def test_command_errors_name_the_culprit(argv, words, capsys):
     assert words in capsys.readouterr().err
 
 
+def test_evaluate_defaults_to_the_papers_protocol(monkeypatch, tmp_path, capsys):
+    # a committed Ant run trained with gym's termination on: the evaluation (the command and
+    # the function alike) rolls out with it off unless asked, as compare's always did
+    import agents.evaluate as evaluate_module
+
+    run = os.path.join(os.path.dirname(__file__), "..", "results", "satisfy", "ant-ep200")
+    seen = []
+
+    def fake_rollout(config, *args, **kwargs):
+        seen.append(config.terminate_when_unhealthy)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(evaluate_module, "rollout", fake_rollout)
+    for argv, expected in ([[], False], [["--termination", "on"], True],
+                           [["--termination", "run"], True], [["--termination", "off"], False]):
+        with pytest.raises(RuntimeError, match="stop here"):
+            main(["evaluate", run, "--out", str(tmp_path), *argv])
+        assert seen[-1] is expected, argv
+    with pytest.raises(RuntimeError, match="stop here"):
+        evaluate_module.evaluate(run, out=str(tmp_path))
+    assert seen[-1] is False and os.listdir(tmp_path) == []
+
+
 def test_evaluate_rolls_out_under_the_solver_asked_for(monkeypatch, tmp_path):
     # the committed Hopper run (trained under the env's own solver): the override must reach
     # the rollout's config, be recorded, and a bad value be refused before any rollout
@@ -170,7 +193,8 @@ def _relabelled_copy(run: str, dest: str, seed: int, **changes) -> str:
     config = json.loads(open(os.path.join(dest, "config.json")).read())
     config.update(seed=seed, **changes)
     open(os.path.join(dest, "config.json"), "w").write(json.dumps(config))
-    for name in ("evaluation.csv", os.path.join("eval-best", "evaluation.csv")):
+    for name in (os.path.join("eval-last", "evaluation.csv"),
+                 os.path.join("eval-best", "evaluation.csv")):
         path = os.path.join(dest, name)
         with open(path, newline="") as fh:
             rows = list(csv.DictReader(fh))
@@ -191,10 +215,11 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| SSS |" in out and "| Classical |" in out
     for name in ("table.md", "table.csv", "learning_curves.png", "learning_curves.svg",
-                 "robustness_traces.png", "metrics.svg", "evaluation.json", "evaluation.csv",
-                 "policy/policy.json", "metrics.csv"):
+                 "robustness_traces.png", "metrics.svg", "eval-last/evaluation.json",
+                 "eval-last/evaluation.csv", "policy/policy.json", "metrics.csv"):
         assert (tmp_path / "cmp" / name).is_file(), name
-    summary = json.loads((tmp_path / "cmp" / "evaluation.json").read_text())
+    assert not (tmp_path / "cmp" / "evaluation.csv").exists()
+    summary = json.loads((tmp_path / "cmp" / "eval-last" / "evaluation.json").read_text())
     assert set(summary["results"]) == {"sss/seed0", "classical/seed0", "random"}
     assert summary["terminate_when_unhealthy"] is False      # the paper's protocol
     best = json.loads((tmp_path / "cmp" / "eval-best" / "evaluation.json").read_text())
@@ -248,6 +273,26 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     assert main(argv[:-len(SMALL)] + SMALL[:-1] + ["--batch-size", "16", "--no-progress",
                                                    "--resume"]) == 2
     assert "batch_size" in capsys.readouterr().err
+    # evaluate on its own: the best policies go to eval-best/, never over the last ones'
+    # files, which the table reads; the paper's protocol (termination off) by default
+    last_csv = (tmp_path / "cmp" / "eval-last" / "evaluation.csv").read_text()
+    assert main(["evaluate", run, "--episodes", "2", "--policy", "best"]) == 0
+    assert "eval-best" in capsys.readouterr().out
+    assert (tmp_path / "cmp" / "eval-last" / "evaluation.csv").read_text() == last_csv
+    again = json.loads((tmp_path / "cmp" / "eval-best" / "evaluation.json").read_text())
+    assert again["episodes"] == 2 and again["terminate_when_unhealthy"] is False
+    # a run evaluated before eval-last/ existed: the report reads its evaluation.csv
+    import shutil
+
+    legacy = str(tmp_path / "legacy")
+    shutil.copytree(run, legacy, symlinks=True,
+                    ignore=shutil.ignore_patterns("checkpoints", "tb", ".lock"))
+    os.replace(os.path.join(legacy, "eval-last", "evaluation.csv"),
+               os.path.join(legacy, "evaluation.csv"))
+    from agents.rundir import evaluation_file
+
+    assert evaluation_file(legacy, "last") == os.path.join(legacy, "evaluation.csv")
+    assert evaluation_file(run, "last") == os.path.join(run, "eval-last", "evaluation.csv")
     # evaluate on its own, deterministic, into another directory
     assert main(["evaluate", run, "--episodes", "3", "--deterministic", "--out",
                  str(tmp_path / "ev")]) == 0

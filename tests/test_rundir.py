@@ -487,7 +487,7 @@ def test_a_run_on_its_own_spec_records_it_and_is_scored_on_it(tmp_path, capsys):
     capsys.readouterr()
     assert main(["evaluate", run, "--episodes", "3"]) == 0
     out = capsys.readouterr().out
-    summary = json.loads(open(os.path.join(run, "evaluation.json")).read())
+    summary = json.loads(open(os.path.join(run, "eval-last", "evaluation.json")).read())
     assert summary["spec"] == spec
     assert summary["safety"] == "(always[0,5] ((abs(x) < 1.0) and (u < 0.9)))"
     assert "scored on" in out
@@ -558,7 +558,7 @@ def test_your_own_env_trains_from_the_command_line(tmp_path, capsys, monkeypatch
     assert config["env"] == "examples.custom_env:pendulum"
     capsys.readouterr()
     assert main(["evaluate", run, "--episodes", "2"]) == 0
-    summary = json.loads(open(os.path.join(run, "evaluation.json")).read())
+    summary = json.loads(open(os.path.join(run, "eval-last", "evaluation.json")).read())
     from examples.custom_env import SPEC
 
     assert summary["spec"] == SPEC and summary["safety"] == "(always[0,10] (abs(theta) < 0.2))"
