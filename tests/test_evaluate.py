@@ -134,19 +134,28 @@ def test_command_errors_name_the_culprit(argv, words, capsys):
     assert words in capsys.readouterr().err
 
 
+def _stop_at_rollout(monkeypatch, record) -> list:
+    """Replace evaluate's rollout by one that appends ``record(config)`` to the returned
+    list and stops the evaluation there (RuntimeError "stop here")."""
+    import agents.evaluate as evaluate_module
+
+    seen = []
+
+    def fake_rollout(config, *args, **kwargs):
+        seen.append(record(config))
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(evaluate_module, "rollout", fake_rollout)
+    return seen
+
+
 def test_evaluate_defaults_to_the_papers_protocol(monkeypatch, tmp_path, capsys):
     # a committed Ant run trained with gym's termination on: the evaluation (the command and
     # the function alike) rolls out with it off unless asked, as compare's always did
     import agents.evaluate as evaluate_module
 
     run = os.path.join(os.path.dirname(__file__), "..", "results", "satisfy", "ant-ep200")
-    seen = []
-
-    def fake_rollout(config, *args, **kwargs):
-        seen.append(config.terminate_when_unhealthy)
-        raise RuntimeError("stop here")
-
-    monkeypatch.setattr(evaluate_module, "rollout", fake_rollout)
+    seen = _stop_at_rollout(monkeypatch, lambda config: config.terminate_when_unhealthy)
     for argv, expected in ([[], False], [["--termination", "on"], True],
                            [["--termination", "run"], True], [["--termination", "off"], False]):
         with pytest.raises(RuntimeError, match="stop here"):
@@ -163,13 +172,7 @@ def test_evaluate_rolls_out_under_the_solver_asked_for(monkeypatch, tmp_path):
     import agents.evaluate as evaluate_module
 
     run = os.path.join(os.path.dirname(__file__), "..", "results", "satisfy", "hopper")
-    seen = []
-
-    def fake_rollout(config, *args, **kwargs):
-        seen.append(config.solver)
-        raise RuntimeError("stop here")
-
-    monkeypatch.setattr(evaluate_module, "rollout", fake_rollout)
+    seen = _stop_at_rollout(monkeypatch, lambda config: config.solver)
     with pytest.raises(RuntimeError, match="stop here"):
         evaluate_module.evaluate(run, out=str(tmp_path), solver={"iterations": 4,
                                                                  "ls_iterations": 20})
