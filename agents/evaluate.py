@@ -233,23 +233,13 @@ def load_policy(run_dir: str, which: str = "last"):
     if which not in POLICIES:
         raise ValueError(f"unknown policy {which!r}; choose one of {', '.join(POLICIES)}")
     config = load_config(run_dir)
-    path = os.path.join(policy_dir(run_dir), *(("best",) if which == "best" else ()))
-    if not os.path.isfile(os.path.join(path, "policy.json")):
-        if which == "best":
-            raise FileNotFoundError(f"{run_dir} has no best policy (policy/best/policy.json);"
-                                    " it is kept only by runs with eval_every > 0")
-        raise FileNotFoundError(f"{run_dir} has no saved policy (policy/policy.json); "
-                                "has its training finished?")
-    meta_path = os.path.join(path, "policy.json")
-    meta = read_json(meta_path, "policy metadata")
+    meta_path, meta, npz_path, stored = _read_policy_files(run_dir, which)
     missing = [k for k in _POLICY_KEYS if k not in meta]
     if missing:
         raise RunDirError(f"{meta_path} is damaged: no {missing[0]!r}")
     nets = sac.make_networks(config, meta["action_size"])
     template = nets.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, meta["obs_size"])))
     flat, treedef = jax.tree_util.tree_flatten_with_path(template)
-    npz_path = os.path.join(path, "params.npz")
-    stored = read_npz(npz_path)
     params = {}
     for name in meta["semantics"]:
         leaves = []
@@ -265,6 +255,48 @@ def load_policy(run_dir: str, which: str = "last"):
         params[name] = [jax.tree.map(lambda x, i=i: x[i], stacked)
                         for i in range(meta["seeds"])]
     return config, meta, params
+
+
+_READ_ATTEMPTS = 20
+"""How many newer policy versions :func:`load_policy` follows before it gives up."""
+
+
+def _read_policy_files(run_dir: str, which: str) -> tuple:
+    """``(meta path, meta, npz path, arrays)`` of the policy ``which``, both files from
+    one version. A training run may publish a new version while we read
+    (:func:`agents.rundir.write_policy` swaps the ``policy`` link, then deletes the old
+    version): the link is resolved once and both files opened at once (an open file reads
+    on after its deletion); a version deleted before they opened is read again from the
+    new one."""
+    link = policy_dir(run_dir)
+    for _ in range(_READ_ATTEMPTS):
+        version = os.path.realpath(link)
+        sub = ("best",) if which == "best" else ()
+        # read from the version, named in messages as the user knows it (RUN/policy/...)
+        meta_path, npz_path = (os.path.join(link, *sub, name)
+                               for name in ("policy.json", "params.npz"))
+        try:
+            with open(os.path.join(version, *sub, "policy.json"), "rb") as meta_fh:
+                try:
+                    npz_fh = open(os.path.join(version, *sub, "params.npz"), "rb")
+                except FileNotFoundError:
+                    if os.path.realpath(link) != version:
+                        continue
+                    raise RunDirError(f"{npz_path}: no such file") from None
+                with npz_fh:
+                    return (meta_path, read_json(meta_path, "policy metadata", meta_fh),
+                            npz_path, read_npz(npz_path, npz_fh))
+        except FileNotFoundError:
+            if os.path.realpath(link) != version:   # deleted by a publish: read the new one
+                continue
+            if which == "best":
+                raise FileNotFoundError(f"{run_dir} has no best policy (policy/best/"
+                                        "policy.json); it is kept only by runs with "
+                                        "eval_every > 0") from None
+            raise FileNotFoundError(f"{run_dir} has no saved policy (policy/policy.json); "
+                                    "has its training finished?") from None
+    raise RunDirError(f"{link} was replaced {_READ_ATTEMPTS} times while being read; is "
+                      "something publishing policies in a loop?")
 
 
 def _trained_steps(meta: dict, label: str) -> int:

@@ -102,12 +102,19 @@ class Trainer:
         cfg = self.config
         key, act_key, update_key = jax.random.split(run.key, 3)
         obs = run.env_state.obs
-        act_keys = jax.random.split(act_key, cfg.num_envs)
-        policy = jax.vmap(lambda o, k: sac.policy_action(self.nets, run.learner.actor_params,
-                                                         o, k))(obs, act_keys)
-        explore = jax.random.uniform(act_key, (cfg.num_envs, self.action_size),
-                                     minval=-1.0, maxval=1.0)
-        action = jnp.where(learning, policy, explore)
+
+        def policy(key):
+            keys = jax.random.split(key, cfg.num_envs)
+            return jax.vmap(lambda o, k: sac.policy_action(self.nets, run.learner.actor_params,
+                                                           o, k))(obs, keys)
+
+        def explore(key):
+            return jax.random.uniform(key, (cfg.num_envs, self.action_size), minval=-1.0,
+                                      maxval=1.0)
+
+        # a cond, not a where: the learning-starts chunks skip the actor's forward pass
+        # (benchmarks/step_cost.py times those chunks)
+        action = jax.lax.cond(learning, policy, explore, act_key)
         env_state = run.env_state
         if cfg.terminate_when_unsafe_from:
             # the safety part ends episodes only from this many env steps on

@@ -43,7 +43,8 @@ import numpy as np
 from agents import buffer as replay
 from agents.config import ConfigError, SACConfig, canonical_env, validate
 from agents.metrics import EVAL_METRICS, LOG_COLUMNS
-from jaxstl.atomic import atomic_write, fsync_directory, is_temporary, write_json
+from jaxstl.atomic import (atomic_write, fsync_directory, is_stranded, temporary_name,
+                           write_json)
 
 __all__ = ["METRIC_COLUMNS", "EVAL_COLUMNS", "RunDirError", "RunLock", "holds_run",
            "EVALUATIONS", "evaluation_dir", "evaluation_file",
@@ -63,12 +64,15 @@ class RunDirError(ConfigError):
 
 
 # ---- reading, with errors that name the file ------------------------------------------------
-def read_json(path: str, what: str = "file") -> dict:
-    """A JSON object from ``path``; RunDirError naming the file if it is unreadable,
-    not JSON or not an object."""
+def read_json(path: str, what: str = "file", opened=None) -> dict:
+    """A JSON object from ``path`` (or from ``opened``, that file already open in binary
+    mode); RunDirError naming the file if it is unreadable, not JSON or not an object."""
     try:
-        with open(path) as fh:
-            value = json.load(fh)
+        if opened is not None:
+            value = json.loads(opened.read().decode())
+        else:
+            with open(path) as fh:
+                value = json.load(fh)
     except FileNotFoundError:
         raise RunDirError(f"{path}: no such {what}") from None
     except json.JSONDecodeError as err:
@@ -82,11 +86,12 @@ def read_json(path: str, what: str = "file") -> dict:
     return value
 
 
-def read_npz(path: str) -> dict:
-    """Every array of an ``.npz`` file, loaded now; RunDirError naming the file if it is
-    missing, truncated or not an npz archive."""
+def read_npz(path: str, opened=None) -> dict:
+    """Every array of an ``.npz`` file (or of ``opened``, that file already open in binary
+    mode), loaded now; RunDirError naming the file if it is missing, truncated or not an
+    npz archive."""
     try:
-        with np.load(path, allow_pickle=False) as stored:
+        with np.load(path if opened is None else opened, allow_pickle=False) as stored:
             return {name: stored[name] for name in stored.files}
     except FileNotFoundError:
         raise RunDirError(f"{path}: no such file") from None
@@ -451,7 +456,7 @@ def _publish(run_dir: str, last=None, best=None) -> str:
         # a plain policy/ directory of a run written before the link: moved aside once (the
         # only moment without policy/), then replaced by the link like any version
         os.replace(link, os.path.join(run_dir, "policy.v0"))
-    pending = os.path.join(run_dir, f".policy.{os.getpid()}.link.tmp")   # is_temporary
+    pending = os.path.join(run_dir, temporary_name("policy", "link"))   # is_temporary
     with contextlib.suppress(FileNotFoundError):
         os.unlink(pending)
     os.symlink(name, pending)
@@ -482,7 +487,9 @@ def save_policy(run_dir: str, trainer, runs, env_steps: Optional[int] = None) ->
 def clean_stranded(run_dir: str) -> list[str]:
     """Remove what a killed writer can leave in a run directory: policy versions the link
     does not point to, pending links, the old scheme's ``policy.tmp/.old/.best`` and
-    :func:`~jaxstl.atomic.atomic_write`'s temporary files. Returns the removed names."""
+    :func:`~jaxstl.atomic.atomic_write`'s temporary files whose writer has ended (a
+    concurrent ``jaxstl evaluate``'s are left alone: :func:`~jaxstl.atomic.is_stranded`).
+    Returns the removed names."""
     if not os.path.isdir(run_dir):
         return []
     link = policy_dir(run_dir)
@@ -491,7 +498,7 @@ def clean_stranded(run_dir: str) -> list[str]:
     for name in os.listdir(run_dir):
         path = os.path.join(run_dir, name)
         stale = (_VERSION.match(name) and name != live) or name in _LEGACY \
-            or is_temporary(name)    # atomic_write's files and pending policy links
+            or is_stranded(name)     # atomic_write's files and pending policy links
         if not stale:
             continue
         if os.path.isdir(path) and not os.path.islink(path):

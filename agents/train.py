@@ -5,6 +5,7 @@ keeps the best policies, checkpoints and resumes (the run directory: :mod:`agent
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -288,86 +289,91 @@ def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False
 
 
 def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
-    trainer = prepare(config) if trainer is None else trainer
-    manager = logs = None
-    done_steps, wall_before = 0, 0.0
-    runs = None
-    best = BestPolicies(trainer, run_dir) if config.eval_every else None
-    if run_dir is not None:
-        rundir.clean_stranded(run_dir)
-        write_json(os.path.join(run_dir, "config.json"), config.to_dict())
-        manager = rundir.checkpointer(run_dir)
-        if continuing:
-            best_abstract = None if best is None else [
-                run.learner.actor_params for run in trainer.abstract_runs()]
-            runs, host, best_params = rundir.restore(manager, trainer, best_abstract)
-            done_steps, wall_before = int(host["env_steps"]), float(host["wall_s"])
-            if best is not None:
-                if best_params is not None and "best" in host:
-                    best.restore(host["best"], jax.device_get(best_params))
-                    # policy/best/ may hold a choice made after this checkpoint by the run
-                    # that was killed: put the checkpoint's back
-                    best.write()
-                else:
-                    best.load_written()
-        logs = rundir.MetricsLog(run_dir, done_steps)
-    # Compile ahead of the first chunk: the chunk program (warm-up and training in one) and,
-    # where this process has a second core, the evaluation programs beside it in a thread
-    # and the chunk program beside the init. On one core, threads would only share it: the
-    # evaluations then compile at the first one. Their compiles are timed apart, so that
-    # the time budget estimates what a chunk or an evaluation costs without them.
-    spare_core = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") \
-        else (os.cpu_count() or 1) > 1
-    if progress:
-        print("compiling the training program ...", file=sys.stderr, flush=True)
-    compile_start = time.perf_counter()
-    if runs is None and spare_core and trainer.seed_sharding is None:
-        abstract = trainer.abstract_runs()
-        ahead = threading.Thread(target=trainer.compile, args=(abstract,),
-                                 name="compile-chunk", daemon=True)
-        ahead.start()
-        runs = trainer.init()
-        ahead.join()
-    if runs is None:
-        runs = trainer.init()
-    trainer.compile(runs)
-    if best is not None and spare_core and best.programs is None:
-        best.compile(runs, background=True)
-    if progress:
-        print(f"compiled it in {time.perf_counter() - compile_start:.0f} s",
-              file=sys.stderr, flush=True)
+    # the checkpoint manager, the TensorBoard writer and the progress bar are closed
+    # however the run ends: a finish, an exception, a Ctrl-C
+    with contextlib.ExitStack() as closing:
+        trainer = prepare(config) if trainer is None else trainer
+        manager = logs = None
+        done_steps, wall_before = 0, 0.0
+        runs = None
+        best = BestPolicies(trainer, run_dir) if config.eval_every else None
+        if run_dir is not None:
+            rundir.clean_stranded(run_dir)
+            write_json(os.path.join(run_dir, "config.json"), config.to_dict())
+            manager = rundir.checkpointer(run_dir)
+            closing.callback(manager.close)
+            if continuing:
+                best_abstract = None if best is None else [
+                    run.learner.actor_params for run in trainer.abstract_runs()]
+                runs, host, best_params = rundir.restore(manager, trainer, best_abstract)
+                done_steps, wall_before = int(host["env_steps"]), float(host["wall_s"])
+                if best is not None:
+                    if best_params is not None and "best" in host:
+                        best.restore(host["best"], jax.device_get(best_params))
+                        # policy/best/ may hold a choice made after this checkpoint by the run
+                        # that was killed: put the checkpoint's back
+                        best.write()
+                    else:
+                        best.load_written()
+            logs = rundir.MetricsLog(run_dir, done_steps)
+            closing.callback(logs.close)
+        # Compile ahead of the first chunk: the chunk program (warm-up and training in one) and,
+        # where this process has a second core, the evaluation programs beside it in a thread
+        # and the chunk program beside the init. On one core, threads would only share it: the
+        # evaluations then compile at the first one. Their compiles are timed apart, so that
+        # the time budget estimates what a chunk or an evaluation costs without them.
+        spare_core = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") \
+            else (os.cpu_count() or 1) > 1
+        if progress:
+            print("compiling the training program ...", file=sys.stderr, flush=True)
+        compile_start = time.perf_counter()
+        if runs is None and spare_core and trainer.seed_sharding is None:
+            abstract = trainer.abstract_runs()
+            ahead = threading.Thread(target=trainer.compile, args=(abstract,),
+                                     name="compile-chunk", daemon=True)
+            ahead.start()
+            runs = trainer.init()
+            ahead.join()
+        if runs is None:
+            runs = trainer.init()
+        trainer.compile(runs)
+        if best is not None and spare_core and best.programs is None:
+            best.compile(runs, background=True)
+        if progress:
+            print(f"compiled it in {time.perf_counter() - compile_start:.0f} s",
+                  file=sys.stderr, flush=True)
 
-    per_chunk = config.iterations_per_log * config.num_envs
-    # the budget is per run; the runs of one device take their turns (Trainer.runs_in_turn)
-    budget_min = config.time_budget_min * trainer.runs_in_turn
-    budget_s = 60.0 * budget_min
-    bar = _ProgressBar(config.total_steps, done_steps, enabled=progress, budget_min=budget_min)
-    # the run's clock counts from `started`: building the env, init and the first compile
-    # are part of what a run costs
-    start = started
-    last_checkpoint = done_steps
-    # the latest durations of a chunk, an evaluation and a checkpoint: the estimates of the
-    # next ones, so that the run ends within its budget rather than one chunk after it
-    # (compiles not included: they are done by then)
-    took = {"chunk": 0.0, "evaluate": 0.0, "save": 0.0}
+        per_chunk = config.iterations_per_log * config.num_envs
+        # the budget is per run; the runs of one device take their turns (Trainer.runs_in_turn)
+        budget_min = config.time_budget_min * trainer.runs_in_turn
+        budget_s = 60.0 * budget_min
+        bar = _ProgressBar(config.total_steps, done_steps, enabled=progress, budget_min=budget_min)
+        closing.callback(bar.close)
+        # the run's clock counts from `started`: building the env, init and the first compile
+        # are part of what a run costs
+        start = started
+        last_checkpoint = done_steps
+        # the latest durations of a chunk, an evaluation and a checkpoint: the estimates of the
+        # next ones, so that the run ends within its budget rather than one chunk after it
+        # (compiles not included: they are done by then)
+        took = {"chunk": 0.0, "evaluate": 0.0, "save": 0.0}
 
-    def out_of_time(wall: float, evaluating_now: bool = False) -> bool:
-        if budget_s <= 0:
-            return False
-        evaluation = took["evaluate"]
-        if best is not None and best.programs is None and not evaluation:
-            # no evaluation has run: its compile is still ahead, and costs about a chunk's
-            evaluation = took["chunk"]
-        left = budget_s - wall - (evaluation if evaluating_now else 0.0)
-        return left < took["chunk"] + evaluation + took["save"]
+        def out_of_time(wall: float, evaluating_now: bool = False) -> bool:
+            if budget_s <= 0:
+                return False
+            evaluation = took["evaluate"]
+            if best is not None and best.programs is None and not evaluation:
+                # no evaluation has run: its compile is still ahead, and costs about a chunk's
+                evaluation = took["chunk"]
+            left = budget_s - wall - (evaluation if evaluating_now else 0.0)
+            return left < took["chunk"] + evaluation + took["save"]
 
-    final = done_steps >= config.total_steps or out_of_time(wall_before)
-    if final and done_steps < config.total_steps:
-        warnings.warn(f"the run's time budget ({config.time_budget_min:g} min per run) is "
-                      f"spent at {done_steps:,} env steps ({wall_before / 60:.1f} min by its "
-                      "clock): nothing more trains; resume with a larger --time-budget-min "
-                      "(it counts the run's whole clock) or 0 (no limit)", stacklevel=2)
-    try:
+        final = done_steps >= config.total_steps or out_of_time(wall_before)
+        if final and done_steps < config.total_steps:
+            warnings.warn(f"the run's time budget ({config.time_budget_min:g} min per run) is "
+                          f"spent at {done_steps:,} env steps ({wall_before / 60:.1f} min by its "
+                          "clock): nothing more trains; resume with a larger --time-budget-min "
+                          "(it counts the run's whole clock) or 0 (no limit)", stacklevel=2)
         while not final:
             learning = done_steps >= config.learning_starts
             chunk_start = time.perf_counter()
@@ -421,13 +427,9 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                             None if best is None else best.checkpoint_params(runs))
                 took["save"] = time.perf_counter() - save_start
                 last_checkpoint = done_steps
-    finally:
-        bar.close()
-        if logs is not None:
-            logs.close()
-    if run_dir is not None:
-        rundir.save_policy(run_dir, trainer, runs, done_steps)
-    return trainer, runs
+        if run_dir is not None:
+            rundir.save_policy(run_dir, trainer, runs, done_steps)
+        return trainer, runs
 
 
 def _progress_text(rows, wall: Optional[float] = None) -> str:

@@ -15,6 +15,6 @@ from envs.specs import (ENV_SPECS, SPEC_FORMS, EnvSpec, canonical_name, get_spec
 
 register_gym_ids()   # gymnasium.make("jaxstl/Hopper-v5", semantics="sss") after `import envs`
 
-__all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "canonical_name", "normalised_for_agm", "make", "register",
-           "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS",
+__all__ = ["ENV_SPECS", "EnvSpec", "get_spec", "canonical_name", "normalised_for_agm", "make",
+           "register", "STLEnv", "BatchedSTLEnv", "BACKENDS", "default_formula", "SPEC_FORMS",
            "signal_names", "EnvDefinition", "import_env", "spec_texts", "GYM_IDS"]

@@ -13,7 +13,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def test_the_envs_page_is_fresh():
     from tools.envs_page import PAGE, render
 
-    assert open(PAGE).read() == render(), "docs/envs.md is stale: python tools/envs_page.py"
+    assert pathlib.Path(PAGE).read_text() == render(), \
+        "docs/envs.md is stale: python tools/envs_page.py"
 
 
 def _pages():

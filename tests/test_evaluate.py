@@ -4,6 +4,7 @@ compare commands end to end on the tiny point-mass env (errors before any compil
 import csv
 import json
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -99,7 +100,7 @@ def test_table_rows_and_writer(tmp_path):
     assert sss["SAT"] == (3, 4)
     assert sss["paper_DC"] == 17.25 and sss["paper_SAT"] == 100
     md_path, csv_path = write_table(rows, "hopper", str(tmp_path), note="budget")
-    text = open(md_path).read()
+    text = pathlib.Path(md_path).read_text()
     assert "| SSS |" in text and "3/4" in text and "17.25" in text and "100/100" in text
     assert "| LSE |" in text and "0.02" in text
     with open(csv_path) as fh:
@@ -193,9 +194,9 @@ def _relabelled_copy(run: str, dest: str, seed: int, **changes) -> str:
 
     shutil.copytree(run, dest, ignore=shutil.ignore_patterns("checkpoints", "tb", ".lock"),
                     symlinks=True)
-    config = json.loads(open(os.path.join(dest, "config.json")).read())
+    config = json.loads(pathlib.Path(dest, "config.json").read_text())
     config.update(seed=seed, **changes)
-    open(os.path.join(dest, "config.json"), "w").write(json.dumps(config))
+    pathlib.Path(dest, "config.json").write_text(json.dumps(config))
     for name in (os.path.join("eval-last", "evaluation.csv"),
                  os.path.join("eval-best", "evaluation.csv")):
         path = os.path.join(dest, name)
@@ -374,7 +375,8 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
         from PIL import Image
 
         assert proc.returncode == 0, proc.stderr[-2000:]
-        assert Image.open(tmp_path / "ep.gif").n_frames == 5
+        with Image.open(tmp_path / "ep.gif") as gif:
+            assert gif.n_frames == 5
     else:
         assert proc.returncode == 2 and "libosmesa6" in proc.stderr, proc.stderr[-2000:]
         assert not (tmp_path / "ep.gif").exists()

@@ -7,6 +7,7 @@ each damaged file reported in one line that names it. The kill-and-resume check 
 import csv
 import json
 import os
+import pathlib
 import stat
 import subprocess
 import sys
@@ -177,6 +178,7 @@ def test_a_second_process_is_refused_and_a_killed_one_leaves_no_stuck_lock(tiny,
     finally:
         holder.kill()
         holder.wait()
+        holder.stdout.close()
     assert (run / ".lock").exists()          # SIGKILL: the file stays, the lock does not
     with rundir.RunLock(str(run)):
         # in one process, a second open file of the same lock is refused as well
@@ -227,6 +229,119 @@ def test_policy_is_never_absent_nor_half_written(tiny, finished, tmp_path, monke
     assert rundir.clean_stranded(run)        # the failed write's version directory
     assert sorted(n for n in os.listdir(run) if n.startswith("policy")) == \
         ["policy", os.path.basename(os.path.realpath(os.path.join(run, "policy")))]
+
+
+def test_a_reader_racing_the_publisher_sees_whole_versions(tiny, finished, tmp_path):
+    """``jaxstl evaluate`` or ``load_controller`` reading a run that is still training: over
+    1000 publishes (last and best in turn), every read gets both files of one version (no
+    mix of version N's policy.json with N+1's params.npz) and none fails."""
+    import threading
+
+    from agents.evaluate import load_policy
+
+    run = _copy(finished, tmp_path)
+    _, _, params = load_policy(run, "last")
+    template = params["sss"][0]
+
+    def actors(k):   # every leaf of version k holds k, and its policy.json says k
+        return [jax.tree.map(lambda x: np.full((1,) + x.shape, k, np.float32), template)]
+
+    for best in (False, True):   # version 0 of both, in the same marking
+        rundir.write_policy(run, tiny, actors(0), {"env_steps": 0}, best=best)
+    publishes, done = 1000, threading.Event()
+    failures = []
+
+    def publish():
+        try:
+            for k in range(1, publishes + 1):
+                rundir.write_policy(run, tiny, actors(k), {"env_steps": k}, best=k % 2 == 0)
+        except BaseException as err:   # noqa: BLE001  (reported by the test below)
+            failures.append(err)
+        finally:
+            done.set()
+
+    writer = threading.Thread(target=publish)
+    writer.start()
+    reads, errors, mixed = 0, [], 0
+    while not done.is_set() or reads < 20:
+        which = ("last", "best")[reads % 2]
+        try:
+            _, meta, got = load_policy(run, which)
+        except Exception as err:   # noqa: BLE001  (counted: the test wants none)
+            errors.append(repr(err))
+        else:
+            values = {float(v) for leaf in jax.tree.leaves(got["sss"][0])
+                      for v in np.unique(np.asarray(leaf))}
+            mixed += values != {float(meta["env_steps"])}
+        reads += 1
+    writer.join()
+    assert not failures, failures
+    assert (errors, mixed) == ([], 0), (errors[:3], mixed, reads)
+    assert load_policy(run, "last")[1]["env_steps"] == publishes - 1
+    assert load_policy(run, "best")[1]["env_steps"] == publishes
+    assert sorted(n for n in os.listdir(run) if n.startswith("policy")) == \
+        ["policy", os.path.basename(os.path.realpath(os.path.join(run, "policy")))]
+
+
+def test_a_write_that_cannot_open_leaks_no_descriptor_nor_file(tmp_path):
+    # os.fdopen refusing the mode used to leave the descriptor open and the file behind
+    from jaxstl.atomic import atomic_write
+
+    before = len(os.listdir("/proc/self/fd"))
+    for _ in range(5):
+        with pytest.raises(ValueError):
+            with atomic_write(tmp_path / "x.json", "wz") as fh:   # not a mode
+                fh.write("never")
+    assert len(os.listdir("/proc/self/fd")) == before and os.listdir(tmp_path) == []
+
+
+def test_training_closes_its_writers_however_it_ends(tiny, tmp_path, monkeypatch):
+    """The checkpoint manager and the TensorBoard writer are closed when the run fails
+    after they opened (here: the compile ahead of the first chunk, or that chunk, raises),
+    not only at a clean finish."""
+    import orbax.checkpoint as ocp
+
+    from agents.train import train
+
+    closed = []
+    real_close = ocp.CheckpointManager.close
+    monkeypatch.setattr(ocp.CheckpointManager, "close",
+                        lambda self: (closed.append("checkpoints"), real_close(self)))
+    real_log_close = rundir.MetricsLog.close
+    monkeypatch.setattr(rundir.MetricsLog, "close",
+                        lambda self: (closed.append("metrics"), real_log_close(self)))
+
+    def failing(*args, **kwargs):
+        raise RuntimeError("fails (simulated)")
+
+    for step in ("compile", "chunk"):
+        closed.clear()
+        with monkeypatch.context() as patch:
+            patch.setattr(tiny, step, failing)
+            with pytest.raises(RuntimeError, match="simulated"):
+                train(tiny.config, str(tmp_path / step), progress=False, trainer=tiny)
+        assert sorted(closed) == ["checkpoints", "metrics"], step
+
+
+def test_cleanup_leaves_a_live_writers_temporary_files(tmp_path):
+    """A trainer's cleanup of stranded files must not delete the file a concurrent
+    ``jaxstl evaluate`` (a live process) is writing; a dead writer's file goes."""
+    import subprocess
+
+    from jaxstl.atomic import atomic_write, temporary_name
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    stranded = tmp_path / temporary_name("evaluation.csv", "0a1b", ".csv").replace(
+        f".{os.getpid()}-", f".{int(dead.stdout)}-")
+    stranded.write_text("half")
+    old_style = tmp_path / ".table.md.00ff00ff.tmp.md"   # named before writers had pids
+    old_style.write_text("half")
+    with atomic_write(tmp_path / "evaluation.csv") as fh:
+        fh.write("semantics,seed\n")
+        removed = rundir.clean_stranded(str(tmp_path))
+        assert sorted(removed) == sorted([stranded.name, old_style.name])
+    assert (tmp_path / "evaluation.csv").read_text() == "semantics,seed\n"
 
 
 def test_a_plain_policy_directory_of_an_older_run_is_upgraded(tiny, finished, tmp_path):
@@ -282,7 +397,7 @@ def _damage_config(run):
 
 def _unknown_key(run):
     path = os.path.join(run, "config.json")
-    values = json.loads(open(path).read())
+    values = json.loads(pathlib.Path(path).read_text())
     values["learning_rate"] = 1e-3
     rundir.write_json(path, values)
 
@@ -294,7 +409,7 @@ def _damage_policy_json(run):
 
 def _truncate_params(run):
     path = os.path.join(run, "policy", "params.npz")
-    data = open(path, "rb").read()
+    data = pathlib.Path(path).read_bytes()
     os.unlink(path)              # a hard link may share it with another version
     with open(path, "wb") as fh:
         fh.write(data[: len(data) // 2])
@@ -322,7 +437,7 @@ def test_resume_names_a_damaged_metrics_file(tiny, finished, tmp_path):
 
     run = _copy(finished, tmp_path)
     path = os.path.join(run, "metrics.csv")
-    text = open(path).read().splitlines()
+    text = pathlib.Path(path).read_text().splitlines()
     with open(path, "w") as fh:
         fh.write("\n".join(text[:2] + ["4x0,sss"]) + "\n")
     with pytest.raises(RunDirError, match="metrics.csv, line 3: env_steps '4x0'"):
@@ -355,7 +470,7 @@ def test_best_policies_resume_from_the_checkpoint_not_from_disk(tiny, finished, 
 
     run = _copy(finished, tmp_path)
     meta_path = os.path.join(run, "policy", "best", "policy.json")
-    meta = json.loads(open(meta_path).read())
+    meta = json.loads(pathlib.Path(meta_path).read_text())
     # pretend a later, better choice was written after the checkpoint
     fake = {k: dict(v, result={"MoS": 99.0, "SAT": 1.0, "DC": 0.0}, env_steps=99_999)
             for k, v in meta["chosen"].items()}
@@ -370,15 +485,15 @@ def test_best_policies_resume_from_the_checkpoint_not_from_disk(tiny, finished, 
     # and the resumed run writes the checkpoint's choice back
     train(tiny.config.replace(total_steps=1600), run, resume=True, progress=False,
           trainer=tiny)
-    chosen = json.loads(open(meta_path).read())["chosen"]["sss/seed0"]
+    chosen = json.loads(pathlib.Path(meta_path).read_text())["chosen"]["sss/seed0"]
     assert chosen["env_steps"] != 99_999 and chosen["result"]["MoS"] != 99.0
 
 
 def test_best_policy_records_the_steps_it_was_chosen_at(finished):
-    meta = json.loads(open(os.path.join(finished, "policy", "best", "policy.json")).read())
+    meta = json.loads(pathlib.Path(finished, "policy", "best", "policy.json").read_text())
     chosen = meta["chosen"]["sss/seed0"]["env_steps"]
     assert meta["env_steps"] == chosen
-    last = json.loads(open(os.path.join(finished, "policy", "policy.json")).read())
+    last = json.loads(pathlib.Path(finished, "policy", "policy.json").read_text())
     assert last["env_steps"] == 1200
     rows = rundir.read_metric_rows(os.path.join(finished, "metrics.csv"))
     from tests.reference import best_evaluation
@@ -482,19 +597,19 @@ def test_a_run_on_its_own_spec_records_it_and_is_scored_on_it(tmp_path, capsys):
     run = str(tmp_path / "run")
     spec = "eventually[0,3](v > 0.1) and always[0,5]((abs(x) < 1) and (u < 0.9))"
     assert main(["train", *TINY_ARGS, "--run-dir", run, "--spec", spec, "--no-progress"]) == 0
-    config = json.loads(open(os.path.join(run, "config.json")).read())
+    config = json.loads(pathlib.Path(run, "config.json").read_text())
     assert config["spec"] == spec and config["spec_form"] == "as-written"
     capsys.readouterr()
     assert main(["evaluate", run, "--episodes", "3"]) == 0
     out = capsys.readouterr().out
-    summary = json.loads(open(os.path.join(run, "eval-last", "evaluation.json")).read())
+    summary = json.loads(pathlib.Path(run, "eval-last", "evaluation.json").read_text())
     assert summary["spec"] == spec
     assert summary["safety"] == "(always[0,5] ((abs(x) < 1.0) and (u < 0.9)))"
     assert "scored on" in out
     # scored on another spec, which is checked first
     assert main(["evaluate", run, "--episodes", "3", "--score-spec", "always[0,5](abs(x) < 0.5)",
                  "--out", str(tmp_path / "other")]) == 0
-    other = json.loads(open(tmp_path / "other" / "evaluation.json").read())
+    other = json.loads(pathlib.Path(tmp_path / "other" / "evaluation.json").read_text())
     assert other["spec"] == "always[0,5](abs(x) < 0.5)"
     assert other["safety"] == "(always[0,5] (abs(x) < 0.5))"
     assert main(["evaluate", run, "--score-spec", "always[0,5](q < 1)"]) == 2
@@ -554,11 +669,11 @@ def test_your_own_env_trains_from_the_command_line(tmp_path, capsys, monkeypatch
     run = str(tmp_path / "pendulum")
     args = [a if a != "point" else "examples.custom_env:pendulum" for a in TINY_ARGS]
     assert main(["train", *args, "--run-dir", run]) == 0
-    config = json.loads(open(os.path.join(run, "config.json")).read())
+    config = json.loads(pathlib.Path(run, "config.json").read_text())
     assert config["env"] == "examples.custom_env:pendulum"
     capsys.readouterr()
     assert main(["evaluate", run, "--episodes", "2"]) == 0
-    summary = json.loads(open(os.path.join(run, "eval-last", "evaluation.json")).read())
+    summary = json.loads(pathlib.Path(run, "eval-last", "evaluation.json").read_text())
     from examples.custom_env import SPEC
 
     assert summary["spec"] == SPEC and summary["safety"] == "(always[0,10] (abs(theta) < 0.2))"
