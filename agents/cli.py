@@ -12,13 +12,14 @@ import argparse
 import contextlib
 import dataclasses
 import os
+import shlex
 import sys
 import time
 from typing import Optional, Sequence
 
-from agents.config import PRESETS, ConfigError, SACConfig, config_from
+from agents.config import PRESETS, ConfigError, SACConfig, canonical_env, config_from
 from jaxstl import compile_cache
-from jaxstl.cli import CliError, add_monitor_command, run_command
+from jaxstl.cli import CliError, Interrupted, add_monitor_command, run_command
 
 __all__ = ["main", "build_parser", "add_train_arguments", "fields_given"]
 
@@ -79,7 +80,7 @@ def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) 
                              "quick: SAC at the same scale; paper: the paper's SAC)")
     if compare:
         run.add_argument("--run-dir", help="where the experiment writes (default: "
-                                           "results/ENV)")
+                                           "runs/compare-ENV-TIME)")
     else:
         run.add_argument("--run-dir", help="where the run writes (default: runs/ENV-"
                                            "SEMANTICS-TIME); with --resume, the run to "
@@ -176,6 +177,27 @@ def _user_errors(*kinds):
         raise CliError(text) from None
 
 
+@contextlib.contextmanager
+def _resumable(args, run_dir: str, resume_command: str):
+    """A Ctrl-C during training becomes one line: the env step it came at, the latest
+    checkpoint, and the command that resumes (``jaxstl.cli.run_command``: exit 130)."""
+    from agents.rundir import latest_checkpoint
+    from agents.train import TrainingInterrupted
+
+    try:
+        yield
+    except TrainingInterrupted as stop:
+        saved = latest_checkpoint(run_dir)
+        if saved is None:
+            # nothing to resume from: the same command starts it again from scratch
+            command = resume_command.replace("--resume", "--resume-or-start", 1)
+            where = "no checkpoint yet"
+        else:
+            command, where = resume_command, f"the latest checkpoint is at {saved:,}"
+        raise Interrupted(f"interrupted at env step {stop.env_steps:,} ({where}); resume "
+                          f"with: {command}") from None
+
+
 def _check_episodes(args) -> None:
     if args.episodes < 1:
         raise CliError(f"--episodes must be positive, got {args.episodes}")
@@ -192,20 +214,16 @@ def cmd_train(args) -> int:
 
     config, run_dir, resume = config_from_args(args)
     check_run_dir(run_dir, config, resume, start_if_new=args.resume_or_start)
-    try:
-        trainer = prepare(config)
-    except KeyError as err:
-        raise ConfigError(err.args[0] if err.args else str(err)) from None
-    except ValueError as err:
-        raise ConfigError(str(err)) from None
+    trainer = prepare(config)   # a ConfigError names what the env or spec gets wrong
     print(f"training {config.env} with {', '.join(config.semantics)} x {config.seeds} seed(s), "
           f"{config.total_steps:,} env steps each"
           + (f" or {config.time_budget_min:g} minutes each, whichever ends first"
              if config.time_budget_min else "")
           + f", on {jax.devices()[0].platform}; "
           f"run directory {run_dir}", file=sys.stderr)
-    train(config, run_dir, resume=resume, progress=not args.no_progress, trainer=trainer,
-          start_if_new=args.resume_or_start, started=started)
+    with _resumable(args, run_dir, f"jaxstl train --resume --run-dir {shlex.quote(run_dir)}"):
+        train(config, run_dir, resume=resume, progress=not args.no_progress, trainer=trainer,
+              start_if_new=args.resume_or_start, started=started)
     print(f"done: policy in {os.path.join(run_dir, 'policy')}, metrics in "
           f"{os.path.join(run_dir, 'metrics.csv')}", file=sys.stderr)
     return 0
@@ -387,13 +405,18 @@ def cmd_compare(args) -> int:
     from agents.compare import compare
     from agents.config import SEMANTICS_NAMES
 
-    with _user_errors(KeyError, ConfigError, ValueError):
-        given = fields_given(args)
-        env = given.pop("env", "hopper")
-        semantics = given.pop("semantics", SEMANTICS_NAMES)
-        steps = given.pop("total_steps", None)
-        seeds = given.pop("seeds", 1)
-        run_dir = args.run_dir or os.path.join("results", env)
+    # only the user's input is a one-line error (a ConfigError, which compare raises for
+    # every check it makes before training); a failure after that keeps its traceback
+    given = fields_given(args)
+    env = canonical_env(given.pop("env", "hopper"))
+    semantics = given.pop("semantics", SEMANTICS_NAMES)
+    steps = given.pop("total_steps", None)
+    seeds = given.pop("seeds", 1)
+    run_dir = args.run_dir or os.path.join(
+        "runs", f"compare-{env.replace(':', '.')}-{time.strftime('%Y%m%d-%H%M%S')}")
+    again = shlex.join(["jaxstl", *args.argv] + ([] if args.run_dir else ["--run-dir", run_dir]))
+    resume = again if "--resume" in args.argv else f"{again} --resume"
+    with _resumable(args, run_dir, resume):
         compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
                 preset=args.preset, deterministic=args.deterministic,
                 progress=not args.no_progress, resume=args.resume,
@@ -410,14 +433,15 @@ def cmd_evaluate(args) -> int:
     from agents.evaluate import evaluate
     from agents.metrics import EVALUATE_SHOWN
 
-    with _user_errors(ConfigError, FileNotFoundError, KeyError, ValueError):
-        summary = evaluate(args.run_dir, episodes=args.episodes,
-                           score_spec=args.score_spec, score_safety=args.score_safety,
-                           deterministic=args.deterministic, seed=args.seed, out=args.out,
-                           which=args.policy,
-                           solver=solver_options(args.solver_iterations, args.ls_iterations),
-                           terminate_when_unhealthy={"run": None, "on": True,
-                                                     "off": False}[args.termination])
+    # evaluate raises a ConfigError (or RunDirError) for everything the input gets wrong,
+    # before any rollout; a failure after that keeps its traceback
+    summary = evaluate(args.run_dir, episodes=args.episodes,
+                       score_spec=args.score_spec, score_safety=args.score_safety,
+                       deterministic=args.deterministic, seed=args.seed, out=args.out,
+                       which=args.policy,
+                       solver=solver_options(args.solver_iterations, args.ls_iterations),
+                       terminate_when_unhealthy={"run": None, "on": True,
+                                                 "off": False}[args.termination])
     from rich.console import Console
     from rich.table import Table
 
@@ -455,7 +479,9 @@ def cmd_evaluate(args) -> int:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.argv = argv   # the command as typed: what an interrupted compare resumes with
     if args.command not in ("monitor", "envs"):
         command = args.func
 

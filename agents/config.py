@@ -311,10 +311,10 @@ def solver_options(iterations: Optional[int] = None,
 
 def with_solver(config: SACConfig, solver: dict) -> SACConfig:
     """``config`` with the MJX solver options of ``solver`` (the keys of
-    ``SACConfig.solver``, either optional) set, validated; an unknown key is a ValueError."""
+    ``SACConfig.solver``, either optional) set, validated; an unknown key is a ConfigError."""
     unknown = sorted(set(solver) - {"iterations", "ls_iterations"})
     if unknown:
-        raise ValueError(f"unknown solver option {unknown[0]!r}; choose iterations, "
+        raise ConfigError(f"unknown solver option {unknown[0]!r}; choose iterations, "
                          "ls_iterations")
     return validate(config.replace(
         solver_iterations=solver.get("iterations", config.solver_iterations),

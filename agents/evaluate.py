@@ -40,9 +40,9 @@ import jaxstl
 from jaxstl.atomic import write_csv, write_json
 from agents import sac
 from agents.metrics import EPISODE_METRICS
-from agents.rundir import (RunDirError, evaluation_dir, load_config, policy_dir, read_json,
-                           read_npz)
-from agents.config import SACConfig, with_solver
+from agents.rundir import (MissingPolicy, RunDirError, evaluation_dir, load_config,
+                           policy_dir, read_json, read_npz)
+from agents.config import ConfigError, SACConfig, with_solver
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
            "summarise_metrics"]
@@ -228,8 +228,8 @@ _POLICY_KEYS = ("semantics", "seeds", "seed", "obs_size", "action_size", "env_st
 
 def load_policy(run_dir: str, which: str = "last"):
     """``(config, meta, params)``: params[semantics][seed index] is an actor's variables.
-    A missing policy is a FileNotFoundError; a damaged ``policy.json`` or ``params.npz`` a
-    RunDirError naming the file."""
+    A missing policy is a MissingPolicy (a RunDirError and a FileNotFoundError); a damaged
+    ``policy.json`` or ``params.npz`` a RunDirError naming the file."""
     if which not in POLICIES:
         raise ValueError(f"unknown policy {which!r}; choose one of {', '.join(POLICIES)}")
     config = load_config(run_dir)
@@ -290,10 +290,10 @@ def _read_policy_files(run_dir: str, which: str) -> tuple:
             if os.path.realpath(link) != version:   # deleted by a publish: read the new one
                 continue
             if which == "best":
-                raise FileNotFoundError(f"{run_dir} has no best policy (policy/best/"
+                raise MissingPolicy(f"{run_dir} has no best policy (policy/best/"
                                         "policy.json); it is kept only by runs with "
                                         "eval_every > 0") from None
-            raise FileNotFoundError(f"{run_dir} has no saved policy (policy/policy.json); "
+            raise MissingPolicy(f"{run_dir} has no saved policy (policy/policy.json); "
                                     "has its training finished?") from None
     raise RunDirError(f"{link} was replaced {_READ_ATTEMPTS} times while being read; is "
                       "something publishing policies in a loop?")
@@ -329,18 +329,35 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     Ant)."""
 
     config, meta, params = load_policy(run_dir, which)
-    if score_spec is not None or score_safety is not None:
-        from envs.specs import resolve_spec
+    # what the user's input gets wrong (a spec, a solver option the env has not, an env
+    # module gone) is a ConfigError naming it, before any rollout; anything failing after
+    # that is not the input's fault, and keeps its traceback
+    try:
+        signal_names = envs.signal_names(config.env)   # imports a module:function env
+        if score_spec is not None or score_safety is not None:
+            from envs.specs import resolve_spec
 
-        spec = score_spec if score_spec is not None else \
-            envs.spec_texts(config.env, config.spec or None)[0]
-        config = config.replace(spec=spec, safety=score_safety or "", spec_form="as-written")
-        resolve_spec(config.env, "classical", spec, score_safety,
-                     signal_names=envs.signal_names(config.env))
-    if terminate_when_unhealthy is not None:   # evaluate under another termination rule
-        config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
-    if solver:                                 # ... or other physics solver settings
-        config = with_solver(config, solver)
+            spec = score_spec if score_spec is not None else \
+                envs.spec_texts(config.env, config.spec or None)[0]
+            config = config.replace(spec=spec, safety=score_safety or "",
+                                    spec_form="as-written")
+            resolve_spec(config.env, "classical", spec, score_safety, signal_names=signal_names)
+        if terminate_when_unhealthy is not None:   # evaluate under another termination rule
+            config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
+        if solver:                                 # ... or other physics solver settings
+            config = with_solver(config, solver)
+        # the programs' envs are built now (nothing compiles until a rollout calls them)
+        # (called as rollout calls them: lru_cache keys on how the arguments are passed)
+        for name in params:
+            rollout_program(config, name, episodes, config.scored_steps, deterministic,
+                            actions="actor", signals=())
+        if random_baseline:
+            rollout_program(config, config.semantics[0], episodes, config.scored_steps,
+                            False, actions="random", signals=())
+    except KeyError as err:
+        raise ConfigError(err.args[0] if err.args else str(err)) from None
+    except ValueError as err:
+        raise err if isinstance(err, ConfigError) else ConfigError(str(err)) from None
     out = evaluation_dir(run_dir, which) if out is None else out
     key = evaluation_key(seed)
     results, rows, traces = {}, [], {}

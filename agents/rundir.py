@@ -46,7 +46,8 @@ from agents.metrics import EVAL_METRICS, LOG_COLUMNS
 from jaxstl.atomic import (atomic_write, fsync_directory, is_stranded, temporary_name,
                            write_json)
 
-__all__ = ["METRIC_COLUMNS", "EVAL_COLUMNS", "RunDirError", "RunLock", "holds_run",
+__all__ = ["METRIC_COLUMNS", "EVAL_COLUMNS", "RunDirError", "MissingPolicy", "RunLock",
+           "holds_run",
            "EVALUATIONS", "evaluation_dir", "evaluation_file",
            "check_run_dir", "load_config", "read_json", "read_npz", "write_policy",
            "save_policy", "policy_dir", "MetricsLog", "nonempty_leaves", "rebuild",
@@ -61,6 +62,11 @@ EVAL_COLUMNS = EVAL_METRICS
 class RunDirError(ConfigError):
     """A run directory that cannot be used as asked (it holds a run, holds none, is in
     use), or a damaged file in one; the message names the path."""
+
+
+class MissingPolicy(RunDirError, FileNotFoundError):
+    """A run directory without the policy asked for (training unfinished; no best policy
+    kept): a user's error like any RunDirError, and a FileNotFoundError."""
 
 
 # ---- reading, with errors that name the file ------------------------------------------------

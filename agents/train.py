@@ -23,7 +23,8 @@ from agents.program import Trainer, summarise
 from agents.config import ConfigError, SACConfig
 from jaxstl.atomic import write_json
 
-__all__ = ["prepare", "train", "memory_needed", "check_memory", "BestPolicies"]
+__all__ = ["prepare", "train", "memory_needed", "check_memory", "BestPolicies",
+           "TrainingInterrupted"]
 
 # ---- memory -----------------------------------------------------------------------------
 def _available_memory() -> Optional[int]:
@@ -254,10 +255,28 @@ class BestPolicies:
 # ---- the loop ------------------------------------------------------------------------------
 def prepare(config: SACConfig):
     """The Trainer of ``config``, after every check that needs no compile: the env, its
-    spec and signals (``envs.make``) and the replay buffers' memory."""
-    trainer = Trainer(config)
+    spec and signals (``envs.make``) and the replay buffers' memory. What the user's input
+    gets wrong there (a spec naming an unknown signal, an env module that is not there) is
+    a ConfigError naming it."""
+    try:
+        trainer = Trainer(config)
+    except KeyError as err:
+        raise ConfigError(err.args[0] if err.args else str(err)) from None
+    except ValueError as err:
+        if isinstance(err, ConfigError):
+            raise
+        raise ConfigError(str(err)) from None
     check_memory(config, trainer.obs_size, trainer.action_size)
     return trainer
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """A Ctrl-C during training: ``env_steps`` done when it came, in ``run_dir`` (None
+    without one); the run resumes from its latest checkpoint."""
+
+    def __init__(self, env_steps: int, run_dir: Optional[str]):
+        super().__init__(env_steps, run_dir)
+        self.env_steps, self.run_dir = env_steps, run_dir
 
 
 def train(config: SACConfig, run_dir: Optional[str] = None, resume: bool = False,
@@ -374,59 +393,62 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                           f"spent at {done_steps:,} env steps ({wall_before / 60:.1f} min by its "
                           "clock): nothing more trains; resume with a larger --time-budget-min "
                           "(it counts the run's whole clock) or 0 (no limit)", stacklevel=2)
-        while not final:
-            learning = done_steps >= config.learning_starts
-            chunk_start = time.perf_counter()
-            runs, accs = trainer.chunk(runs, learning, done_steps)
-            accs = jax.device_get(accs)
-            seconds = time.perf_counter() - chunk_start
-            if learning or not took["chunk"]:   # the estimate: a training chunk's time
-                took["chunk"] = seconds
-            done_steps += per_chunk
-            wall = wall_before + time.perf_counter() - start
-            # at the first log point on or after each multiple of eval_every, and at the end
-            eval_due = best is not None and learning and (
-                done_steps // config.eval_every > (done_steps - per_chunk) // config.eval_every)
-            # the last chunk: total_steps reached, or another chunk (with this evaluation, the
-            # last one and its checkpoint) would not fit the time budget. It is evaluated,
-            # checkpointed and saved as at total_steps.
-            final = done_steps >= config.total_steps or out_of_time(wall, eval_due)
-            rows = []
-            for name, acc in zip(config.semantics, accs):
-                for i in range(config.seeds):
-                    row = summarise(jax.tree.map(lambda x: x[i], acc), config, learning)
-                    row.update(env_steps=done_steps, semantics=name, seed=config.seed + i,
-                               steps_per_s=per_chunk / seconds, wall_s=wall)
-                    rows.append(row)
-            if eval_due or (final and best is not None and learning):
-                eval_start = time.perf_counter()
-                compiled_before = best.compile_s
-                results = best.evaluate(runs, done_steps)
-                took["evaluate"] = time.perf_counter() - eval_start
-                if best.compile_s != compiled_before:   # it compiled the programs first
-                    took["evaluate"] = max(took["evaluate"] - best.compile_s, 0.0)
-                flat = [r for per_seed in results for r in per_seed]
+        try:
+            while not final:
+                learning = done_steps >= config.learning_starts
+                chunk_start = time.perf_counter()
+                runs, accs = trainer.chunk(runs, learning, done_steps)
+                accs = jax.device_get(accs)
+                seconds = time.perf_counter() - chunk_start
+                if learning or not took["chunk"]:   # the estimate: a training chunk's time
+                    took["chunk"] = seconds
+                done_steps += per_chunk
                 wall = wall_before + time.perf_counter() - start
-                for row, result in zip(rows, flat):
-                    row.update({f"eval_{k}": v for k, v in result.items()}, wall_s=wall)
-            if logs is not None:
-                for row in rows:
-                    logs.write(row)
-                logs.flush()
-            bar.update(done_steps, rows, per_chunk / seconds, wall)
-            if on_chunk is not None:
-                on_chunk(done_steps, rows)
-            due = config.checkpoint_every and done_steps - last_checkpoint >= \
-                config.checkpoint_every
-            if manager is not None and (due or final):
-                save_start = time.perf_counter()
-                host = {"env_steps": done_steps, "wall_s": wall}
-                if best is not None:
-                    host["best"] = best.host_state()
-                rundir.save(manager, done_steps, runs, host,
-                            None if best is None else best.checkpoint_params(runs))
-                took["save"] = time.perf_counter() - save_start
-                last_checkpoint = done_steps
+                # at the first log point on or after each multiple of eval_every, and at the end
+                eval_due = best is not None and learning and (
+                    done_steps // config.eval_every > (done_steps - per_chunk) // config.eval_every)
+                # the last chunk: total_steps reached, or another chunk (with this evaluation, the
+                # last one and its checkpoint) would not fit the time budget. It is evaluated,
+                # checkpointed and saved as at total_steps.
+                final = done_steps >= config.total_steps or out_of_time(wall, eval_due)
+                rows = []
+                for name, acc in zip(config.semantics, accs):
+                    for i in range(config.seeds):
+                        row = summarise(jax.tree.map(lambda x: x[i], acc), config, learning)
+                        row.update(env_steps=done_steps, semantics=name, seed=config.seed + i,
+                                   steps_per_s=per_chunk / seconds, wall_s=wall)
+                        rows.append(row)
+                if eval_due or (final and best is not None and learning):
+                    eval_start = time.perf_counter()
+                    compiled_before = best.compile_s
+                    results = best.evaluate(runs, done_steps)
+                    took["evaluate"] = time.perf_counter() - eval_start
+                    if best.compile_s != compiled_before:   # it compiled the programs first
+                        took["evaluate"] = max(took["evaluate"] - best.compile_s, 0.0)
+                    flat = [r for per_seed in results for r in per_seed]
+                    wall = wall_before + time.perf_counter() - start
+                    for row, result in zip(rows, flat):
+                        row.update({f"eval_{k}": v for k, v in result.items()}, wall_s=wall)
+                if logs is not None:
+                    for row in rows:
+                        logs.write(row)
+                    logs.flush()
+                bar.update(done_steps, rows, per_chunk / seconds, wall)
+                if on_chunk is not None:
+                    on_chunk(done_steps, rows)
+                due = config.checkpoint_every and done_steps - last_checkpoint >= \
+                    config.checkpoint_every
+                if manager is not None and (due or final):
+                    save_start = time.perf_counter()
+                    host = {"env_steps": done_steps, "wall_s": wall}
+                    if best is not None:
+                        host["best"] = best.host_state()
+                    rundir.save(manager, done_steps, runs, host,
+                                None if best is None else best.checkpoint_params(runs))
+                    took["save"] = time.perf_counter() - save_start
+                    last_checkpoint = done_steps
+        except KeyboardInterrupt:
+            raise TrainingInterrupted(done_steps, run_dir) from None
         if run_dir is not None:
             rundir.save_policy(run_dir, trainer, runs, done_steps)
         return trainer, runs

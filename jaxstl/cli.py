@@ -23,6 +23,15 @@ class CliError(Exception):
     """A user error: printed as one clear line, exit status 2."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """A Ctrl-C with something to say (where the command stopped, how to go on): printed
+    as that one line, exit status 130 as for any interrupted command."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+
 def read_csv_signals(path: str, needed: Sequence[str]) -> tuple[dict, Optional[list], str | None]:
     """Read a CSV with a header row: the needed columns as float lists, plus the time
     column (``t`` or ``time``, when present and not a signal) checked for unit steps."""
@@ -196,8 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run_command(args, errors: tuple = ()) -> int:
-    """Run a parsed command: a CliError (or one of ``errors``) prints ``jaxstl CMD: error:
-    ...`` and gives exit code 2; a closed pipe is not an error."""
+    """Run a parsed command: a CliError (or one of ``errors``: the user's input) prints
+    ``jaxstl CMD: error: ...`` and gives exit code 2; an OSError (a full disk, a denied
+    permission) that one line and exit code 1; Ctrl-C one line and 130; a closed pipe is
+    not an error. Anything else is a bug, and keeps its traceback."""
     try:
         return args.func(args)
     except (CliError, *errors) as err:
@@ -206,6 +217,13 @@ def run_command(args, errors: tuple = ()) -> int:
     except BrokenPipeError:  # `jaxstl monitor ... | head`: the reader left; not an error
         sys.stderr.close()
         return 0
+    except OSError as err:
+        print(f"jaxstl {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as err:
+        text = err.message if isinstance(err, Interrupted) else "interrupted"
+        print(f"\njaxstl {args.command}: {text}", file=sys.stderr)
+        return 130
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

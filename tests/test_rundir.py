@@ -685,3 +685,66 @@ def test_your_own_env_trains_from_the_command_line(tmp_path, capsys, monkeypatch
     assert main(["train", "--env", "no_such_module:f", "--run-dir", str(tmp_path / "y")]) == 2
     assert "cannot import 'no_such_module'" in capsys.readouterr().err
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+# ---- what the command line says when a run stops -------------------------------------------
+def _interrupt_at_chunk(monkeypatch, number: int) -> None:
+    """Make the ``number``-th training chunk of any trainer raise KeyboardInterrupt."""
+    from agents.program import Trainer
+
+    real_chunk, calls = Trainer.chunk, []
+
+    def chunk(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == number:
+            raise KeyboardInterrupt
+        return real_chunk(self, *args, **kwargs)
+
+    monkeypatch.setattr(Trainer, "chunk", chunk)
+
+
+def test_ctrl_c_names_the_step_and_the_resume_command(tmp_path, capsys, monkeypatch):
+    from agents.cli import main
+
+    run = str(tmp_path / "run")
+    _interrupt_at_chunk(monkeypatch, 3)    # after the checkpoint at 800 steps
+    assert main(["train", *TINY_ARGS, "--run-dir", run, "--no-progress"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (f"jaxstl train: interrupted at env step 800 (the latest checkpoint is "
+                       f"at 800); resume with: jaxstl train --resume --run-dir {run}")
+    assert "Traceback" not in "\n".join(err)
+    monkeypatch.undo()
+    assert main(["train", "--resume", "--run-dir", run, "--no-progress"]) == 0
+    # before any checkpoint: the same command starts it again
+    other = str(tmp_path / "other")
+    _interrupt_at_chunk(monkeypatch, 1)
+    assert main(["train", *TINY_ARGS, "--run-dir", other, "--no-progress"]) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(
+        f"(no checkpoint yet); resume with: jaxstl train --resume-or-start --run-dir {other}")
+
+
+def test_only_the_users_input_is_a_one_line_error(tmp_path, capsys, monkeypatch):
+    """An internal failure after the checks (here: a KeyError inside evaluate's rollout)
+    keeps its traceback instead of printing ``error: 'safety'``; a full disk is one line."""
+    import agents.evaluate as evaluate_module
+    from agents.cli import main
+
+    run = os.path.join(ROOT, "results", "satisfy", "hopper")
+
+    def broken(*args, **kwargs):
+        raise KeyError("safety")
+
+    monkeypatch.setattr(evaluate_module, "rollout", broken)
+    with pytest.raises(KeyError, match="safety"):
+        main(["evaluate", run, "--episodes", "2", "--out", str(tmp_path / "ev")])
+
+    def disk_full(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(tmp_path / "ev"))
+
+    monkeypatch.setattr(evaluate_module, "rollout", disk_full)
+    assert main(["evaluate", run, "--episodes", "2", "--out", str(tmp_path / "ev")]) == 1
+    assert capsys.readouterr().err.strip() == (
+        f"jaxstl evaluate: error: [Errno 28] No space left on device: '{tmp_path / 'ev'}'")
+    # the input's own mistakes stay one line, before anything is built
+    assert main(["evaluate", run, "--score-spec", "always[0,5](q < 1)"]) == 2
+    assert "'q'" in capsys.readouterr().err
