@@ -372,10 +372,15 @@ def cmd_envs(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from agents.plot import plot_runs
-    from agents.rundir import RunDirError
+    """Reads CSVs and draws: matplotlib is all it needs of the RL stack."""
+    import importlib.util
 
-    with _user_errors(RunDirError, ValueError):
+    if importlib.util.find_spec("matplotlib") is None:
+        raise CliError("`jaxstl plot` needs matplotlib: pip install matplotlib (or the rl "
+                       "extra: pip install 'jaxstl[rl]')")
+    from agents.plot import plot_runs
+
+    with _user_errors(ValueError):   # RunDirError included: a damaged or older metrics.csv
         path = plot_runs(args.run_dirs, args.out, args.label, args.title)
     print(f"wrote {path}")
     return 0
@@ -482,7 +487,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     args.argv = argv   # the command as typed: what an interrupted compare resumes with
-    if args.command not in ("monitor", "envs"):
+    if args.command not in ("monitor", "envs", "plot"):   # plot checks its one need itself
         command = args.func
 
         def needing_rl(a):

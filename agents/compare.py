@@ -7,8 +7,8 @@ and writes into ``run_dir``:
 
 - ``table.md`` / ``table.csv``: Table 4's layout (CC, DC, MoS, SAT, DR per semantics,
   mean ± std over all evaluation episodes of all seeds), with the paper's numbers beside;
-- ``learning_curves.{png,svg}``: episode STL return and default return against env steps,
-  one line per semantics (mean over seeds, min-max band);
+- ``learning_curves.{png,svg}``: episode STL return and default return against env steps
+  and minutes, one colour per semantics, a line per seed (``jaxstl plot``'s figure);
 - ``robustness_traces.{png,svg}``: the classical robustness of the spec over one
   evaluation episode per semantics;
 - ``metrics.{png,svg}``: the metrics as bars;
@@ -26,7 +26,6 @@ import dataclasses
 import math
 import os
 import time
-import warnings
 from typing import Optional, Sequence
 
 import numpy as np
@@ -36,7 +35,7 @@ from agents.metrics import EPISODE_METRICS, TABLE4_METRICS
 from jaxstl.atomic import atomic_write, write_json, write_text
 
 __all__ = ["PAPER_TABLE4", "compare", "tabulate", "table_rows", "write_table", "plot_all",
-           "plot_learning_curves", "read_metrics"]
+           "plot_learning_curves"]
 
 # The paper's Table 4 (Singh & Saha, AAAI 2023; means over 100 episodes of one trained
 # controller each): env -> semantics -> (CC as its code computed it, DC, MoS, SAT out of
@@ -173,21 +172,6 @@ def _save(fig, out_dir: str, stem: str) -> list[str]:
     return paths
 
 
-def read_metrics(run_dir: str) -> dict:
-    """metrics.csv as {semantics: {seed: {column: np.array}}}."""
-    out: dict = {}
-    with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
-        for row in csv.DictReader(fh):
-            runs = out.setdefault(row["semantics"], {}).setdefault(int(row["seed"]), {})
-            for key, value in row.items():
-                if key in ("semantics", "seed"):
-                    continue
-                runs.setdefault(key, []).append(float(value) if value not in ("", None)
-                                                else math.nan)
-    return {s: {k: {c: np.asarray(v) for c, v in cols.items()} for k, cols in seeds.items()}
-            for s, seeds in out.items()}
-
-
 def _pyplot():
     import matplotlib
 
@@ -198,38 +182,15 @@ def _pyplot():
 
 
 def plot_learning_curves(run_dir: str, env: str, out_dir: Optional[str] = None) -> list[str]:
-    """``learning_curves.{png,svg}`` of a run directory's metrics.csv."""
-    plt = _pyplot()
-    import matplotlib.ticker  # noqa: F401  (matplotlib.ticker below)
+    """``learning_curves.{png,svg}``: the episode STL and default returns of a run
+    directory's metrics.csv against env steps and minutes, one colour per semantics
+    (``jaxstl plot``'s figure, with these panels)."""
+    from agents.plot import RETURN_PANELS, plot_runs
 
-    matplotlib = plt.matplotlib
     out_dir = run_dir if out_dir is None else out_dir
-    metrics = read_metrics(run_dir)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for name, seeds in metrics.items():
-        steps = next(iter(seeds.values()))["env_steps"]
-        for ax, column, title in ((axes[0], "stl_return", "episode STL return (own semantics)"),
-                                  (axes[1], "default_return", "episode default return")):
-            values = np.stack([s[column] for s in seeds.values()])
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)   # all-NaN columns
-                mean = np.nanmean(values, axis=0)
-                low, high = np.nanmin(values, axis=0), np.nanmax(values, axis=0)
-            # a log interval in which no episode ended has no return: join the others
-            ok = np.isfinite(mean)
-            line, = ax.plot(steps[ok], mean[ok], label=_PRETTY.get(name, name))
-            if values.shape[0] > 1:
-                ax.fill_between(steps[ok], low[ok], high[ok], color=line.get_color(),
-                                alpha=0.2)
-            ax.set_title(title)
-            ax.set_xlabel("env steps")
-            ax.xaxis.set_major_formatter(
-                matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
-    axes[0].legend()
-    fig.suptitle(f"{env}: training curves (mean over seeds, min-max band)")
-    paths = _save(fig, out_dir, "learning_curves")
-    plt.close(fig)
-    return paths
+    title = f"{env}: training returns, one colour per semantics (a line per seed)"
+    return [plot_runs([run_dir], os.path.join(out_dir, f"learning_curves.{ext}"), [""], title,
+                      RETURN_PANELS) for ext in ("png", "svg")]
 
 
 def plot_all(run_dir: str, rows: list[dict], traces: dict, env: str,

@@ -18,7 +18,7 @@ from typing import Callable
 import jax
 
 from agents import sac
-from agents.evaluate import load_policy
+from agents.policies import load_policy
 
 __all__ = ["load_controller"]
 

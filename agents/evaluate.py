@@ -40,8 +40,8 @@ import jaxstl
 from jaxstl.atomic import write_csv, write_json
 from agents import sac
 from agents.metrics import EPISODE_METRICS
-from agents.rundir import (MissingPolicy, RunDirError, evaluation_dir, load_config,
-                           policy_dir, read_json, read_npz)
+from agents.policies import load_policy
+from agents.rundir import evaluation_dir
 from agents.config import ConfigError, SACConfig, with_solver
 
 __all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
@@ -207,11 +207,6 @@ def summarise_metrics(per_episode: dict) -> dict:
 
 
 # ---- saved policies --------------------------------------------------------------------------
-POLICIES = ("last", "best")
-"""Which saved actors to load: the last ones (``policy/``) or the best ones found by the
-evaluations during training (``policy/best/``)."""
-
-
 EVAL_STREAM = 0x5E1EC7
 """Folded into ``PRNGKey(seed)`` for :func:`evaluate`'s episodes, so that the evaluation of
 seed 0 does not replay the random stream that seed 0's training started from
@@ -221,82 +216,6 @@ seed 0 does not replay the random stream that seed 0's training started from
 def evaluation_key(seed: int = 0) -> jax.Array:
     """The root key of :func:`evaluate`'s episodes for evaluation ``seed``."""
     return jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
-
-
-_POLICY_KEYS = ("semantics", "seeds", "seed", "obs_size", "action_size", "env_steps")
-
-
-def load_policy(run_dir: str, which: str = "last"):
-    """``(config, meta, params)``: params[semantics][seed index] is an actor's variables.
-    A missing policy is a MissingPolicy (a RunDirError and a FileNotFoundError); a damaged
-    ``policy.json`` or ``params.npz`` a RunDirError naming the file."""
-    if which not in POLICIES:
-        raise ValueError(f"unknown policy {which!r}; choose one of {', '.join(POLICIES)}")
-    config = load_config(run_dir)
-    meta_path, meta, npz_path, stored = _read_policy_files(run_dir, which)
-    missing = [k for k in _POLICY_KEYS if k not in meta]
-    if missing:
-        raise RunDirError(f"{meta_path} is damaged: no {missing[0]!r}")
-    nets = sac.make_networks(config, meta["action_size"])
-    template = nets.actor.init(jax.random.PRNGKey(0), jnp.zeros((1, meta["obs_size"])))
-    flat, treedef = jax.tree_util.tree_flatten_with_path(template)
-    params = {}
-    for name in meta["semantics"]:
-        leaves = []
-        for p, leaf in flat:
-            key = name + "/" + jax.tree_util.keystr(p)
-            want = (meta["seeds"],) + tuple(leaf.shape)
-            if key not in stored or stored[key].shape != want:
-                found = "missing" if key not in stored else f"of shape {stored[key].shape}"
-                raise RunDirError(f"{npz_path} does not match {meta_path} and config.json: "
-                                  f"array {key!r} {found}, expected shape {want}")
-            leaves.append(stored[key])
-        stacked = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves])
-        params[name] = [jax.tree.map(lambda x, i=i: x[i], stacked)
-                        for i in range(meta["seeds"])]
-    return config, meta, params
-
-
-_READ_ATTEMPTS = 20
-"""How many newer policy versions :func:`load_policy` follows before it gives up."""
-
-
-def _read_policy_files(run_dir: str, which: str) -> tuple:
-    """``(meta path, meta, npz path, arrays)`` of the policy ``which``, both files from
-    one version. A training run may publish a new version while we read
-    (:func:`agents.rundir.write_policy` swaps the ``policy`` link, then deletes the old
-    version): the link is resolved once and both files opened at once (an open file reads
-    on after its deletion); a version deleted before they opened is read again from the
-    new one."""
-    link = policy_dir(run_dir)
-    for _ in range(_READ_ATTEMPTS):
-        version = os.path.realpath(link)
-        sub = ("best",) if which == "best" else ()
-        # read from the version, named in messages as the user knows it (RUN/policy/...)
-        meta_path, npz_path = (os.path.join(link, *sub, name)
-                               for name in ("policy.json", "params.npz"))
-        try:
-            with open(os.path.join(version, *sub, "policy.json"), "rb") as meta_fh:
-                try:
-                    npz_fh = open(os.path.join(version, *sub, "params.npz"), "rb")
-                except FileNotFoundError:
-                    if os.path.realpath(link) != version:
-                        continue
-                    raise RunDirError(f"{npz_path}: no such file") from None
-                with npz_fh:
-                    return (meta_path, read_json(meta_path, "policy metadata", meta_fh),
-                            npz_path, read_npz(npz_path, npz_fh))
-        except FileNotFoundError:
-            if os.path.realpath(link) != version:   # deleted by a publish: read the new one
-                continue
-            if which == "best":
-                raise MissingPolicy(f"{run_dir} has no best policy (policy/best/"
-                                        "policy.json); it is kept only by runs with "
-                                        "eval_every > 0") from None
-            raise MissingPolicy(f"{run_dir} has no saved policy (policy/policy.json); "
-                                    "has its training finished?") from None
-    raise RunDirError(f"{link} was replaced {_READ_ATTEMPTS} times while being read; is "
-                      "something publishing policies in a loop?")
 
 
 def _trained_steps(meta: dict, label: str) -> int:

@@ -15,43 +15,37 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from agents import rundir
 from agents.metrics import eval_column
+from agents.metrics_log import read_metric_table
 from jaxstl.atomic import atomic_write
 
-__all__ = ["read_curves", "plot_runs", "PANELS"]
+__all__ = ["read_curves", "plot_runs", "PANELS", "RETURN_PANELS"]
 
 _TITLES = {"SAT": "SAT (fraction of eval episodes)", "MoS": "MoS (classical)", "DC": "DC (m)"}
 PANELS = (*((eval_column(m), _TITLES[m]) for m in ("SAT", "MoS", "DC")),
           ("stl_return", "episode STL return (own semantics)"))
 """The plotted columns of metrics.csv and their axis titles."""
+RETURN_PANELS = (("stl_return", "episode STL return (own semantics)"),
+                 ("default_return", "episode default return (the env's own reward)"))
+"""The training returns (``jaxstl compare``'s learning_curves)."""
 
 
-def read_curves(run_dir: str) -> dict:
-    """``{(semantics, seed): {column: array}}`` with ``env_steps`` and ``minutes``; NaN
-    where a row has no value (no evaluation at that log point, no episode ended)."""
-    path = os.path.join(run_dir, "metrics.csv")
-    if not os.path.isfile(path):
-        raise rundir.RunDirError(f"{run_dir} has no metrics.csv (not a run directory?)")
-    curves: dict = {}
-    for row in rundir.read_metric_rows(path):
-        c = curves.setdefault((row["semantics"], int(row["seed"])), {})
-        values = {"env_steps": row["env_steps"], "minutes": row["wall_s"],
-                  **{m: row.get(m) for m, _ in PANELS}}
-        for name, text in values.items():
-            try:
-                value = float(text)
-            except (TypeError, ValueError):
-                value = np.nan
-            c.setdefault(name, []).append(value / 60 if name == "minutes" else value)
-    return {k: {n: np.asarray(v) for n, v in c.items()} for k, c in curves.items()}
+def read_curves(run_dir: str, panels=PANELS) -> dict:
+    """``{(semantics, seed): {column: array}}`` with ``env_steps``, ``minutes`` and the
+    ``panels``' columns; NaN where a row has no value (no evaluation at that log point, no
+    episode ended). RunDirError naming the file for a run without one of them."""
+    table = read_metric_table(run_dir, ["wall_s", *(m for m, _ in panels)])
+    for curves in table.values():
+        curves["minutes"] = curves.pop("wall_s") / 60
+    return table
 
 
 def plot_runs(run_dirs: Sequence[str], out: str, labels: Optional[Sequence[str]] = None,
-              title: str = "") -> str:
+              title: str = "", panels=PANELS) -> str:
     """Draw the runs' curves into ``out`` (PNG, or SVG/PDF by its extension), written
     atomically; returns ``out``. ``labels``: one per run (default: the directories'
-    names); runs with the same label share their colours (seeds run apart)."""
+    names); runs with the same label share their colours (seeds run apart). ``panels``:
+    ``(column, axis title)`` of metrics.csv, one column of the figure each."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,18 +55,18 @@ def plot_runs(run_dirs: Sequence[str], out: str, labels: Optional[Sequence[str]]
                                           for r in run_dirs]
     if len(labels) != len(run_dirs):
         raise ValueError(f"{len(labels)} labels for {len(run_dirs)} runs")
-    runs = [(label, read_curves(run)) for label, run in zip(labels, run_dirs)]
-    fig, axes = plt.subplots(2, len(PANELS), figsize=(4.0 * len(PANELS), 7), squeeze=False)
+    runs = [(label, read_curves(run, panels)) for label, run in zip(labels, run_dirs)]
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.0 * len(panels), 7), squeeze=False)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     colour_of: dict = {}
     for label, curves in runs:
         several = len({s for s, _ in curves}) > 1
         for (semantics, seed), c in sorted(curves.items()):
-            key = f"{label} {semantics}" if several else label
+            key = f"{label} {semantics}".strip() if several else label
             first = key not in colour_of
             colour = colours[colour_of.setdefault(key, len(colour_of)) % len(colours)]
             for row, x in enumerate(("env_steps", "minutes")):
-                for col, (metric, _) in enumerate(PANELS):
+                for col, (metric, _) in enumerate(panels):
                     y = c[metric]
                     ok = np.isfinite(y) & np.isfinite(c[x])
                     if not ok.any():
@@ -80,7 +74,7 @@ def plot_runs(run_dirs: Sequence[str], out: str, labels: Optional[Sequence[str]]
                     axes[row][col].plot(c[x][ok], y[ok], marker="o" if metric.startswith(
                         "eval_") else None, ms=3, color=colour, alpha=0.85,
                         label=key if first and row == 0 and col == 0 else None)
-    for col, (_, name) in enumerate(PANELS):
+    for col, (_, name) in enumerate(panels):
         axes[0][col].set_xlabel("env steps")
         axes[1][col].set_xlabel("minutes (the run's clock, start-up included)")
         for row in range(2):

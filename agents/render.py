@@ -107,7 +107,7 @@ def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str]
                seed_index: int = 0, steps: Optional[int] = None, deterministic: bool = True,
                width: int = 320, height: int = 240, fps: int = 30) -> str:
     """Render one episode of the run's policy; returns the GIF's path."""
-    from agents.evaluate import load_policy
+    from agents.policies import load_policy
 
     config, meta, params = load_policy(run_dir)
     semantics = semantics or meta["semantics"][0]

@@ -17,14 +17,14 @@ import jax
 import numpy as np
 
 from agents import buffer as replay
-from agents import rundir
-from agents.evaluate import load_policy, rollout_program
+from agents import checkpoints, policies, rundir
+from agents.best import BestPolicies
+from agents.metrics_log import MetricsLog
 from agents.program import Trainer, summarise
 from agents.config import ConfigError, SACConfig
 from jaxstl.atomic import write_json
 
-__all__ = ["prepare", "train", "memory_needed", "check_memory", "BestPolicies",
-           "TrainingInterrupted"]
+__all__ = ["prepare", "train", "memory_needed", "check_memory", "TrainingInterrupted"]
 
 # ---- memory -----------------------------------------------------------------------------
 def _available_memory() -> Optional[int]:
@@ -61,194 +61,6 @@ def check_memory(config: SACConfig, obs_size: int, action_size: int) -> None:
             f"about {need / 2**30:.2f} GiB, more than 90% of the {free / 2**30:.2f} GiB "
             "available now (other processes hold the rest); lower buffer_size, seeds or the "
             "number of semantics")
-
-
-
-def _sat(result: dict) -> float:
-    """An evaluation's SAT rate; 0 for specs without a safety part (NaN)."""
-    sat = result["SAT"]
-    return 0.0 if sat is None or not np.isfinite(sat) else float(sat)
-
-
-def choose_best(incumbent: Optional[dict], top_mos: float, candidate: dict,
-                tie_band: float) -> tuple[bool, float]:
-    """The best-policy rule: whether ``candidate`` (an evaluation's ``{MoS, SAT, DC}``)
-    replaces ``incumbent``, and the new ``top_mos`` (the highest MoS evaluated at the
-    incumbent's SAT rate).
-
-    A higher SAT rate wins. At the same SAT rate, MoS within ``tie_band`` x |top MoS| of
-    the top one ties, and a tie goes to the larger DC; outside the band the higher MoS
-    wins. Why the band: 10 episodes measure MoS to about 0.1-1.5 % (the committed Hopper
-    policies' per-episode MoS spread over sqrt(10)), so a strict order on MoS picks among
-    near-equal policies by noise, and can prefer a slow gait to a fast one (results/README:
-    the best-policy rule)."""
-    if incumbent is None or _sat(candidate) > _sat(incumbent):
-        return True, candidate["MoS"]
-    if _sat(candidate) < _sat(incumbent):
-        return False, top_mos
-    top = max(top_mos, candidate["MoS"])
-    band = tie_band * abs(top)
-    if incumbent["MoS"] < top - band:     # the candidate raised the top beyond the band
-        return True, top
-    ties = candidate["MoS"] >= top - band
-    return bool(ties and candidate["DC"] > incumbent["DC"]), top
-
-
-class BestPolicies:
-    """Evaluates every run's actor during training (``eval_episodes`` stochastic episodes
-    of ``episode_length`` steps, the classical robustness of the spec as written) and keeps,
-    per (semantics, seed), the best actor by :func:`choose_best` in ``policy/best/``
-    (``policy.json`` lists the step and scores each was chosen at). One rollout program per
-    semantics, compiled once: the parameters are its arguments.
-
-    Its state (:meth:`host_state`, :attr:`params`) goes into every checkpoint, so that a
-    resumed run continues from the best policies of its checkpoint, not from a
-    ``policy/best/`` that a killed run may have written after it."""
-
-    def __init__(self, trainer, run_dir: Optional[str]):
-        self.trainer, self.run_dir = trainer, run_dir
-        cfg = trainer.config
-        self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (top MoS, step, result)
-        self.params = [None] * len(cfg.semantics)                   # host copies, seed axis
-        self.programs: Optional[list] = None   # the rollout programs, compiled (compile())
-        self.compile_s = 0.0                    # the seconds their compile took
-        self._compiling: Optional[threading.Thread] = None
-        self._compile_error: Optional[BaseException] = None
-
-    def _programs(self):
-        cfg = self.trainer.config
-        # gym's unhealthy termination off whatever the training used: a fall is then a
-        # violation the spec sees, not an early exit (the protocol of results/satisfy/)
-        protocol = cfg.replace(terminate_when_unhealthy=False)
-        return [rollout_program(protocol, name, cfg.eval_episodes, cfg.scored_steps,
-                                over_seeds=True) for name in cfg.semantics]
-
-    def compile(self, runs, background: bool = False) -> None:
-        """Compile every semantics' rollout program for the shapes of ``runs``' actors, now
-        or (``background``) in a thread, so that the first evaluation runs without
-        compiling; :meth:`evaluate` waits for it."""
-        shapes = [jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype),
-                               run.learner.actor_params) for run in runs]
-        key = jax.ShapeDtypeStruct((2,), np.uint32)
-
-        def work():
-            try:
-                start = time.perf_counter()
-                self.programs = [program.lower(shape, key).compile()
-                                 for program, shape in zip(self._programs(), shapes)]
-                self.compile_s = time.perf_counter() - start
-            except BaseException as err:   # re-raised by evaluate, in the main thread
-                self._compile_error = err
-
-        if background:
-            self._compiling = threading.Thread(target=work, name="compile-evaluation",
-                                               daemon=True)
-            self._compiling.start()
-        else:
-            work()
-
-    def _wait(self) -> None:
-        if self._compiling is not None:
-            self._compiling.join()
-            self._compiling = None
-        if self._compile_error is not None:
-            err, self._compile_error = self._compile_error, None
-            raise err
-
-    # -- checkpointed state
-    def host_state(self) -> list:
-        """The choices so far, JSON-able: per semantics, per seed, ``[step, result, top
-        MoS]`` or None."""
-        return [[None if b is None else [b[1], b[2], b[0]] for b in per_seed]
-                for per_seed in self.best]
-
-    def checkpoint_params(self, runs) -> list:
-        """The best actors per semantics (seed axis first); the current actors stand in for
-        semantics not evaluated yet (their choices are None, so they are never used)."""
-        return [jax.device_get(run.learner.actor_params) if p is None else p
-                for p, run in zip(self.params, runs)]
-
-    def restore(self, host_state: list, params: list) -> None:
-        for s, per_seed in enumerate(host_state):
-            for i, entry in enumerate(per_seed):
-                if entry is not None:
-                    step, result, top = entry
-                    self.best[s][i] = (float(top), int(step), result)
-            if any(b is not None for b in self.best[s]):
-                self.params[s] = jax.tree.map(np.array, params[s])
-
-    def load_written(self) -> None:
-        """The choices of ``policy/best/`` (a checkpoint written before best policies were
-        checkpointed holds none)."""
-        path = os.path.join(rundir.policy_dir(self.run_dir), "best", "policy.json")
-        if not os.path.isfile(path):
-            return
-        chosen = rundir.read_json(path, "policy metadata").get("chosen", {})
-        _, _, params = load_policy(self.run_dir, which="best")
-        cfg = self.trainer.config
-        for s, name in enumerate(cfg.semantics):
-            for i in range(cfg.seeds):
-                entry = chosen.get(f"{name}/seed{cfg.seed + i}")
-                if entry is not None:
-                    self.best[s][i] = (entry.get("top_MoS", entry["result"]["MoS"]),
-                                       entry["env_steps"], entry["result"])
-            self.params[s] = jax.tree.map(lambda *x: np.stack(x), *params[name])
-
-    def evaluate(self, runs, env_steps: int) -> list:
-        """Evaluate every run; update and write the best; returns per semantics a list (per
-        seed) of ``{MoS, SAT, DC}`` means."""
-        cfg = self.trainer.config
-        key = jax.random.PRNGKey(cfg.seed * 1_000_003 + env_steps)
-        out, improved = [], False
-        if self.programs is None:
-            self._wait()
-        if self.programs is None:
-            self.compile(runs)
-        for s, (name, run) in enumerate(zip(cfg.semantics, runs)):
-            metrics, _ = self.programs[s](run.learner.actor_params, key)
-            metrics = jax.device_get(metrics)
-            actors = jax.device_get(run.learner.actor_params)
-            per_seed = []
-            for i in range(cfg.seeds):
-                result = {m: float(np.mean(metrics[m][i])) for m in rundir.EVAL_COLUMNS}
-                per_seed.append(result)
-                previous = self.best[s][i]
-                replace, top = choose_best(None if previous is None else previous[2],
-                                           -np.inf if previous is None else previous[0],
-                                           result, cfg.best_tie_band)
-                if not replace:
-                    self.best[s][i] = (top, previous[1], previous[2])
-                else:
-                    self.best[s][i] = (top, env_steps, result)
-                    chosen = jax.tree.map(lambda x, i=i: np.asarray(x[i]), actors)
-                    if self.params[s] is None:
-                        self.params[s] = jax.tree.map(
-                            lambda x: np.repeat(x[None], cfg.seeds, axis=0), chosen)
-                    for leaf, new in zip(jax.tree.leaves(self.params[s]),
-                                         jax.tree.leaves(chosen)):
-                        leaf[i] = new
-                    improved = True
-            out.append(per_seed)
-        if improved and self.run_dir is not None:
-            self.write()
-        return out
-
-    def write(self) -> None:
-        cfg = self.trainer.config
-        chosen = {f"{name}/seed{cfg.seed + i}": {"env_steps": b[1], "result": b[2],
-                                                 "top_MoS": b[0]}
-                  for s, name in enumerate(cfg.semantics)
-                  for i, b in enumerate(self.best[s]) if b is not None}
-        if any(p is None for p in self.params):
-            return
-        rundir.write_policy(self.run_dir, self.trainer, self.params, {
-            # the env steps each actor was chosen at (the latest of them here; per run in
-            # "chosen"), not how far the run went on training afterwards
-            "env_steps": max(entry["env_steps"] for entry in chosen.values()),
-            "criterion": "highest SAT rate, then highest MoS, where MoS within "
-                         f"{cfg.best_tie_band:g} x the top MoS ties and the larger DC wins; "
-                         f"over {cfg.eval_episodes} stochastic episodes",
-            "chosen": chosen}, best=True)
 
 
 
@@ -319,12 +131,12 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
         if run_dir is not None:
             rundir.clean_stranded(run_dir)
             write_json(os.path.join(run_dir, "config.json"), config.to_dict())
-            manager = rundir.checkpointer(run_dir)
+            manager = checkpoints.checkpointer(run_dir)
             closing.callback(manager.close)
             if continuing:
                 best_abstract = None if best is None else [
                     run.learner.actor_params for run in trainer.abstract_runs()]
-                runs, host, best_params = rundir.restore(manager, trainer, best_abstract)
+                runs, host, best_params = checkpoints.restore(manager, trainer, best_abstract)
                 done_steps, wall_before = int(host["env_steps"]), float(host["wall_s"])
                 if best is not None:
                     if best_params is not None and "best" in host:
@@ -334,7 +146,7 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                         best.write()
                     else:
                         best.load_written()
-            logs = rundir.MetricsLog(run_dir, done_steps)
+            logs = MetricsLog(run_dir, done_steps)
             closing.callback(logs.close)
         # Compile ahead of the first chunk: the chunk program (warm-up and training in one) and,
         # where this process has a second core, the evaluation programs beside it in a thread
@@ -443,14 +255,14 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                     host = {"env_steps": done_steps, "wall_s": wall}
                     if best is not None:
                         host["best"] = best.host_state()
-                    rundir.save(manager, done_steps, runs, host,
+                    checkpoints.save(manager, done_steps, runs, host,
                                 None if best is None else best.checkpoint_params(runs))
                     took["save"] = time.perf_counter() - save_start
                     last_checkpoint = done_steps
         except KeyboardInterrupt:
             raise TrainingInterrupted(done_steps, run_dir) from None
         if run_dir is not None:
-            rundir.save_policy(run_dir, trainer, runs, done_steps)
+            policies.save_policy(run_dir, trainer, runs, done_steps)
         return trainer, runs
 
 

@@ -2,7 +2,7 @@
 
 Each run's ``metrics.csv`` holds the evaluations during training (``eval_SAT``,
 ``eval_MoS``, ``eval_DC`` every ``eval_every`` steps); this replays
-:func:`agents.train.choose_best` over them, for each tie band, and prints the step each
+:func:`agents.best.choose_best` over them, for each tie band, and prints the step each
 band keeps with that evaluation's SAT, MoS and DC. Band 0 is the strict order (SAT, then
 MoS) that runs used before the band.
 
@@ -24,8 +24,8 @@ if ROOT not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from agents import rundir  # noqa: E402
-from agents.train import choose_best  # noqa: E402
+from agents import metrics_log  # noqa: E402
+from agents.best import choose_best  # noqa: E402
 from jaxstl.atomic import write_json  # noqa: E402
 
 
@@ -33,10 +33,10 @@ def evaluations(run_dir: str) -> dict:
     """Per (semantics, seed): the logged evaluations in order, ``[(steps, {SAT, MoS,
     DC})]``."""
     out: dict = {}
-    for row in rundir.read_metric_rows(os.path.join(run_dir, "metrics.csv")):
+    for row in metrics_log.read_metric_rows(os.path.join(run_dir, "metrics.csv")):
         if row["eval_MoS"] in ("", None):
             continue
-        result = {k: float(row["eval_" + k]) for k in rundir.EVAL_COLUMNS}
+        result = {k: float(row["eval_" + k]) for k in metrics_log.EVAL_COLUMNS}
         out.setdefault(f"{row['semantics']}/seed{row['seed']}", []).append(
             (int(row["env_steps"]), result))
     return out

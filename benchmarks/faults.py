@@ -73,19 +73,19 @@ def child(run_dir: str, replace_kill_at: int, arm_at_steps: int) -> int:
     from tests.toy_env import register_point
 
     register_point()
-    from agents import cli, rundir
+    from agents import checkpoints, cli, metrics_log
 
-    save = rundir.save
+    save = checkpoints.save
 
     def announced_save(*args, **kwargs):
         print("BEGIN checkpoint", flush=True)
         save(*args, **kwargs)
         print("END checkpoint", flush=True)
 
-    rundir.save = announced_save
+    checkpoints.save = announced_save
     if replace_kill_at > 0:
         replace, count, armed = os.replace, [0], [False]
-        write = rundir.MetricsLog.write
+        write = metrics_log.MetricsLog.write
 
         def arming_write(self, row):
             armed[0] = armed[0] or int(row["env_steps"]) >= arm_at_steps
@@ -97,7 +97,7 @@ def child(run_dir: str, replace_kill_at: int, arm_at_steps: int) -> int:
                 os.kill(os.getpid(), signal.SIGKILL)
             return replace(*args, **kwargs)
 
-        rundir.MetricsLog.write = arming_write
+        metrics_log.MetricsLog.write = arming_write
         os.replace = replace_or_die
     return cli.main(["train", *RUN_ARGS, "--run-dir", run_dir, "--resume-or-start"])
 
@@ -154,8 +154,8 @@ def _kill(proc: subprocess.Popen) -> bool:
 
 def check_readable(run_dir: str) -> list[str]:
     """What of the run directory loads now (raises on anything damaged)."""
-    from agents import rundir
-    from agents.evaluate import load_policy
+    from agents import metrics_log, rundir
+    from agents.policies import load_policy
 
     read = []
     if os.path.isfile(os.path.join(run_dir, "config.json")):
@@ -163,7 +163,7 @@ def check_readable(run_dir: str) -> list[str]:
         read.append("config.json")
     metrics = os.path.join(run_dir, "metrics.csv")
     if os.path.isfile(metrics):
-        rows = rundir.read_metric_rows(metrics)
+        rows = metrics_log.read_metric_rows(metrics)
         steps = [int(r["env_steps"]) for r in rows]
         if steps != sorted(steps):
             raise AssertionError(f"{metrics}: env_steps out of order {steps}")
@@ -196,10 +196,10 @@ def stranded(run_dir: str) -> list[str]:
 
 
 def _metric_rows(run_dir: str) -> list[dict]:
-    from agents import rundir
+    from agents import metrics_log
 
     return [{k: v for k, v in r.items() if k not in CLOCK_COLUMNS}
-            for r in rundir.read_metric_rows(os.path.join(run_dir, "metrics.csv"))]
+            for r in metrics_log.read_metric_rows(os.path.join(run_dir, "metrics.csv"))]
 
 
 def _arrays(path: str) -> dict:

@@ -4,7 +4,7 @@ Run as ``PYTHONPATH=CHECKOUT python benchmarks/footprint_child.py MODE ENV OUT.j
 imports ``agents`` from ``CHECKOUT`` (today's code, or an older commit's worktree), so that
 the same measurement runs against both. It uses only what both have: ``config_from``,
 ``agents.train.train(config, run_dir, on_chunk=...)``, ``Trainer.chunk`` and
-``agents.rundir.save``.
+``agents.checkpoints.save``.
 
 Modes:
 
@@ -52,7 +52,7 @@ def main(mode: str, env: str, out: str, budget_min: float = 15.0) -> None:
 
     compile_cache.enable()
     import agents
-    from agents import rundir
+    from agents import checkpoints
     from agents.config import config_from
     from agents.program import Trainer
     from agents.train import train
@@ -70,14 +70,14 @@ def main(mode: str, env: str, out: str, budget_min: float = 15.0) -> None:
         return out_
 
     Trainer.chunk = timed_chunk
-    save = rundir.save
+    save = checkpoints.save
 
     def timed_save(*args, **kwargs):
         start = time.perf_counter()
         save(*args, **kwargs)
         saves.append(time.perf_counter() - start)
 
-    rundir.save = timed_save
+    checkpoints.save = timed_save
 
     if mode == "cell":
         from jaxstl import SEMANTICS

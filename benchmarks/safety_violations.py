@@ -25,7 +25,8 @@ import numpy as np
 import envs
 import jaxstl
 from agents.config import solver_options, with_solver
-from agents.evaluate import evaluation_key, load_policy, rollout
+from agents.evaluate import evaluation_key, rollout
+from agents.policies import load_policy
 from jaxstl.atomic import write_json
 
 STEP_BINS = (0, 50, 200, 1_000_000)

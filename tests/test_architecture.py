@@ -177,3 +177,37 @@ sys.exit(main(["train", "--env", "hopper"]))
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "needs the rl extra" in proc.stderr and "pip install 'jaxstl[rl]'" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_plot_needs_only_matplotlib(tmp_path):
+    """``jaxstl plot`` reads metrics.csv files: it runs with the physics and the learner
+    blocked (matplotlib allowed), and a metrics.csv without a column it draws is one line
+    naming the file and the column, not a KeyError."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(ROOT / "results" / "satisfy" / "hopper", run,
+                    ignore=shutil.ignore_patterns("policy*", "eval-*", "checkpoints", "tb"))
+    blocked = tuple(m for m in RL_STACK if m != "matplotlib")
+    code = f"""
+import sys
+from agents.cli import main
+code = main(["plot", {str(run)!r}, "--out", {str(tmp_path / "c.png")!r}])
+bad = [m for m in sys.modules if m.split(".")[0] in {blocked!r}]
+assert not bad, bad
+sys.exit(code)
+"""
+    proc = subprocess.run([sys.executable, "-c", _BLOCKER.replace(repr(RL_STACK), repr(blocked))
+                           + code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    lines = (run / "metrics.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    drop = header.index("wall_s")
+    (run / "metrics.csv").write_text("\n".join(
+        ",".join(c for i, c in enumerate(line.split(",")) if i != drop) for line in lines))
+    proc = subprocess.run([sys.executable, "-m", "agents", "plot", str(run), "--out",
+                           str(tmp_path / "d.png")], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert f"{run / 'metrics.csv'} has no column 'wall_s'" in proc.stderr

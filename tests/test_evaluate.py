@@ -345,7 +345,7 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     import os as _os
 
     from agents.config import config_from
-    from agents.rundir import save_policy
+    from agents.policies import save_policy
     from agents.train import prepare
     from jaxstl.atomic import write_json
 

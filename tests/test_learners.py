@@ -408,7 +408,7 @@ def test_crossq_resume_and_best_policy(crossq2, tmp_path):
     import csv
     import json
 
-    from agents.evaluate import load_policy
+    from agents.policies import load_policy
     from agents.train import train
     from tests.reference import best_evaluation
 
@@ -537,7 +537,7 @@ def test_one_resume_check_for_train_and_compare():
 
 # ---- the best-policy rule -----------------------------------------------------------------------
 def _replay(evaluations, band):
-    from agents.train import choose_best
+    from agents.best import choose_best
 
     kept, top = None, -np.inf
     for index, e in enumerate(evaluations):

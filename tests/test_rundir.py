@@ -16,7 +16,7 @@ import jax
 import numpy as np
 import pytest
 
-from agents import rundir
+from agents import checkpoints, metrics_log, policies, rundir
 from agents.config import config_from
 from agents.rundir import RunDirError
 from tests.toy_env import register_point
@@ -208,7 +208,7 @@ def test_policy_is_never_absent_nor_half_written(tiny, finished, tmp_path, monke
         return real_replace(src, dst)
 
     monkeypatch.setattr(os, "replace", checking_replace)
-    rundir.save_policy(run, tiny, runs, 1200)
+    policies.save_policy(run, tiny, runs, 1200)
     assert "policy" in seen                  # the link swap was one of the checked renames
     monkeypatch.setattr(os, "replace", real_replace)
     assert os.path.islink(os.path.join(run, "policy"))
@@ -221,9 +221,9 @@ def test_policy_is_never_absent_nor_half_written(tiny, finished, tmp_path, monke
 
     monkeypatch.setattr(rundir, "_write_actors", failing)
     with pytest.raises(OSError, match="disk full"):
-        rundir.write_policy(run, tiny, [runs[0].learner.actor_params], {"env_steps": 1}, best=True)
+        policies.write_policy(run, tiny, [runs[0].learner.actor_params], {"env_steps": 1}, best=True)
     monkeypatch.undo()
-    from agents.evaluate import load_policy
+    from agents.policies import load_policy
 
     load_policy(run, "last"), load_policy(run, "best")
     assert rundir.clean_stranded(run)        # the failed write's version directory
@@ -237,7 +237,7 @@ def test_a_reader_racing_the_publisher_sees_whole_versions(tiny, finished, tmp_p
     mix of version N's policy.json with N+1's params.npz) and none fails."""
     import threading
 
-    from agents.evaluate import load_policy
+    from agents.policies import load_policy
 
     run = _copy(finished, tmp_path)
     _, _, params = load_policy(run, "last")
@@ -247,14 +247,14 @@ def test_a_reader_racing_the_publisher_sees_whole_versions(tiny, finished, tmp_p
         return [jax.tree.map(lambda x: np.full((1,) + x.shape, k, np.float32), template)]
 
     for best in (False, True):   # version 0 of both, in the same marking
-        rundir.write_policy(run, tiny, actors(0), {"env_steps": 0}, best=best)
+        policies.write_policy(run, tiny, actors(0), {"env_steps": 0}, best=best)
     publishes, done = 1000, threading.Event()
     failures = []
 
     def publish():
         try:
             for k in range(1, publishes + 1):
-                rundir.write_policy(run, tiny, actors(k), {"env_steps": k}, best=k % 2 == 0)
+                policies.write_policy(run, tiny, actors(k), {"env_steps": k}, best=k % 2 == 0)
         except BaseException as err:   # noqa: BLE001  (reported by the test below)
             failures.append(err)
         finally:
@@ -307,8 +307,8 @@ def test_training_closes_its_writers_however_it_ends(tiny, tmp_path, monkeypatch
     real_close = ocp.CheckpointManager.close
     monkeypatch.setattr(ocp.CheckpointManager, "close",
                         lambda self: (closed.append("checkpoints"), real_close(self)))
-    real_log_close = rundir.MetricsLog.close
-    monkeypatch.setattr(rundir.MetricsLog, "close",
+    real_log_close = metrics_log.MetricsLog.close
+    monkeypatch.setattr(metrics_log.MetricsLog, "close",
                         lambda self: (closed.append("metrics"), real_log_close(self)))
 
     def failing(*args, **kwargs):
@@ -351,7 +351,7 @@ def test_a_plain_policy_directory_of_an_older_run_is_upgraded(tiny, finished, tm
     live = os.path.realpath(os.path.join(run, "policy"))
     os.unlink(os.path.join(run, "policy"))
     shutil.move(live, os.path.join(run, "policy"))   # as runs were written before the link
-    rundir.save_policy(run, tiny, tiny.init(), 1200)
+    policies.save_policy(run, tiny, tiny.init(), 1200)
     assert os.path.islink(os.path.join(run, "policy"))
     assert os.path.isfile(os.path.join(run, "policy", "best", "params.npz"))
     assert sorted(n for n in os.listdir(run) if n.startswith("policy")) == \
@@ -376,15 +376,15 @@ def test_atomic_write_leaves_the_umask_alone(tmp_path, monkeypatch):
 
 
 def test_metrics_are_rewritten_whole(tmp_path):
-    log = rundir.MetricsLog(str(tmp_path), 0)
+    log = metrics_log.MetricsLog(str(tmp_path), 0)
     for steps in (400, 800):
         log.write({"env_steps": steps, "semantics": "sss", "seed": 0, "stl_return": 1.0})
         log.flush()
     log.close()
     # a resume at 400 keeps exactly the rows up to it
-    log = rundir.MetricsLog(str(tmp_path), 400)
+    log = metrics_log.MetricsLog(str(tmp_path), 400)
     log.close()
-    rows = rundir.read_metric_rows(str(tmp_path / "metrics.csv"))
+    rows = metrics_log.read_metric_rows(str(tmp_path / "metrics.csv"))
     assert [r["env_steps"] for r in rows] == ["400"]
     assert [n for n in os.listdir(tmp_path) if n.startswith(".")] == []
 
@@ -466,7 +466,8 @@ def test_best_policies_resume_from_the_checkpoint_not_from_disk(tiny, finished, 
     """A best policy written after the latest checkpoint (the run was killed between the
     two) is not what the resumed run continues from: its choices come from the
     checkpoint."""
-    from agents.train import BestPolicies, train
+    from agents.best import BestPolicies
+    from agents.train import train
 
     run = _copy(finished, tmp_path)
     meta_path = os.path.join(run, "policy", "best", "policy.json")
@@ -476,9 +477,9 @@ def test_best_policies_resume_from_the_checkpoint_not_from_disk(tiny, finished, 
             for k, v in meta["chosen"].items()}
     rundir.write_json(meta_path, dict(meta, chosen=fake))
     best = BestPolicies(tiny, run)
-    manager = rundir.checkpointer(run)
+    manager = checkpoints.checkpointer(run)
     abstract = [r.learner.actor_params for r in tiny.abstract_runs()]
-    _, host, params = rundir.restore(manager, tiny, abstract)
+    _, host, params = checkpoints.restore(manager, tiny, abstract)
     best.restore(host["best"], jax.device_get(params))
     assert best.best[0][0][1] == meta["chosen"]["sss/seed0"]["env_steps"]
     assert best.best[0][0][2] == meta["chosen"]["sss/seed0"]["result"]
@@ -495,7 +496,7 @@ def test_best_policy_records_the_steps_it_was_chosen_at(finished):
     assert meta["env_steps"] == chosen
     last = json.loads(pathlib.Path(finished, "policy", "policy.json").read_text())
     assert last["env_steps"] == 1200
-    rows = rundir.read_metric_rows(os.path.join(finished, "metrics.csv"))
+    rows = metrics_log.read_metric_rows(os.path.join(finished, "metrics.csv"))
     from tests.reference import best_evaluation
 
     evaluated = [r for r in rows if r["eval_MoS"]]
@@ -637,7 +638,7 @@ def test_jaxstl_envs_lists_the_benchmarks_and_one_envs_signals(capsys):
 
 def test_load_controller_acts_like_the_saved_actor(finished):
     from agents import load_controller, sac
-    from agents.evaluate import load_policy
+    from agents.policies import load_policy
 
     act = load_controller(finished, which="best", semantics="sss", seed=0)
     config, meta, params = load_policy(finished, "best")
