@@ -13,25 +13,32 @@
 
 from __future__ import annotations
 
-from typing import Callable
+import functools
+import os
+from typing import Callable, Optional
 
 import jax
 
 from agents import sac
 from agents.policies import load_policy
+from agents.rundir import policy_dir
 
 __all__ = ["load_controller"]
 
 
-def load_controller(run_dir: str, which: str = "best", semantics: str = "sss", seed: int = 0,
-                    deterministic: bool = True) -> Callable:
+def load_controller(run_dir: str, which: Optional[str] = None, semantics: str = "sss",
+                    seed: int = 0, deterministic: bool = True) -> Callable:
     """The actor of one run of ``run_dir`` as a jitted function.
 
     ``which``: the ``"best"`` policy kept by the evaluations during training, or the
-    ``"last"`` one; ``semantics`` and ``seed``: which of the run's actors. With
+    ``"last"`` one (default: the best where the run kept one, else, ``eval_every = 0``, the
+    last); ``semantics`` and ``seed``: which of the run's actors. With
     ``deterministic`` (the default) ``act(obs)`` returns the actor's mean action squashed
     into [-1, 1]; else ``act(obs, key)`` samples it. ``obs`` is one observation or a batch
     (any leading axes). A name the run does not hold is a ValueError listing what it has."""
+    if which is None:
+        kept = os.path.isfile(os.path.join(policy_dir(run_dir), "best", "policy.json"))
+        which = "best" if kept else "last"
     config, meta, params = load_policy(run_dir, which)
     if semantics not in params:
         raise ValueError(f"{run_dir} has no {semantics!r} policy; it has "
@@ -41,14 +48,16 @@ def load_controller(run_dir: str, which: str = "best", semantics: str = "sss", s
         raise ValueError(f"{run_dir} has no seed {seed}; its seeds are "
                          f"{meta['seed']}..{meta['seed'] + meta['seeds'] - 1}")
     actor = params[semantics][index]
-    nets = sac.make_networks(config, meta["action_size"])
+    program = _acting(sac.make_networks(config, meta["action_size"]).actor, deterministic)
+    # the parameters are an argument of the one program per network shape, not constants
+    # baked into a new compile: a second load (another run, seed or policy) compiles nothing
+    return functools.partial(program, actor)
 
+
+@functools.lru_cache(maxsize=32)
+def _acting(actor, deterministic: bool):
+    """The jitted ``(params, obs[, key]) -> action`` of an actor network (flax modules
+    compare by their fields, so equal networks share it)."""
     if deterministic:
-        @jax.jit
-        def act(obs):
-            return sac.policy_action(nets, actor, obs)
-    else:
-        @jax.jit
-        def act(obs, key):
-            return sac.policy_action(nets, actor, obs, key)
-    return act
+        return jax.jit(lambda params, obs: sac.actor_action(actor, params, obs))
+    return jax.jit(lambda params, obs, key: sac.actor_action(actor, params, obs, key))

@@ -94,7 +94,12 @@ def init(key: chex.PRNGKey, nets: Networks, obs_size: int, action_size: int,
 def policy_action(nets: Networks, actor_params, obs: jax.Array, key=None) -> jax.Array:
     """A sampled action (``key`` given) or the deterministic one (``key=None``), with the
     running statistics of any batch renormalisation."""
-    mean, log_std = nets.actor.apply(actor_params, obs)
+    return actor_action(nets.actor, actor_params, obs, key)
+
+
+def actor_action(actor: Actor, actor_params, obs: jax.Array, key=None) -> jax.Array:
+    """:func:`policy_action` of the actor network alone (what a deployed controller holds)."""
+    mean, log_std = actor.apply(actor_params, obs)
     if key is None:
         return squashed_mode(mean)
     return squashed_sample(key, mean, log_std)[0]
