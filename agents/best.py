@@ -12,7 +12,7 @@ from typing import Optional
 import jax
 import numpy as np
 
-from agents.evaluate import rollout_program
+from agents.evaluate import rollout_program, selection_key
 from agents.metrics_log import EVAL_COLUMNS
 from agents.policies import load_policy, write_policy
 from agents.rundir import policy_dir, read_json
@@ -154,7 +154,9 @@ class BestPolicies:
         """Evaluate every run; update and write the best; returns per semantics a list (per
         seed) of ``{MoS, SAT, DC}`` means."""
         cfg = self.trainer.config
-        key = jax.random.PRNGKey(cfg.seed * 1_000_003 + env_steps)
+        # one key for every evaluation (common random numbers): a key drawn anew each time
+        # made the maximum over noisy 10-episode scores reward the luckiest draw
+        key = selection_key(cfg.seed)
         out, improved = [], False
         if self.programs is None:
             self._wait()

@@ -44,8 +44,8 @@ from agents.policies import load_policy
 from agents.rundir import evaluation_dir
 from agents.config import ConfigError, SACConfig, with_solver
 
-__all__ = ["episode_metrics", "rollout", "load_policy", "evaluate", "METRICS",
-           "summarise_metrics"]
+__all__ = ["episode_metrics", "rollout", "evaluate", "METRICS", "summarise_metrics",
+           "evaluation_key", "selection_key"]
 
 METRICS = EPISODE_METRICS
 
@@ -216,6 +216,19 @@ seed 0 does not replay the random stream that seed 0's training started from
 def evaluation_key(seed: int = 0) -> jax.Array:
     """The root key of :func:`evaluate`'s episodes for evaluation ``seed``."""
     return jax.random.fold_in(jax.random.PRNGKey(seed), EVAL_STREAM)
+
+
+SELECTION_STREAM = 0xBE57
+"""Folded into ``PRNGKey(seed)`` for the evaluations during training that choose the best
+policy (:mod:`agents.best`): every one of them rolls out the same episodes (common random
+numbers), and none of them the episodes :func:`evaluate` later scores the choice on."""
+
+
+def selection_key(seed: int = 0) -> jax.Array:
+    """The one key of every evaluation during training of the run whose first seed is
+    ``seed``: the same at every evaluation, so that the policies compared differ by their
+    actors, not by the luck of their episodes' draws."""
+    return jax.random.fold_in(jax.random.PRNGKey(seed), SELECTION_STREAM)
 
 
 def _trained_steps(meta: dict, label: str) -> int:

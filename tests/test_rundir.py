@@ -659,6 +659,56 @@ def test_load_controller_acts_like_the_saved_actor(finished):
         load_controller(finished, seed=3)
 
 
+def test_the_best_policy_is_chosen_on_common_random_numbers(tiny):
+    """Every evaluation during training rolls out the same episodes: the same actor
+    evaluated at two log points scores the same, so that the best policy is the best actor,
+    not the luckiest draw of 10 episodes (issue 33); and they are not the episodes that
+    ``jaxstl evaluate`` scores the choice on."""
+    from agents.best import BestPolicies
+    from agents.evaluate import evaluation_key, selection_key
+
+    best = BestPolicies(tiny, None)
+    runs = tiny.init()
+    first = best.evaluate(runs, 400)
+    assert best.evaluate(runs, 800) == first and best.evaluate(runs, 1200) == first
+    assert not np.array_equal(np.asarray(selection_key(tiny.config.seed)),
+                              np.asarray(evaluation_key(tiny.config.seed)))
+
+
+def test_a_second_controller_compiles_nothing(tiny, finished, tmp_path):
+    """load_controller passes the parameters to one program per network: loading the other
+    policy (or another run of the same networks) and acting compiles nothing new; a run
+    that kept no best policy gives its last one by default."""
+    import shutil
+
+    from agents import load_controller
+    from agents.controller import _acting
+
+    from agents.policies import load_policy
+
+    obs = np.full((4, 2), 0.3, np.float32)
+    best = load_controller(finished)
+    best(obs)
+    program = best.func
+    compiled = program._cache_size()
+    # another run of the same networks, whose last actor differs
+    run = _copy(finished, tmp_path)
+    _, _, params = load_policy(run, "last")
+    other = [jax.tree.map(lambda x: 1.5 * np.asarray(x)[None], params["sss"][0])]
+    policies.write_policy(run, tiny, other, {"env_steps": 1200})
+    last = load_controller(run, which="last")
+    assert last.func is program
+    assert not np.allclose(np.asarray(last(obs)), np.asarray(best(obs)))
+    assert program._cache_size() == compiled
+    # a run without policy/best/ (eval_every = 0): the default is its last policy
+    version = os.path.realpath(os.path.join(run, "policy"))
+    shutil.rmtree(os.path.join(version, "best"))
+    np.testing.assert_array_equal(np.asarray(load_controller(run)(obs)), np.asarray(last(obs)))
+    with pytest.raises(FileNotFoundError, match="no best policy"):
+        load_controller(run, which="best")
+    assert _acting.cache_info().currsize >= 1
+
+
 @pytest.mark.slow
 def test_your_own_env_trains_from_the_command_line(tmp_path, capsys, monkeypatch):
     """examples/custom_env.py: Brax's inverted pendulum (MJX) with a spec of its own, named
