@@ -387,7 +387,7 @@ def test_trainer_stores_true_next_states_and_cuts_bootstraps_only_at_termination
 
 def test_checkpoint_tree_with_zero_size_leaves(tmp_path):
     """MJX states hold zero-size arrays, which orbax refuses: they are left out and rebuilt."""
-    from agents.rundir import checkpointer as _checkpointer, nonempty_leaves, rebuild
+    from agents.checkpoints import checkpointer as _checkpointer, nonempty_leaves, rebuild
 
     tree = {"a": jnp.arange(3.0), "empty": jnp.zeros((2, 0)), "b": (jnp.ones(2, jnp.int32),)}
     manager = _checkpointer(str(tmp_path))

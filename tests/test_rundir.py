@@ -17,8 +17,9 @@ import numpy as np
 import pytest
 
 from agents import checkpoints, metrics_log, policies, rundir
-from agents.config import config_from
+from agents.config import ConfigError, config_from
 from agents.rundir import RunDirError
+from jaxstl.atomic import write_json
 from tests.toy_env import register_point
 
 register_point()
@@ -117,7 +118,7 @@ def test_resume_needs_a_run_and_a_checkpoint(tiny, tmp_path, monkeypatch):
     # a run killed before its first checkpoint: config.json, no checkpoint
     early = tmp_path / "early"
     early.mkdir()
-    rundir.write_json(str(early / "config.json"), tiny.config.to_dict())
+    write_json(str(early / "config.json"), tiny.config.to_dict())
     with pytest.raises(RunDirError, match="no checkpoint to resume from.*--resume-or-start"):
         train(tiny.config, str(early), resume=True, progress=False)
 
@@ -127,7 +128,7 @@ def test_resume_or_start_starts_a_run_without_checkpoint_afresh(tiny, finished, 
 
     early = tmp_path / "early"
     early.mkdir()
-    rundir.write_json(str(early / "config.json"), tiny.config.to_dict())
+    write_json(str(early / "config.json"), tiny.config.to_dict())
     (early / "metrics.csv").write_text("env_steps,semantics\n999999,sss\n")
     train(tiny.config, str(early), resume=True, start_if_new=True, progress=False,
           trainer=tiny)
@@ -147,7 +148,7 @@ def test_the_python_api_checks_the_resumed_config(finished, tmp_path, monkeypatc
 
     _no_compile(monkeypatch)
     config = config_from("quick", "point", **{**TINY, "batch_size": 16})
-    with pytest.raises(rundir.ConfigError, match="'batch_size' differs"):
+    with pytest.raises(ConfigError, match="'batch_size' differs"):
         train(config, _copy(finished, tmp_path), resume=True, progress=False)
 
 
@@ -399,7 +400,7 @@ def _unknown_key(run):
     path = os.path.join(run, "config.json")
     values = json.loads(pathlib.Path(path).read_text())
     values["learning_rate"] = 1e-3
-    rundir.write_json(path, values)
+    write_json(path, values)
 
 
 def _damage_policy_json(run):
@@ -475,7 +476,7 @@ def test_best_policies_resume_from_the_checkpoint_not_from_disk(tiny, finished, 
     # pretend a later, better choice was written after the checkpoint
     fake = {k: dict(v, result={"MoS": 99.0, "SAT": 1.0, "DC": 0.0}, env_steps=99_999)
             for k, v in meta["chosen"].items()}
-    rundir.write_json(meta_path, dict(meta, chosen=fake))
+    write_json(meta_path, dict(meta, chosen=fake))
     best = BestPolicies(tiny, run)
     manager = checkpoints.checkpointer(run)
     abstract = [r.learner.actor_params for r in tiny.abstract_runs()]
