@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 import jaxstl
 from envs import quiet
-from envs.specs import EnvSpec, get_spec, resolve_spec
+from envs.specs import EnvSpec, check_unsafe_termination, get_spec, resolve_spec
 
 __all__ = ["make", "register", "default_formula", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
 
@@ -284,9 +284,7 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
                             default_spec=default_spec, default_safety=default_safety,
                             signal_names=names)
     formula, safety = resolved.formula, resolved.safety
-    if terminate_when_unsafe and safety is None:
-        raise ValueError(f"terminate_when_unsafe needs a safety part to watch, and {name}'s "
-                         "spec has no top-level always part: pass safety=... (--safety)")
+    check_unsafe_termination(terminate_when_unsafe, safety, formula)
     if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
         backend = "generalized" if bench is not None and bench.name == "swimmer" else "mjx"
     if backend not in BACKENDS:

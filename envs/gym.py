@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxstl
-from envs.specs import EnvSpec, get_spec, resolve_spec
+from envs.specs import EnvSpec, check_unsafe_termination, get_spec, resolve_spec
 
 __all__ = ["STLReward", "STLSignals", "STLVectorReward", "make_vec", "mujoco_signals",
            "MONITORS"]
@@ -195,9 +195,7 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         phi, safety, sem = _resolve(known, env, spec, semantics, safety,
                                     known.signal_doc if signals is None else None, spec_form)
         self.read_signals = mujoco_signals(known) if signals is None else signals
-        if terminate_when_unsafe and safety is None:
-            raise ValueError(f"terminate_when_unsafe needs a safety part to watch, and the spec "
-                             f"{phi} has none: pass safety=...")
+        check_unsafe_termination(terminate_when_unsafe, safety, phi)
         self.terminate_when_unsafe = bool(terminate_when_unsafe)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, 1, monitor)

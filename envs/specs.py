@@ -254,6 +254,14 @@ def always_part(formula: S.Formula) -> Optional[S.Formula]:
     return None
 
 
+def check_unsafe_termination(terminate_when_unsafe: bool, safety, spec) -> None:
+    """``terminate_when_unsafe`` ends an episode when the safety part is violated: refused,
+    naming the spec, when there is none to watch (the Brax and gymnasium forms alike)."""
+    if terminate_when_unsafe and safety is None:
+        raise ValueError(f"terminate_when_unsafe needs a safety part to watch, and the spec "
+                         f"{spec} has no top-level always part: pass safety=... (--safety)")
+
+
 def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
                  spec_form: str = "as-written", *, bench: Optional[EnvSpec] = None,
                  default_spec=None, default_safety=None,

@@ -217,10 +217,46 @@ def _leaves_equal(a, b):
                for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
 
-def test_trainer_is_deterministic(trainer2):
-    a, _ = _run_to_end(trainer2, chunks=2)
-    b, _ = _run_to_end(trainer2, chunks=2)
-    assert _leaves_equal(a, b)
+def _digest(tree) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for leaf in jax.tree.leaves(tree):
+        h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
+    return h.hexdigest()
+
+
+_DETERMINISM_CHILD = """
+import sys
+sys.path.insert(0, ROOT)
+from tests.test_agents import SMALL, _digest, _run_to_end
+from tests.toy_env import register_point
+register_point()
+from agents.config import config_from
+from agents.train import prepare
+trainer = prepare(config_from("quick", "point", semantics="sss,classical", seeds=2, **SMALL))
+runs, _ = _run_to_end(trainer, chunks=2)
+print(_digest([run.learner for run in runs]))
+"""
+
+
+def test_trainer_is_deterministic_across_processes(trainer2):
+    """The same config gives bit-identical learners in a fresh process, with another
+    hash seed and its own compile: no dependence on dict or set order, object ids or
+    anything else of one process; and the two seeds of the run differ."""
+    import subprocess
+    import sys
+
+    runs, _ = _run_to_end(trainer2, chunks=2)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    proc = subprocess.run([sys.executable, "-c", _DETERMINISM_CHILD.replace("ROOT", repr(root))],
+                          capture_output=True, text=True, timeout=900,
+                          env={**os.environ, "PYTHONHASHSEED": "12345"}, cwd=root)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip().splitlines()[-1] == _digest([run.learner for run in runs])
+    seed0, seed1 = (jax.tree.map(lambda x, i=i: np.asarray(x)[i], runs[0].learner.actor_params)
+                    for i in (0, 1))
+    assert not _leaves_equal(seed0, seed1)
 
 
 def test_vmapped_seeds_equal_separate_runs(trainer2):

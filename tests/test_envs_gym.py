@@ -500,3 +500,22 @@ def test_the_swimmer_reward_pays_a_swimming_stroke_more_than_standing_still():
     assert stroke["sat"] == still["sat"] == 1.0
     assert stroke["DC"] > 7.2 and abs(still["DC"]) < 2.0 and backwards["DC"] < -5.0
     assert stroke["reward"] > still["reward"] + 0.1 > backwards["reward"] + 0.1
+
+
+def test_unsafe_termination_without_a_safety_part_is_refused_alike():
+    """The Brax form and the gymnasium form refuse ``terminate_when_unsafe`` on a spec
+    with nothing to watch with one message (envs.specs.check_unsafe_termination), before
+    any env is built."""
+    import envs
+
+    spec = "eventually[0,5](v > 0.5)"
+    with pytest.raises(ValueError) as brax_form:
+        envs.make("hopper", spec=spec, terminate_when_unsafe=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        base = gym.make("Hopper-v5")
+    with pytest.raises(ValueError) as gym_form:
+        STLReward(base, spec=spec, terminate_when_unsafe=True)
+    base.close()
+    assert str(brax_form.value) == str(gym_form.value)
+    assert "needs a safety part to watch" in str(gym_form.value) and "v > 0.5" in str(gym_form.value)

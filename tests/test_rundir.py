@@ -529,8 +529,18 @@ def test_training_off_a_terminal_prints_a_line_per_log_point_and_plots(tmp_path,
     assert "compiled it in" in captured.err
     out = str(tmp_path / "curves.png")
     assert main(["plot", run, run, "--label", "a", "--label", "b", "--out", out]) == 0
-    with open(out, "rb") as fh:
-        assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+    # the two labels' curves are drawn, in matplotlib's first two colours
+    from PIL import Image
+
+    with Image.open(out) as png:
+        pixels = np.asarray(png.convert("RGB"), np.int32)
+    assert pixels.shape[0] > 500 and pixels.shape[1] > 1000
+
+    def drawn(hex_colour):
+        rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
+        return int((np.abs(pixels - rgb).sum(-1) < 60).sum())
+
+    assert drawn("#1f77b4") > 100 and drawn("#ff7f0e") > 100
     assert main(["plot", run, "--out", str(tmp_path / "x.txt")]) == 2
     assert ".png, .svg or .pdf" in capsys.readouterr().err
     assert not (tmp_path / "x.txt").exists()
