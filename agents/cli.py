@@ -160,10 +160,28 @@ def config_from_args(args) -> tuple[SACConfig, str, bool]:
         return config, args.run_dir, True
     env = given.pop("env", SACConfig.env)
     config = config_from(args.preset, env, **given)
+    _say_what_spec_changed(args.preset, config, given)
     run_dir = args.run_dir or os.path.join(
         "runs", f"{config.env.replace(':', '.')}-{'-'.join(config.semantics)}-"
                 f"{time.strftime('%Y%m%d-%H%M%S')}")
     return config, run_dir, resume
+
+
+def _say_what_spec_changed(preset: str, config: SACConfig, given: dict) -> None:
+    """``--spec`` switches two preset settings that are for the paper's specs (the spec
+    form and the unsafe termination, agents.config.config_from): said on stderr, so that
+    it is not silent."""
+    if not given.get("spec"):
+        return
+    preset_values = config_from(preset, config.env)
+    changed = [f"{name} {getattr(config, name)!r} (the preset's: "
+               f"{getattr(preset_values, name)!r})"
+               for name in ("spec_form", "terminate_when_unsafe")
+               if name not in given and getattr(config, name) != getattr(preset_values, name)]
+    if changed:
+        print(f"note: with --spec, {'; '.join(changed)}: the preset's settings are for the "
+              "paper's specs (pass --spec-form or --[no-]terminate-when-unsafe to choose)",
+              file=sys.stderr)
 
 
 @contextlib.contextmanager
@@ -196,6 +214,33 @@ def _resumable(args, run_dir: str, resume_command: str):
             command, where = resume_command, f"the latest checkpoint is at {saved:,}"
         raise Interrupted(f"interrupted at env step {stop.env_steps:,} ({where}); resume "
                           f"with: {command}") from None
+
+
+class _Renamed(argparse.Action):
+    """A flag's old name, kept for one release: it sets the new flag's value (through
+    ``convert``) and says, once, on stderr, which name to use."""
+
+    def __init__(self, option_strings, dest, new: str, convert=None, **kwargs):
+        self.new, self.convert = new, convert
+        super().__init__(option_strings, dest, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: {option_string} is deprecated and will be removed in the next "
+              f"release; use {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values if self.convert is None else self.convert(values))
+
+
+def _add_action_choice(parser, default_deterministic: bool, what: str) -> None:
+    """``--deterministic`` / ``--stochastic``, one pair for every command that rolls out
+    an actor (their defaults differ by purpose and are said in the help)."""
+    pick = parser.add_mutually_exclusive_group()
+    pick.add_argument("--deterministic", dest="deterministic", action="store_true",
+                      default=default_deterministic,
+                      help="the actor's mean action" + (" (default)" if default_deterministic
+                                                        else ""))
+    pick.add_argument("--stochastic", dest="deterministic", action="store_false",
+                      help="actions sampled from the actor" + (
+                          "" if default_deterministic else f" (default: {what})"))
 
 
 def _check_episodes(args) -> None:
@@ -268,19 +313,32 @@ def build_parser() -> argparse.ArgumentParser:
                     "agents/evaluate.py), beside a uniformly random policy; writes "
                     "evaluation.json and evaluation.csv (per episode) into RUN_DIR/eval-POLICY.")
     ev.add_argument("run_dir", help="a run directory written by `jaxstl train`")
-    ev.add_argument("--episodes", type=int, default=100, help="episodes per policy (100)")
-    ev.add_argument("--deterministic", action="store_true",
-                    help="the actor's mean action (default: sampled, as the paper)")
-    ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    ev.add_argument("--episodes", type=int, default=100,
+                    help="episodes per policy (100); --eval-episodes, like every eval_ "
+                         "field, is about the evaluations during training")
+    _add_action_choice(ev, False, "as the paper")
+    ev.add_argument("--eval-seed", type=int, default=0, metavar="N",
+                    help="seed of the evaluation's own random stream (0); never a training "
+                         "seed's stream")
+    ev.add_argument("--seed", dest="eval_seed", type=int, action=_Renamed,
+                    new="--eval-seed", help=argparse.SUPPRESS)
     ev.add_argument("--out", help="output directory (default: RUN_DIR/eval-POLICY)")
-    ev.add_argument("--termination", choices=("off", "on", "run"), default="off",
-                    help="gym's unhealthy termination during the evaluation: off (default, "
-                         "the paper's protocol: a fall is a violation the spec sees), on, or "
-                         "as in training (run)")
-    ev.add_argument("--score-spec", metavar="TEXT",
+    ev.add_argument("--terminate-when-unhealthy", action=argparse.BooleanOptionalAction,
+                    default=False,
+                    help="gym's unhealthy termination during the evaluation (default: off, "
+                         "the paper's protocol: a fall is a violation the spec sees, whatever "
+                         "the run trained with)")
+    ev.add_argument("--termination", dest="terminate_when_unhealthy", action=_Renamed,
+                    new="--[no-]terminate-when-unhealthy", choices=("off", "on", "run"),
+                    convert={"off": False, "on": True, "run": None}.get, help=argparse.SUPPRESS)
+    ev.add_argument("--spec", metavar="TEXT",
                     help="score the episodes on this spec instead of the one the run trained "
-                         "on (its safety part: --score-safety, default its always part)")
-    ev.add_argument("--score-safety", metavar="TEXT", help="the safety part SAT scores")
+                         "on (its safety part: --safety, default its always part)")
+    ev.add_argument("--safety", metavar="TEXT", help="the safety part SAT scores")
+    ev.add_argument("--score-spec", dest="spec", action=_Renamed, new="--spec",
+                    help=argparse.SUPPRESS)
+    ev.add_argument("--score-safety", dest="safety", action=_Renamed, new="--safety",
+                    help=argparse.SUPPRESS)
     ev.add_argument("--solver-iterations", type=int, metavar="N",
                     help="roll out under this many MJX solver iterations (default: as the run "
                          "trained)")
@@ -302,9 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "(PNG and SVG). Every `jaxstl train` flag applies.")
     add_train_arguments(cmp_, compare=True)
     cmp_.add_argument("--episodes", type=int, default=100,
-                      help="evaluation episodes per policy (100)")
-    cmp_.add_argument("--deterministic", action="store_true",
-                      help="evaluate the actors' mean actions (default: sampled)")
+                      help="episodes per policy of the final evaluation (100); "
+                           "--eval-episodes is about the evaluations during training")
+    _add_action_choice(cmp_, False, "as the paper")
     cmp_.set_defaults(func=cmd_compare)
 
     ren = sub.add_parser(
@@ -314,10 +372,17 @@ def build_parser() -> argparse.ArgumentParser:
                     "rendering (EGL, or OSMesa: apt-get install libosmesa6).")
     ren.add_argument("run_dir", help="a run directory written by `jaxstl train`")
     ren.add_argument("--semantics", help="which policy of the run (default: its first)")
-    ren.add_argument("--seed-index", type=int, default=0, help="which seed's policy (0)")
-    ren.add_argument("--steps", type=int, help="at most this many steps (default: the "
-                                               "episode length)")
-    ren.add_argument("--stochastic", action="store_true", help="sample actions")
+    ren.add_argument("--policy", choices=("last", "best"), default="last",
+                     help="the last actors (default) or the best ones kept during training")
+    ren.add_argument("--seed", type=int, metavar="N",
+                     help="the training seed whose policy (default: the run's first)")
+    ren.add_argument("--seed-index", dest="seed_index", type=int, action=_Renamed,
+                     new="--seed (the training seed itself)", help=argparse.SUPPRESS)
+    ren.add_argument("--episode-length", type=int, metavar="N",
+                     help="the episode's steps (default: the run's scored episode length)")
+    ren.add_argument("--steps", dest="episode_length", type=int, action=_Renamed,
+                     new="--episode-length", help=argparse.SUPPRESS)
+    _add_action_choice(ren, True, "")
     ren.add_argument("--out", help="the GIF's path (default: RUN_DIR/episode-SEM.gif)")
     ren.set_defaults(func=cmd_render)
 
@@ -389,18 +454,21 @@ def cmd_plot(args) -> int:
 def cmd_render(args) -> int:
     from agents.render import RenderUnavailable, choose_gl_platform
 
-    if args.steps is not None and args.steps < 1:
-        raise CliError(f"--steps must be positive, got {args.steps}")
-    if not os.path.isfile(os.path.join(args.run_dir, "policy", "policy.json")):  # the link
-        raise CliError(f"{args.run_dir} has no saved policy (policy/policy.json)")
+    if args.episode_length is not None and args.episode_length < 1:
+        raise CliError(f"--episode-length must be positive, got {args.episode_length}")
+    sub = ("best",) if args.policy == "best" else ()
+    if not os.path.isfile(os.path.join(args.run_dir, "policy", *sub, "policy.json")):
+        raise CliError(f"{args.run_dir} has no saved {args.policy} policy "
+                       f"({os.path.join('policy', *sub, 'policy.json')})")
     if "mujoco" not in sys.modules:
         choose_gl_platform()
     from agents.render import render_run
 
     with _user_errors(RenderUnavailable, ValueError, IndexError):
         path = render_run(args.run_dir, out=args.out, semantics=args.semantics,
-                          seed_index=args.seed_index, steps=args.steps,
-                          deterministic=not args.stochastic)
+                          seed=args.seed, seed_index=getattr(args, "seed_index", None),
+                          steps=args.episode_length, deterministic=args.deterministic,
+                          which=args.policy)
     print(f"wrote {path}")
     return 0
 
@@ -421,6 +489,7 @@ def cmd_compare(args) -> int:
         "runs", f"compare-{env.replace(':', '.')}-{time.strftime('%Y%m%d-%H%M%S')}")
     again = shlex.join(["jaxstl", *args.argv] + ([] if args.run_dir else ["--run-dir", run_dir]))
     resume = again if "--resume" in args.argv else f"{again} --resume"
+    _say_what_spec_changed(args.preset, config_from(args.preset, env, **given), given)
     with _resumable(args, run_dir, resume):
         compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
                 preset=args.preset, deterministic=args.deterministic,
@@ -441,12 +510,11 @@ def cmd_evaluate(args) -> int:
     # evaluate raises a ConfigError (or RunDirError) for everything the input gets wrong,
     # before any rollout; a failure after that keeps its traceback
     summary = evaluate(args.run_dir, episodes=args.episodes,
-                       score_spec=args.score_spec, score_safety=args.score_safety,
-                       deterministic=args.deterministic, seed=args.seed, out=args.out,
+                       score_spec=args.spec, score_safety=args.safety,
+                       deterministic=args.deterministic, seed=args.eval_seed, out=args.out,
                        which=args.policy,
                        solver=solver_options(args.solver_iterations, args.ls_iterations),
-                       terminate_when_unhealthy={"run": None, "on": True,
-                                                 "off": False}[args.termination])
+                       terminate_when_unhealthy=args.terminate_when_unhealthy)
     from rich.console import Console
     from rich.table import Table
 

@@ -104,16 +104,25 @@ def _episode_program(config, steps: int, deterministic: bool):
 
 
 def render_run(run_dir: str, out: Optional[str] = None, semantics: Optional[str] = None,
-               seed_index: int = 0, steps: Optional[int] = None, deterministic: bool = True,
-               width: int = 320, height: int = 240, fps: int = 30) -> str:
-    """Render one episode of the run's policy; returns the GIF's path."""
+               seed: Optional[int] = None, steps: Optional[int] = None,
+               deterministic: bool = True, which: str = "last", width: int = 320,
+               height: int = 240, fps: int = 30, seed_index: Optional[int] = None) -> str:
+    """Render one episode of the run's policy (``which``: last or best; ``seed``: the
+    training seed, as in ``load_controller``, default the run's first); returns the GIF's
+    path. ``seed_index`` (the seed's position in the run) is the older name of ``seed``."""
     from agents.policies import load_policy
 
-    config, meta, params = load_policy(run_dir)
+    config, meta, params = load_policy(run_dir, which)
     semantics = semantics or meta["semantics"][0]
     if semantics not in params:
         raise ValueError(f"the run has no {semantics!r} policy; it has "
                          f"{', '.join(params)}")
+    if seed is None:
+        seed = meta["seed"] + (seed_index or 0)
+    seed_index = seed - meta["seed"]
+    if not 0 <= seed_index < meta["seeds"]:
+        raise ValueError(f"the run has no seed {seed}; its seeds are "
+                         f"{meta['seed']}..{meta['seed'] + meta['seeds'] - 1}")
     steps = config.scored_steps if steps is None else steps
     env, episode = _episode_program(config, steps, deterministic)
     mj_model = getattr(getattr(env.env, "sys", None), "mj_model", None)

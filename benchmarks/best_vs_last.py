@@ -44,8 +44,9 @@ def train_and_evaluate(label: str, code: str, steps: int, seeds: int, episodes: 
                 "--seeds", str(seeds), "--run-dir", run, "--resume-or-start", "--no-progress"])
     for policy in ("last", "best"):
         # --out: the same place for either code version (older ones wrote the run directory)
+        # (termination off: both versions' default, the paper's protocol)
         _run(code, ["evaluate", run, "--policy", policy, "--episodes", str(episodes),
-                    "--termination", "off", "--out", os.path.join(run, f"eval-{policy}")])
+                    "--out", os.path.join(run, f"eval-{policy}")])
 
 
 def gaps(label: str) -> list[dict]:

@@ -1,7 +1,7 @@
 """Where and how a trained policy breaks its spec's safety part: for each episode, the first
 step whose safety robustness is not positive, and the safety signals' values there.
 
-The episodes are the ones ``jaxstl evaluate RUN --termination off`` rolls out (the same
+The episodes are the ones ``jaxstl evaluate RUN`` rolls out (the same
 random stream, ``agents.evaluate.EVAL_STREAM``, so the SAT count is the same), under the
 run's own MJX solver or another (``--solver-iterations``, ``--ls-iterations``). On Ant it
 tells a launch from the reset pose (a violation in the first steps) from a gait that

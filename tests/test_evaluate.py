@@ -127,7 +127,8 @@ SMALL = ["--steps", "800", "--learning-starts", "400", "--log-every", "400", "--
     (["train", "--resume"], "--resume needs --run-dir"),
     (["evaluate", "/nonexistent/run"], "not a run directory"),
     (["compare", "--env", "point", "--seeds", "0"], "'seeds'"),
-    (["render", "/nonexistent/run"], "no saved policy"),
+    (["render", "/nonexistent/run"], "no saved last policy"),
+    (["render", "/nonexistent/run", "--policy", "best"], "no saved best policy"),
     (["evaluate", "/nonexistent/run", "--episodes", "0"], "--episodes must be positive"),
 ])
 def test_command_errors_name_the_culprit(argv, words, capsys):
@@ -157,7 +158,9 @@ def test_evaluate_defaults_to_the_papers_protocol(monkeypatch, tmp_path, capsys)
 
     run = os.path.join(os.path.dirname(__file__), "..", "results", "satisfy", "ant-ep200")
     seen = _stop_at_rollout(monkeypatch, lambda config: config.terminate_when_unhealthy)
-    for argv, expected in ([[], False], [["--termination", "on"], True],
+    for argv, expected in ([[], False], [["--terminate-when-unhealthy"], True],
+                           [["--no-terminate-when-unhealthy"], False],
+                           # the older flag, for one release
                            [["--termination", "run"], True], [["--termination", "off"], False]):
         with pytest.raises(RuntimeError, match="stop here"):
             main(["evaluate", run, "--out", str(tmp_path), *argv])
@@ -368,7 +371,7 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     cache = {"JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir} \
         if jax.config.jax_compilation_cache_dir else {}
     env = {k: v for k, v in _os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
-    proc = subprocess.run([sys.executable, "-m", "agents", "render", run, "--steps", "5",
+    proc = subprocess.run([sys.executable, "-m", "agents", "render", run, "--episode-length", "5",
                            "--out", str(tmp_path / "ep.gif")], capture_output=True, text=True,
                           timeout=900, env={**env, **cache})
     if can_render:
@@ -446,3 +449,46 @@ def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
         and KNOWN_CAUSES["lse"]["SAT"] not in lines["- LSE"]
     tall = {"sss": {"SAT": stat(0.3), "MoS": stat(0.0), "DC": stat(5.0)}}     # paper 100, 26.79
     assert "against 2M of the paper's SAC" in paper_comparison("humanoid", tall, 200_000)[-1]
+
+
+def test_one_vocabulary_and_the_old_names_for_one_release(capsys):
+    """The same name means the same thing in every command; an older name still parses to
+    its new meaning and says which name to use (issue 33)."""
+    from agents.cli import build_parser
+
+    parse = build_parser().parse_args
+    ev = parse(["evaluate", "RUN", "--eval-seed", "3", "--spec", "x > 1", "--safety", "y > 0",
+                "--terminate-when-unhealthy", "--stochastic"])
+    assert (ev.eval_seed, ev.spec, ev.safety, ev.terminate_when_unhealthy, ev.deterministic) \
+        == (3, "x > 1", "y > 0", True, False)
+    assert parse(["evaluate", "RUN"]).deterministic is False          # sampled, as the paper
+    assert parse(["render", "RUN"]).deterministic is True             # the mean action
+    assert parse(["render", "RUN", "--stochastic"]).deterministic is False
+    assert parse(["compare", "--deterministic"]).deterministic is True
+    ren = parse(["render", "RUN", "--seed", "2", "--episode-length", "50", "--policy", "best"])
+    assert (ren.seed, ren.episode_length, ren.policy) == (2, 50, "best")
+    assert capsys.readouterr().err == ""
+    old = parse(["evaluate", "RUN", "--seed", "4", "--score-spec", "x > 1", "--score-safety",
+                 "y > 0", "--termination", "run"])
+    assert (old.eval_seed, old.spec, old.safety, old.terminate_when_unhealthy) == \
+        (4, "x > 1", "y > 0", None)
+    err = capsys.readouterr().err
+    for flag, new in (("--seed", "--eval-seed"), ("--score-spec", "--spec"),
+                      ("--score-safety", "--safety"),
+                      ("--termination", "--[no-]terminate-when-unhealthy")):
+        assert f"{flag} is deprecated and will be removed in the next release; use {new}" in err
+    old = parse(["render", "RUN", "--seed-index", "1", "--steps", "20"])
+    assert (old.seed_index, old.episode_length) == (1, 20)
+    assert "--seed-index is deprecated" in capsys.readouterr().err
+
+
+def test_spec_says_what_it_changed_in_the_preset(capsys):
+    from agents.cli import build_parser, config_from_args
+
+    args = build_parser().parse_args(["train", "--env", "swimmer", "--spec",
+                                      "eventually[0,5](v > 0.5)"])
+    config, _, _ = config_from_args(args)
+    assert (config.spec_form, config.terminate_when_unsafe) == ("as-written", False)
+    err = capsys.readouterr().err
+    assert "note: with --spec, spec_form 'as-written' (the preset's: 'as-coded')" in err
+    assert "terminate_when_unsafe False (the preset's: True)" in err

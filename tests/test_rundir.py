@@ -619,12 +619,12 @@ def test_a_run_on_its_own_spec_records_it_and_is_scored_on_it(tmp_path, capsys):
     assert summary["safety"] == "(always[0,5] ((abs(x) < 1.0) and (u < 0.9)))"
     assert "scored on" in out
     # scored on another spec, which is checked first
-    assert main(["evaluate", run, "--episodes", "3", "--score-spec", "always[0,5](abs(x) < 0.5)",
+    assert main(["evaluate", run, "--episodes", "3", "--spec", "always[0,5](abs(x) < 0.5)",
                  "--out", str(tmp_path / "other")]) == 0
     other = json.loads(pathlib.Path(tmp_path / "other" / "evaluation.json").read_text())
     assert other["spec"] == "always[0,5](abs(x) < 0.5)"
     assert other["safety"] == "(always[0,5] (abs(x) < 0.5))"
-    assert main(["evaluate", run, "--score-spec", "always[0,5](q < 1)"]) == 2
+    assert main(["evaluate", run, "--spec", "always[0,5](q < 1)"]) == 2
     assert "'q'" in capsys.readouterr().err
     # a resume with another spec is refused, naming the field
     assert main(["train", *TINY_ARGS, "--run-dir", run, "--resume", "--spec",
@@ -808,5 +808,5 @@ def test_only_the_users_input_is_a_one_line_error(tmp_path, capsys, monkeypatch)
     assert capsys.readouterr().err.strip() == (
         f"jaxstl evaluate: error: [Errno 28] No space left on device: '{tmp_path / 'ev'}'")
     # the input's own mistakes stay one line, before anything is built
-    assert main(["evaluate", run, "--score-spec", "always[0,5](q < 1)"]) == 2
+    assert main(["evaluate", run, "--spec", "always[0,5](q < 1)"]) == 2
     assert "'q'" in capsys.readouterr().err
