@@ -492,3 +492,27 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
     err = capsys.readouterr().err
     assert "note: with --spec, spec_form 'as-written' (the preset's: 'as-coded')" in err
     assert "terminate_when_unsafe False (the preset's: True)" in err
+
+
+def test_ctrl_c_in_compare_names_the_command_that_resumes_it(tmp_path, capsys, monkeypatch):
+    """compare's resume needs the same flags again: the line it prints is the command as
+    typed with --resume (and the run directory it chose)."""
+    import shlex
+
+    from agents.program import Trainer
+
+    def interrupted(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Trainer, "chunk", interrupted)
+    argv = ["compare", "--env", "point", "--semantics", "sss", "--episodes", "2",
+            "--checkpoint-every", "400", *SMALL]
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 130
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("jaxstl compare: interrupted at env step 0 (no checkpoint yet); "
+                           "resume with: jaxstl compare --env point")
+    command = shlex.split(last.split("resume with: ", 1)[1])
+    assert command[:len(argv) + 1] == ["jaxstl", *argv]
+    run_dir = command[command.index("--run-dir") + 1]
+    assert run_dir.startswith("runs/compare-point-") and "--resume-or-start" in command
