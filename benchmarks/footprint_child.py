@@ -4,7 +4,8 @@ Run as ``PYTHONPATH=CHECKOUT python benchmarks/footprint_child.py MODE ENV OUT.j
 imports ``agents`` from ``CHECKOUT`` (today's code, or an older commit's worktree), so that
 the same measurement runs against both. It uses only what both have: ``config_from``,
 ``agents.train.train(config, run_dir, on_chunk=...)``, ``Trainer.chunk`` and
-``agents.checkpoints.save``.
+the checkpoint save (``agents.checkpoints.save``; ``agents.rundir.save`` in versions before
+the run directory's split).
 
 Modes:
 
@@ -52,7 +53,10 @@ def main(mode: str, env: str, out: str, budget_min: float = 15.0) -> None:
 
     compile_cache.enable()
     import agents
-    from agents import checkpoints
+    try:
+        from agents import checkpoints
+    except ImportError:   # an older version: the saves were in rundir (the train loop
+        from agents import rundir as checkpoints   # calls them through the module)
     from agents.config import config_from
     from agents.program import Trainer
     from agents.train import train

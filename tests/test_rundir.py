@@ -220,7 +220,7 @@ def test_policy_is_never_absent_nor_half_written(tiny, finished, tmp_path, monke
     def failing(directory, *args):
         raise OSError("disk full (simulated)")
 
-    monkeypatch.setattr(rundir, "_write_actors", failing)
+    monkeypatch.setattr(policies, "_write_actors", failing)
     with pytest.raises(OSError, match="disk full"):
         policies.write_policy(run, tiny, [runs[0].learner.actor_params], {"env_steps": 1}, best=True)
     monkeypatch.undo()
