@@ -15,6 +15,7 @@ import numpy as np
 from agents.evaluate import rollout_program, selection_key
 from agents.metrics_log import EVAL_COLUMNS
 from agents.policies import load_policy, write_policy
+from agents.program import return_freed_memory
 from agents.rundir import policy_dir, read_json
 
 __all__ = ["BestPolicies", "choose_best"]
@@ -93,6 +94,7 @@ class BestPolicies:
                 self.programs = [program.lower(shape, key).compile()
                                  for program, shape in zip(self._programs(), shapes)]
                 self.compile_s = time.perf_counter() - start
+                return_freed_memory()
             except BaseException as err:   # re-raised by evaluate, in the main thread
                 self._compile_error = err
 

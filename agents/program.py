@@ -33,7 +33,7 @@ from agents import nstep, sac
 from agents import metrics as metric_names
 from agents.config import SACConfig
 
-__all__ = ["RunState", "Trainer", "EPISODE_FIELDS"]
+__all__ = ["RunState", "Trainer", "EPISODE_FIELDS", "return_freed_memory"]
 
 EPISODE_FIELDS = metric_names.EPISODE_FIELDS
 
@@ -272,11 +272,26 @@ class Trainer:
         start = time.perf_counter()
         self._compiled = self._chunk.lower(runs, jnp.zeros((), jnp.int32),
                                            jnp.asarray(True)).compile()
+        return_freed_memory()
         return time.perf_counter() - start
 
     def abstract_runs(self):
         """Shapes and dtypes of ``init()``'s output (for restoring checkpoints)."""
         return jax.eval_shape(self._init_all, self.seed_keys())
+
+
+def return_freed_memory() -> None:
+    """Give back to the system the memory that XLA's compiles have freed: glibc keeps it
+    in its arenas otherwise, and a five-semantics Hopper cell held 1.2 GB of it after its
+    compiles (``benchmarks/compile_memory.py``: 2.88 -> 1.66 GiB after the chunk compile).
+    A no-op where the C library has no ``malloc_trim``."""
+    import ctypes
+
+    try:
+        trim = ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return
+    trim(0)
 
 
 _LOSS_FIELDS = metric_names.LOSS_FIELDS

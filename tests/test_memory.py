@@ -69,3 +69,33 @@ def test_memory_needed_covers_the_measured_peak_of_the_buffers():
     assert predicted > 500 * 2**20                 # the buffers dominate the difference
     assert buffers <= 1.05 * predicted, (buffers / 2**20, predicted / 2**20)
     assert buffers >= 0.8 * predicted, (buffers / 2**20, predicted / 2**20)
+
+
+_TRIM = """
+import json
+from agents.program import return_freed_memory
+
+def rss():
+    with open("/proc/self/status") as fh:
+        return next(int(l.split()[1]) for l in fh if l.startswith("VmRSS")) * 1024
+
+blocks = [bytearray(8192) for _ in range(40_000)]   # 320 MB in small (arena) allocations
+keep = bytearray(8192)                                 # pins the heap's top: no automatic trim
+before = rss()
+del blocks
+freed = rss()
+return_freed_memory()
+print(json.dumps({"before": before, "freed": freed, "trimmed": rss()}))
+"""
+
+
+def test_freed_memory_goes_back_to_the_system():
+    """What glibc keeps of freed small allocations (XLA's compiles make many) is returned by
+    agents.program.return_freed_memory: the process's RSS falls by most of it."""
+    proc = subprocess.run([sys.executable, "-c", _TRIM], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    held = got["freed"] - got["trimmed"]
+    assert got["before"] - got["freed"] < 100e6, got      # free() alone kept it
+    assert held > 250e6, got                              # the trim gave it back
