@@ -529,7 +529,8 @@ def test_training_off_a_terminal_prints_a_line_per_log_point_and_plots(tmp_path,
     assert "compiled it in" in captured.err
     out = str(tmp_path / "curves.png")
     assert main(["plot", run, run, "--label", "a", "--label", "b", "--out", out]) == 0
-    # the two labels' curves are drawn, in matplotlib's first two colours
+    # the curves are drawn, in matplotlib's second colour (label b, drawn over a's, which
+    # are the same run's), and both labels are in the legend
     from PIL import Image
 
     with Image.open(out) as png:
@@ -540,7 +541,7 @@ def test_training_off_a_terminal_prints_a_line_per_log_point_and_plots(tmp_path,
         rgb = np.array([int(hex_colour[i:i + 2], 16) for i in (1, 3, 5)])
         return int((np.abs(pixels - rgb).sum(-1) < 60).sum())
 
-    assert drawn("#1f77b4") > 100 and drawn("#ff7f0e") > 100
+    assert drawn("#ff7f0e") > 100 and drawn("#1f77b4") > 10
     assert main(["plot", run, "--out", str(tmp_path / "x.txt")]) == 2
     assert ".png, .svg or .pdf" in capsys.readouterr().err
     assert not (tmp_path / "x.txt").exists()
