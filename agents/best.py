@@ -16,7 +16,7 @@ from agents.evaluate import rollout_program, selection_key
 from agents.metrics_log import EVAL_COLUMNS
 from agents.policies import load_policy, write_policy
 from agents.program import return_freed_memory
-from agents.rundir import policy_dir, read_json
+from agents.rundir import policy_file, read_json
 
 __all__ = ["BestPolicies", "choose_best"]
 
@@ -138,7 +138,7 @@ class BestPolicies:
     def load_written(self) -> None:
         """The choices of ``policy/best/`` (a checkpoint written before best policies were
         checkpointed holds none)."""
-        path = os.path.join(policy_dir(self.run_dir), "best", "policy.json")
+        path = policy_file(self.run_dir, "best")
         if not os.path.isfile(path):
             return
         chosen = read_json(path, "policy metadata").get("chosen", {})

@@ -17,7 +17,8 @@ import sys
 import time
 from typing import Optional, Sequence
 
-from agents.config import PRESETS, ConfigError, SACConfig, canonical_env, config_from
+from agents.config import (PRESETS, ConfigError, SACConfig, canonical_env, config_from,
+                           error_text)
 from jaxstl import compile_cache
 from jaxstl.cli import CliError, Interrupted, add_monitor_command, run_command
 
@@ -191,8 +192,7 @@ def _user_errors(*kinds):
     try:
         yield
     except kinds as err:
-        text = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
-        raise CliError(text) from None
+        raise CliError(error_text(err)) from None
 
 
 @contextlib.contextmanager
@@ -456,10 +456,12 @@ def cmd_render(args) -> int:
 
     if args.episode_length is not None and args.episode_length < 1:
         raise CliError(f"--episode-length must be positive, got {args.episode_length}")
-    sub = ("best",) if args.policy == "best" else ()
-    if not os.path.isfile(os.path.join(args.run_dir, "policy", *sub, "policy.json")):
+    from agents.rundir import policy_file
+
+    path = policy_file(args.run_dir, args.policy)
+    if not os.path.isfile(path):
         raise CliError(f"{args.run_dir} has no saved {args.policy} policy "
-                       f"({os.path.join('policy', *sub, 'policy.json')})")
+                       f"({os.path.relpath(path, args.run_dir)})")
     if "mujoco" not in sys.modules:
         choose_gl_platform()
     from agents.render import render_run

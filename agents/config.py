@@ -25,13 +25,15 @@ overrides, and validates every field, naming the culprit, before anything compil
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
 from jaxstl import SEMANTICS
 
-__all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAMES"]
+__all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAMES",
+           "input_errors", "error_text"]
 
 SEMANTICS_NAMES = SEMANTICS
 """The semantics a run may train on: jaxstl's own list."""
@@ -44,6 +46,24 @@ def _field(default, help: str):
 
 class ConfigError(ValueError):
     """A bad hyperparameter; the message names the field."""
+
+
+def error_text(err: Exception) -> str:
+    """An error's message; a KeyError's is its argument (``str`` would quote it)."""
+    return err.args[0] if isinstance(err, KeyError) and err.args else str(err)
+
+
+@contextlib.contextmanager
+def input_errors():
+    """Around the checks of the user's input (``envs.make``, a spec's parse, solver
+    options), which raise KeyError or ValueError: those become a ConfigError with the same
+    message, which the command line prints as one line."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except (KeyError, ValueError) as err:
+        raise ConfigError(error_text(err)) from None
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ import jax
 
 from agents import sac
 from agents.policies import load_policy
-from agents.rundir import policy_dir
+from agents.rundir import policy_file
 
 __all__ = ["load_controller"]
 
@@ -37,8 +37,7 @@ def load_controller(run_dir: str, which: Optional[str] = None, semantics: str = 
     into [-1, 1]; else ``act(obs, key)`` samples it. ``obs`` is one observation or a batch
     (any leading axes). A name the run does not hold is a ValueError listing what it has."""
     if which is None:
-        kept = os.path.isfile(os.path.join(policy_dir(run_dir), "best", "policy.json"))
-        which = "best" if kept else "last"
+        which = "best" if os.path.isfile(policy_file(run_dir, "best")) else "last"
     config, meta, params = load_policy(run_dir, which)
     if semantics not in params:
         raise ValueError(f"{run_dir} has no {semantics!r} policy; it has "

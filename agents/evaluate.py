@@ -42,7 +42,7 @@ from agents import sac
 from agents.metrics import EPISODE_METRICS
 from agents.policies import load_policy
 from agents.rundir import evaluation_dir
-from agents.config import ConfigError, SACConfig, with_solver
+from agents.config import SACConfig, input_errors, with_solver
 
 __all__ = ["episode_metrics", "rollout", "evaluate", "METRICS", "summarise_metrics",
            "evaluation_key", "selection_key"]
@@ -264,7 +264,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     # what the user's input gets wrong (a spec, a solver option the env has not, an env
     # module gone) is a ConfigError naming it, before any rollout; anything failing after
     # that is not the input's fault, and keeps its traceback
-    try:
+    with input_errors():
         signal_names = envs.signal_names(config.env)   # imports a module:function env
         if score_spec is not None or score_safety is not None:
             from envs.specs import resolve_spec
@@ -286,10 +286,6 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
         if random_baseline:
             rollout_program(config, config.semantics[0], episodes, config.scored_steps,
                             False, actions="random", signals=())
-    except KeyError as err:
-        raise ConfigError(err.args[0] if err.args else str(err)) from None
-    except ValueError as err:
-        raise err if isinstance(err, ConfigError) else ConfigError(str(err)) from None
     out = evaluation_dir(run_dir, which) if out is None else out
     key = evaluation_key(seed)
     results, rows, traces = {}, [], {}

@@ -22,7 +22,7 @@ import numpy as np
 
 from agents import sac
 from agents.rundir import (POLICIES, MissingPolicy, RunDirError, clean_stranded, load_config,
-                           policy_dir, policy_versions, read_json, read_npz)
+                           policy_dir, policy_file, policy_versions, read_json, read_npz)
 from jaxstl.atomic import atomic_write, fsync_directory, temporary_name, write_json
 
 __all__ = ["POLICIES", "load_policy", "write_policy", "save_policy"]
@@ -159,17 +159,17 @@ _READ_ATTEMPTS = 20
 def _read_policy_files(run_dir: str, which: str) -> tuple:
     """``(meta path, meta, npz path, arrays)`` of the policy ``which``, both files from
     one version. A training run may publish a new version while we read
-    (:func:`agents.rundir.write_policy` swaps the ``policy`` link, then deletes the old
+    (:func:`write_policy` swaps the ``policy`` link, then deletes the old
     version): the link is resolved once and both files opened at once (an open file reads
     on after its deletion); a version deleted before they opened is read again from the
     new one."""
     link = policy_dir(run_dir)
+    sub = ("best",) if which == "best" else ()
+    # read from the version, named in messages as the user knows it (RUN/policy/...)
+    meta_path, npz_path = (policy_file(run_dir, which, name)
+                           for name in ("policy.json", "params.npz"))
     for _ in range(_READ_ATTEMPTS):
         version = os.path.realpath(link)
-        sub = ("best",) if which == "best" else ()
-        # read from the version, named in messages as the user knows it (RUN/policy/...)
-        meta_path, npz_path = (os.path.join(link, *sub, name)
-                               for name in ("policy.json", "params.npz"))
         try:
             with open(os.path.join(version, *sub, "policy.json"), "rb") as meta_fh:
                 try:
@@ -185,10 +185,9 @@ def _read_policy_files(run_dir: str, which: str) -> tuple:
             if os.path.realpath(link) != version:   # deleted by a publish: read the new one
                 continue
             if which == "best":
-                raise MissingPolicy(f"{run_dir} has no best policy (policy/best/"
-                                        "policy.json); it is kept only by runs with "
-                                        "eval_every > 0") from None
+                raise MissingPolicy(f"{run_dir} has no best policy (policy/best/policy.json); "
+                                    "it is kept only by runs with eval_every > 0") from None
             raise MissingPolicy(f"{run_dir} has no saved policy (policy/policy.json); "
-                                    "has its training finished?") from None
+                                "has its training finished?") from None
     raise RunDirError(f"{link} was replaced {_READ_ATTEMPTS} times while being read; is "
                       "something publishing policies in a loop?")

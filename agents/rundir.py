@@ -39,7 +39,7 @@ from jaxstl.atomic import is_stranded
 
 __all__ = ["RunDirError", "MissingPolicy", "RunLock", "holds_run", "latest_checkpoint",
            "check_run_dir", "load_config", "read_json", "read_npz", "POLICIES", "policy_dir",
-           "policy_versions", "evaluation_dir", "evaluation_file", "clean_stranded",
+           "policy_file", "policy_versions", "evaluation_dir", "evaluation_file", "clean_stranded",
            "clear_outputs", "RESUMABLE_FIELDS", "resume_config"]
 
 class RunDirError(ConfigError):
@@ -258,6 +258,14 @@ def policy_dir(run_dir: str) -> str:
     """Where the run's policies are read: ``RUN/policy`` (the link, or a plain directory
     in runs written before the link)."""
     return os.path.join(run_dir, "policy")
+
+
+def policy_file(run_dir: str, which: str = "last", name: str = "policy.json") -> str:
+    """``RUN/policy/NAME`` (the last policy) or ``RUN/policy/best/NAME``: where the policy
+    store keeps ``which``'s files, as the user sees them (through the link)."""
+    if which not in POLICIES:
+        raise ValueError(f"unknown policy {which!r}; choose one of {', '.join(POLICIES)}")
+    return os.path.join(policy_dir(run_dir), *(("best",) if which == "best" else ()), name)
 
 
 def policy_versions(run_dir: str) -> list[int]:

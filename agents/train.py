@@ -21,7 +21,7 @@ from agents import checkpoints, policies, rundir
 from agents.best import BestPolicies
 from agents.metrics_log import MetricsLog
 from agents.program import Trainer, summarise
-from agents.config import ConfigError, SACConfig
+from agents.config import ConfigError, SACConfig, input_errors
 from jaxstl.atomic import write_json
 
 __all__ = ["prepare", "train", "memory_needed", "check_memory", "TrainingInterrupted"]
@@ -70,14 +70,8 @@ def prepare(config: SACConfig):
     spec and signals (``envs.make``) and the replay buffers' memory. What the user's input
     gets wrong there (a spec naming an unknown signal, an env module that is not there) is
     a ConfigError naming it."""
-    try:
+    with input_errors():
         trainer = Trainer(config)
-    except KeyError as err:
-        raise ConfigError(err.args[0] if err.args else str(err)) from None
-    except ValueError as err:
-        if isinstance(err, ConfigError):
-            raise
-        raise ConfigError(str(err)) from None
     check_memory(config, trainer.obs_size, trainer.action_size)
     return trainer
 
