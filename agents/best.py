@@ -10,6 +10,7 @@ import time
 from typing import Optional
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from agents.evaluate import rollout_program, selection_key
@@ -55,8 +56,8 @@ class BestPolicies:
     """Evaluates every run's actor during training (``eval_episodes`` stochastic episodes
     of ``episode_length`` steps, the classical robustness of the spec as written) and keeps,
     per (semantics, seed), the best actor by :func:`choose_best` in ``policy/best/``
-    (``policy.json`` lists the step and scores each was chosen at). One rollout program per
-    semantics, compiled once: the parameters are its arguments.
+    (``policy.json`` lists the step and scores each was chosen at). One rollout program for
+    every semantics, compiled once: the parameters are its arguments.
 
     Its state (:meth:`host_state`, :attr:`params`) goes into every checkpoint, so that a
     resumed run continues from the best policies of its checkpoint, not from a
@@ -67,32 +68,38 @@ class BestPolicies:
         cfg = trainer.config
         self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (top MoS, step, result)
         self.params = [None] * len(cfg.semantics)                   # host copies, seed axis
-        self.programs: Optional[list] = None   # the rollout programs, compiled (compile())
-        self.compile_s = 0.0                    # the seconds their compile took
+        self.program = None      # the rollout program of every semantics, compiled (compile())
+        self.compile_s = 0.0     # the seconds its compile took
         self._compiling: Optional[threading.Thread] = None
         self._compile_error: Optional[BaseException] = None
 
-    def _programs(self):
+    def _program(self):
         cfg = self.trainer.config
         # gym's unhealthy termination off whatever the training used: a fall is then a
         # violation the spec sees, not an early exit (the protocol of results/satisfy/)
         protocol = cfg.replace(terminate_when_unhealthy=False)
-        return [rollout_program(protocol, name, cfg.eval_episodes, cfg.scored_steps,
-                                over_seeds=True) for name in cfg.semantics]
+        # one program for every semantics (the physics vmapped over them): five programs
+        # compiled the physics five times (benchmarks/trainer_footprint.py)
+        return rollout_program(protocol, tuple(cfg.semantics), cfg.eval_episodes,
+                               cfg.scored_steps, over_seeds=True)
+
+    @staticmethod
+    def _actors(runs):
+        """Every semantics' actors, stacked: [semantics, seed, ...]."""
+        return jax.tree.map(lambda *x: jnp.stack(x), *[run.learner.actor_params
+                                                        for run in runs])
 
     def compile(self, runs, background: bool = False) -> None:
-        """Compile every semantics' rollout program for the shapes of ``runs``' actors, now
-        or (``background``) in a thread, so that the first evaluation runs without
-        compiling; :meth:`evaluate` waits for it."""
-        shapes = [jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype),
-                               run.learner.actor_params) for run in runs]
+        """Compile the rollout program for the shapes of ``runs``' actors, now or
+        (``background``) in a thread, so that the first evaluation runs without compiling;
+        :meth:`evaluate` waits for it."""
+        shapes = jax.eval_shape(self._actors, runs)
         key = jax.ShapeDtypeStruct((2,), np.uint32)
 
         def work():
             try:
                 start = time.perf_counter()
-                self.programs = [program.lower(shape, key).compile()
-                                 for program, shape in zip(self._programs(), shapes)]
+                self.program = self._program().lower(shapes, key).compile()
                 self.compile_s = time.perf_counter() - start
                 return_freed_memory()
             except BaseException as err:   # re-raised by evaluate, in the main thread
@@ -160,13 +167,14 @@ class BestPolicies:
         # made the maximum over noisy 10-episode scores reward the luckiest draw
         key = selection_key(cfg.seed)
         out, improved = [], False
-        if self.programs is None:
+        if self.program is None:
             self._wait()
-        if self.programs is None:
+        if self.program is None:
             self.compile(runs)
+        every, _ = self.program(self._actors(runs), key)
+        every = jax.device_get(every)
         for s, (name, run) in enumerate(zip(cfg.semantics, runs)):
-            metrics, _ = self.programs[s](run.learner.actor_params, key)
-            metrics = jax.device_get(metrics)
+            metrics = {m: v[s] for m, v in every.items()}
             actors = jax.device_get(run.learner.actor_params)
             per_seed = []
             for i in range(cfg.seeds):

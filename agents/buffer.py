@@ -40,7 +40,8 @@ import numpy as np
 from flax import struct
 
 __all__ = ["Transition", "Stored", "ReplayBuffer", "init", "refs", "add", "sample", "nbytes",
-           "layout", "window", "observations", "trimmed", "restored", "filled_extents",
+           "layout", "restart_frames", "window", "observations", "trimmed", "restored",
+           "filled_extents",
            "TERMINAL_FRACTION"]
 
 TERMINAL_FRACTION = 4
@@ -212,6 +213,21 @@ def add(buffer: ReplayBuffer, batch: Stored, valid: jax.Array, next_obs: jax.Arr
                         buffer.iterations + 1, buffer.ends + jnp.sum(ended.astype(jnp.int32)),
                         evicted,
                         written_after, terminal_written_after, n_step=buffer.n_step)
+
+
+def restart_frames(buffer: ReplayBuffer, obs: jax.Array, restarted: jax.Array) -> ReplayBuffer:
+    """The current iteration's frames of the envs that ``restarted`` replaced by ``obs``
+    ([num_envs, obs]: their new first observations). :func:`add` wrote those frames as the
+    episodes' last observations, which the terminal ring keeps: no stored transition refers
+    to them (its next observation is the terminal slot), so only the new episode's
+    transitions will."""
+    chex.assert_rank(obs, 2)
+    chex.assert_rank(restarted, 1)
+    n = buffer.num_envs
+    rows = ((buffer.iterations - 1) % buffer.frame_iterations) * n + jnp.arange(n)
+    rows = jnp.where(restarted, rows, buffer.frames.shape[0])   # out of bounds: kept
+    frames = buffer.frames.at[rows].set(obs.astype(buffer.frames.dtype), mode="drop")
+    return buffer.replace(frames=frames)
 
 
 def window(buffer: ReplayBuffer) -> jax.Array:

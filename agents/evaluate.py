@@ -124,20 +124,25 @@ def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
 
 
 @functools.lru_cache(maxsize=16)
-def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int,
+def rollout_program(config: SACConfig, semantics, episodes: int, steps: int,
                     deterministic: bool = False, actions: str = "actor",
                     over_seeds: bool = False, signals: tuple = ()):
     """The jitted ``(actor_params, key) -> (metrics, traces)`` behind :func:`rollout`
     (``actions``: "actor", "random" or "zero"); with ``over_seeds`` the parameters carry a
-    leading seed axis (one key for all seeds)."""
+    leading seed axis (one key for all seeds). ``semantics`` a tuple of names: the
+    parameters carry a leading semantics axis before that, and so do the outputs; the
+    physics of every semantics is then one vmapped copy in the program (their rollouts
+    differ only in the actor and in the run's own STL return), not one per semantics."""
     unknown = sorted(set(signals) - set(envs.signal_names(config.env)))
     if unknown:
         raise ValueError(f"{config.env} has no signal {unknown[0]!r}; its signals: "
                          f"{', '.join(envs.signal_names(config.env))}")
+    several = not isinstance(semantics, str)
+    names = tuple(semantics) if several else (semantics,)
     env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
                     solver=config.solver or None, **config.env_spec)
-    own = jaxstl.Monitor(scored_formula(config, semantics), semantics)
+    owns = [jaxstl.Monitor(scored_formula(config, name), name) for name in names]
     has_safety = env.safety_monitor is not None
     nets = sac.make_networks(config, env.action_size)
     cc_code_scale = _gym_action_high(config.env)
@@ -150,15 +155,14 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
         return sac.policy_action(nets, actor_params, obs, None if deterministic else k)
 
     def one_episode(actor_params, k):
+        """The physics of one episode: its first signals and its per-step record."""
         reset_key, k = jax.random.split(k)
         state = env.reset(reset_key)
-        own_state, _ = own.step(own.init(sliding=False), state.info["signals"])
 
         def body(carry, k):
-            state, own_state, alive = carry
+            state, alive = carry
             action = act(actor_params, state.obs, k)
             nxt = env.step(state, action)
-            own_state, own_reward = own.step(own_state, nxt.info["signals"])
             # a step into non-finite physics ends the episode and is not counted (the
             # trainer drops such transitions too); the episode is flagged
             finite = jnp.all(jnp.isfinite(nxt.obs)) & jnp.isfinite(nxt.reward)
@@ -167,29 +171,50 @@ def rollout_program(config: SACConfig, semantics: str, episodes: int, steps: int
                       "safety": nxt.metrics.get("safety", jnp.ones(())),
                       "distance": _distance(config.env, nxt.info["signals"]),
                       "default_reward": nxt.metrics["default_reward"],
-                      "own_reward": own_reward, "alive": counted,
-                      "broke": alive & ~finite,
-                      **{f"signal/{n}": nxt.info["signals"][n] for n in signals}}
+                      "alive": counted, "broke": alive & ~finite,
+                      "signals": nxt.info["signals"]}
             still = counted & (nxt.done == 0)
-            return (nxt, own_state, still), record
+            return (nxt, still), record
 
-        _, trace = jax.lax.scan(body, (state, own_state, jnp.array(True)),
-                                jax.random.split(k, steps))
+        _, trace = jax.lax.scan(body, (state, jnp.array(True)), jax.random.split(k, steps))
+        return state.info["signals"], trace
+
+    def scored(own, first_signals, trace):
+        """One episode's metrics, with its STL return under ``own`` (the run's semantics)."""
+        own_state, _ = own.step(own.init(sliding=False), first_signals)
+        _, own_reward = jax.lax.scan(own.step, own_state, trace["signals"])
         metrics = episode_metrics(trace["action"], trace["robustness"], trace["safety"],
-                                  trace["distance"], trace["default_reward"],
-                                  trace["own_reward"], trace["alive"], has_safety,
-                                  cc_code_scale)
+                                  trace["distance"], trace["default_reward"], own_reward,
+                                  trace["alive"], has_safety, cc_code_scale)
         metrics["nonfinite"] = jnp.any(trace["broke"]).astype(jnp.float32)
-        traced = ("robustness", "alive", "safety") + tuple(f"signal/{n}" for n in signals)
-        return metrics, {name: trace[name] for name in traced}
+        traces = {name: trace[name] for name in ("robustness", "alive", "safety")}
+        traces.update({f"signal/{n}": trace["signals"][n] for n in signals})
+        return metrics, traces
 
-    def episodes_of(actor_params, key):
+    def physics(actor_params, key):
         keys = jax.random.split(key, episodes)
         return jax.vmap(one_episode, in_axes=(None, 0))(actor_params, keys)
 
+    batch_axes = 1 + over_seeds              # episodes, and seeds before them
     if over_seeds:
-        episodes_of = jax.vmap(episodes_of, in_axes=(0, None))
-    return jax.jit(episodes_of)
+        physics = jax.vmap(physics, in_axes=(0, None))
+    if several:
+        physics = jax.vmap(physics, in_axes=(0, None))   # one key: the same episodes
+
+    def program(actor_params, key):
+        first, trace = physics(actor_params, key)
+        out = []
+        for s, own in enumerate(owns):
+            score = functools.partial(scored, own)
+            for _ in range(batch_axes):
+                score = jax.vmap(score)
+            pick = (lambda x, s=s: x[s]) if several else (lambda x: x)
+            out.append(score(jax.tree.map(pick, first), jax.tree.map(pick, trace)))
+        if not several:
+            return out[0]
+        return jax.tree.map(lambda *x: jnp.stack(x), *out)
+
+    return jax.jit(program)
 
 
 def summarise_metrics(per_episode: dict) -> dict:

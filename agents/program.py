@@ -82,7 +82,11 @@ class Trainer:
         learner_key, env_key, key = jax.random.split(key, 3)
         learner = sac.init(learner_key, self.nets, self.obs_size, self.action_size,
                            self.config.init_alpha)
-        env_state = env.reset(env_key)
+        # no reset here: the first iteration restarts every stream of this state
+        # (BatchedSTLEnv.unstarted), so that the chunk program holds the only copy of the
+        # reset's physics, and this program none (time to first update,
+        # benchmarks/trainer_footprint.py); the buffer's first frames are written then
+        env_state = env.unstarted(env_key)
         buf = replay.init(self.config.replay_capacity, env_state.obs, self.action_size,
                           self.config.n_step)
         n = self.config.num_envs
@@ -101,7 +105,12 @@ class Trainer:
         policy delay)."""
         cfg = self.config
         key, act_key, update_key = jax.random.split(run.key, 3)
-        obs = run.env_state.obs
+        # the streams whose episode ended at the last iteration (every stream, before the
+        # first) start anew; their new first observations replace the frames written then
+        restarting = run.env_state.info["terminated"] | run.env_state.info["truncated"]
+        env_state = env.restart_finished(run.env_state)
+        buf = replay.restart_frames(run.buffer, env_state.obs, restarting)
+        obs = env_state.obs
 
         def policy(key):
             keys = jax.random.split(key, cfg.num_envs)
@@ -115,28 +124,29 @@ class Trainer:
         # a cond, not a where: the learning-starts chunks skip the actor's forward pass
         # (benchmarks/step_cost.py times those chunks)
         action = jax.lax.cond(learning, policy, explore, act_key)
-        env_state = run.env_state
         if cfg.terminate_when_unsafe_from:
             # the safety part ends episodes only from this many env steps on
             ends = jnp.full((cfg.num_envs,), run.env_steps >= cfg.terminate_when_unsafe_from)
             env_state = env_state.replace(
                 info={**env_state.info, "unsafe_ends_episode": ends})
-        nxt = env.step(env_state, action)
+        nxt = env.step_without_restart(env_state, action)
         info = nxt.info
         terminated, truncated, valid = info["terminated"], info["truncated"], info["valid"]
         done = terminated | truncated
         # an episode that ended with a finite last observation keeps it in the buffer's
         # terminal ring; every other next observation is the next iteration's frame
         ended = done & valid
-        obs_ref, next_ref = replay.refs(run.buffer, ended)
+        obs_ref, next_ref = replay.refs(buf, ended)
         # n-step transitions leave the per-env queues as they complete (agents/nstep.py)
         pending, out, mask = jax.vmap(
             lambda p, *x: nstep.push(p, *x, gamma=cfg.gamma))(
                 run.pending, obs_ref, action, nxt.reward, terminated.astype(jnp.float32),
                 next_ref, done, valid)
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), out)
-        buf = replay.add(run.buffer, flat, mask.reshape(-1), nxt.obs, info["terminal_obs"],
-                         ended)
+        # the next frames are the steps' last observations: those of the streams that
+        # restart are replaced at the next iteration (replay.restart_frames), before any
+        # transition refers to them
+        buf = replay.add(buf, flat, mask.reshape(-1), nxt.obs, info["terminal_obs"], ended)
 
         # episode bookkeeping: finished episodes' totals go to the chunk's accumulator
         episode = {"stl_return": run.episode["stl_return"] + nxt.reward,

@@ -162,7 +162,7 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
         if runs is None:
             runs = trainer.init()
         trainer.compile(runs)
-        if best is not None and spare_core and best.programs is None:
+        if best is not None and spare_core and best.program is None:
             best.compile(runs, background=True)
         if progress:
             print(f"compiled it in {time.perf_counter() - compile_start:.0f} s",
@@ -187,7 +187,7 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
             if budget_s <= 0:
                 return False
             evaluation = took["evaluate"]
-            if best is not None and best.programs is None and not evaluation:
+            if best is not None and best.program is None and not evaluation:
                 # no evaluation has run: its compile is still ahead, and costs about a chunk's
                 evaluation = took["chunk"]
             left = budget_s - wall - (evaluation if evaluating_now else 0.0)

@@ -161,8 +161,21 @@ class BatchedSTLEnv:
         return state.replace(info=info, metrics=metrics, done=jnp.zeros(n))
 
     def step(self, state, action: jax.Array):
-        carried = {k: state.info[k] for k in ("key", "steps", "terminal_obs", "terminated",
-                                               "truncated", "valid")}
+        """One step of every stream; the streams whose episode ends restart at once."""
+        return self.restart_finished(self.step_without_restart(state, action))
+
+    # The two halves of ``step``, for a caller that restarts the finished streams at the
+    # start of its next iteration instead (the trainer: its first iteration then starts
+    # every stream from :meth:`unstarted`, so that no program but the chunk's holds a
+    # reset, whose physics is most of a compile).
+    _TRANSITION = ("steps", "terminal_obs", "terminated", "truncated", "valid")
+
+    def step_without_restart(self, state, action: jax.Array):
+        """One step of every stream, without restarting the finished ones: their state is
+        the episode's last (``obs`` is the terminal observation), ``info["terminated"]`` /
+        ``["truncated"]`` mark them, and :meth:`restart_finished` restarts them. The
+        streams' keys are split there too, so that the two together are :meth:`step`."""
+        carried = {k: state.info[k] for k in ("key",) + self._TRANSITION}
         # The inner env sees done = 0: this wrapper's done marks the episode that just ended
         # (those streams were reset), and envs that never set ``done`` themselves (Brax's
         # HalfCheetah, Swimmer) would otherwise carry it into every later step.
@@ -176,27 +189,54 @@ class BatchedSTLEnv:
         terminated = (nxt.done > 0) | ~finite
         truncated = (steps >= self.episode_length) & ~terminated
         done = terminated | truncated
-        reset_keys, carry_keys = jax.vmap(jax.random.split, out_axes=1)(carried["key"])
+        info = {**nxt.info, "key": carried["key"], "steps": jnp.where(done, 0, steps),
+                "terminal_obs": nxt.obs, "terminated": terminated, "truncated": truncated,
+                "valid": finite}
+        metrics = {**nxt.metrics, "nonfinite": (~finite).astype(jnp.float32)}
+        return nxt.replace(info=info, reward=jnp.where(finite, nxt.reward, 0.0),
+                           done=done.astype(jnp.float32), metrics=metrics)
+
+    def restart_finished(self, state):
+        """The streams whose episode ended (``info["terminated"] | info["truncated"]``)
+        continue from a fresh initial state and monitor, drawn with their own keys; every
+        stream's key is split. The step's reward, metrics, signals and the transition's
+        flags stay those of the transition just made."""
+        done = state.info["terminated"] | state.info["truncated"]
+        reset_keys, carry_keys = jax.vmap(jax.random.split, out_axes=1)(state.info["key"])
+        kept = {k: state.info[k] for k in ("signals",) + self._TRANSITION}
 
         def restart(_):
-            # The finished streams continue from a fresh initial state and monitor; the
-            # step's reward, metrics and signals stay those of the transition just made.
             fresh = jax.vmap(self.env.reset)(reset_keys)
             pick = lambda new, old: jnp.where(  # noqa: E731
                 done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
-            return (jax.tree.map(pick, fresh.pipeline_state, nxt.pipeline_state),
-                    pick(fresh.obs, nxt.obs), jax.tree.map(pick, fresh.info, nxt.info))
+            own = {k: state.info[k] for k in fresh.info}   # the inner env's info fields
+            return (jax.tree.map(pick, fresh.pipeline_state, state.pipeline_state),
+                    pick(fresh.obs, state.obs),
+                    {**state.info, **jax.tree.map(pick, fresh.info, own)})
 
         # Resets are computed only on steps where some stream finished.
         pipeline_state, obs, info = jax.lax.cond(
-            jnp.any(done), restart, lambda _: (nxt.pipeline_state, nxt.obs, nxt.info), None)
-        info = {**info, "signals": nxt.info["signals"], "key": carry_keys,
-                "steps": jnp.where(done, 0, steps), "terminal_obs": nxt.obs,
-                "terminated": terminated, "truncated": truncated, "valid": finite}
-        metrics = {**nxt.metrics, "nonfinite": (~finite).astype(jnp.float32)}
-        return nxt.replace(pipeline_state=pipeline_state, obs=obs,
-                           reward=jnp.where(finite, nxt.reward, 0.0),
-                           done=done.astype(jnp.float32), info=info, metrics=metrics)
+            jnp.any(done), restart, lambda _: (state.pipeline_state, state.obs, state.info),
+            None)
+        return state.replace(pipeline_state=pipeline_state, obs=obs,
+                             info={**info, **kept, "key": carry_keys})
+
+    def unstarted(self, rng: jax.Array):
+        """A state of the shape :meth:`reset` returns, holding zeros, every stream marked
+        finished: :meth:`restart_finished` of it is ``reset(rng)`` (the same keys and
+        initial states), and building it costs no physics."""
+        shapes = self._reset_shapes
+        state = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
+        keys = jax.random.split(rng, self.num_envs)
+        n = self.num_envs
+        return state.replace(info={**state.info, "key": keys,
+                                   "terminated": jnp.ones(n, bool),
+                                   "truncated": jnp.zeros(n, bool),
+                                   "valid": jnp.ones(n, bool)})
+
+    @functools.cached_property
+    def _reset_shapes(self):
+        return jax.eval_shape(self.reset, jax.random.PRNGKey(0))
 
 
 @dataclasses.dataclass(frozen=True)

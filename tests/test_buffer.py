@@ -60,24 +60,33 @@ def _stream(seed: int, num_envs: int, obs_size: int, iterations: int, p_end: flo
 
 
 def _drive(capacity, num_envs, n, iterations, p_end, p_invalid, seed=0, obs_size=3,
-           batch=16):
+           batch=16, restart_late=False):
     """Run both buffers over one stream; yields per iteration (ours, reference, batch
-    sampled from ours, batch from the reference)."""
+    sampled from ours, batch from the reference). ``restart_late``: ours is driven as the
+    trainer drives it: the first frames are placeholders, each iteration's next frames
+    are the steps' last observations, and the restarted envs' new first observations
+    replace them at the start of the next iteration (``replay.restart_frames``)."""
     gamma = 0.9
     push = jax.jit(jax.vmap(lambda p, *x: nstep.push(p, *x, gamma=gamma)))
     stream = _stream(seed, num_envs, obs_size, iterations, p_end, p_invalid)
     first = next(stream)
     pairs = jax.vmap(lambda _: nstep.init(n, obs_size, 1))(jnp.arange(num_envs))
     queued = jax.vmap(lambda _: nstep.init(n, None, 1))(jnp.arange(num_envs))
-    ours = replay.init(capacity, jnp.asarray(first[0]), 1, n)
+    placeholder = jnp.full((num_envs, obs_size), 1e9, jnp.float32)
+    ours = replay.init(capacity, placeholder if restart_late else jnp.asarray(first[0]), 1, n)
+    restarting = jnp.ones(num_envs, bool)    # before the first iteration: every env
     reference = PairBuffer(capacity)
     add = jax.jit(replay.add)
+    restart_frames = jax.jit(replay.restart_frames)
     refs = jax.jit(replay.refs)
     sample = jax.jit(replay.sample, static_argnums=2)
     key = jax.random.PRNGKey(seed)
     for step in [first, *stream]:
         obs, action, reward, terminated, truncated, valid, last, nxt = map(jnp.asarray, step)
         done = terminated | truncated
+        if restart_late:
+            ours = restart_frames(ours, obs, restarting)
+            restarting = done
         pairs, out, mask = push(pairs, obs, action, reward, terminated.astype(jnp.float32),
                                 last, done, valid)
         reference.add(jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), out),
@@ -87,7 +96,7 @@ def _drive(capacity, num_envs, n, iterations, p_end, p_invalid, seed=0, obs_size
         queued, out, mask = push(queued, obs_ref, action, reward,
                                  terminated.astype(jnp.float32), next_ref, done, valid)
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), out)
-        ours = add(ours, flat, mask.reshape(-1), nxt, last, ended)
+        ours = add(ours, flat, mask.reshape(-1), last if restart_late else nxt, last, ended)
         key, k = jax.random.split(key)
         yield ours, reference, sample(ours, k, batch), reference.sample(k, batch)
 
@@ -107,9 +116,11 @@ def _same(row, other) -> bool:
     (50, 3, 1, 0.05),    # one-step returns, a capacity that is no multiple of num_envs
     (1000, 2, 3, 0.2),   # never fills: the Table 4 case (capacity = total_steps)
 ])
-def test_same_batches_as_a_buffer_of_pairs(capacity, num_envs, n, p_end):
+@pytest.mark.parametrize("restart_late", [False, True])
+def test_same_batches_as_a_buffer_of_pairs(capacity, num_envs, n, p_end, restart_late):
     checked = 0
-    for ours, reference, got, want in _drive(capacity, num_envs, n, 250, p_end, 0.0):
+    for ours, reference, got, want in _drive(capacity, num_envs, n, 250, p_end, 0.0,
+                                             restart_late=restart_late):
         assert int(ours.size) == reference.size and int(ours.position) == reference.position
         assert int(replay.window(ours)) == reference.size      # nothing evicted
         if reference.size:
@@ -119,8 +130,10 @@ def test_same_batches_as_a_buffer_of_pairs(capacity, num_envs, n, p_end):
     assert checked > 200
 
 
-def test_invalid_steps_are_never_sampled_and_match_the_reference():
-    for ours, reference, got, want in _drive(1000, 2, 3, 200, 0.1, 0.05):
+@pytest.mark.parametrize("restart_late", [False, True])
+def test_invalid_steps_are_never_sampled_and_match_the_reference(restart_late):
+    for ours, reference, got, want in _drive(1000, 2, 3, 200, 0.1, 0.05,
+                                             restart_late=restart_late):
         for g, w in zip(_rows(got), want):
             assert _same(g, w) and np.all(np.isfinite(g[0])) and np.all(np.isfinite(g[4]))
 

@@ -87,6 +87,47 @@ def test_reward_auto_reset_and_truncation(name):
     assert len(t_done) == 9
 
 
+def test_a_restart_at_the_next_iteration_is_the_same_rollout():
+    """The trainer's order (every stream unstarted at first; the finished streams restarted
+    at the start of the next iteration) against reset and the auto-resetting step: the
+    same keys, the same states, the same rewards, the state before a restart being the
+    episode's last."""
+    env = envs.make("point", semantics="sss", num_envs=3, episode_length=4, limit=0.6)
+    key = jax.random.PRNGKey(7)
+    actions = jnp.asarray(np.random.default_rng(1).uniform(-1, 1, (14, 3, 1)), jnp.float32)
+    reference = jax.jit(env.reset)(key)
+    late = jax.jit(env.restart_finished)(env.unstarted(key))
+    # what the next step reads is the same; the last transition's flags, signals and
+    # metrics are the placeholder's (no transition was made)
+    transition = {"signals", "terminal_obs", "terminated", "truncated", "valid", "steps"}
+    assert set(late.info) == set(reference.info)
+    for name in ("pipeline_state", "obs"):
+        for a, b in zip(jax.tree.leaves(getattr(reference, name)),
+                        jax.tree.leaves(getattr(late, name))):
+            np.testing.assert_array_equal(a, b)
+    for name in set(reference.info) - transition:
+        for a, b in zip(jax.tree.leaves(reference.info[name]), jax.tree.leaves(late.info[name])):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+    assert np.asarray(env.unstarted(key).info["terminated"]).all()
+    step, half, restart = (jax.jit(env.step), jax.jit(env.step_without_restart),
+                           jax.jit(env.restart_finished))
+    late = env.unstarted(key)
+    restarts = 0
+    for a in actions:
+        late = half(restart(late), a)
+        reference = step(reference, a)
+        done = np.asarray(late.info["terminated"] | late.info["truncated"])
+        restarts += done.sum()
+        # before its restart a finished stream holds its episode's last observation
+        np.testing.assert_array_equal(late.obs, reference.info["terminal_obs"])
+        np.testing.assert_array_equal(late.reward, reference.reward)
+        np.testing.assert_array_equal(restart(late).obs, reference.obs)
+        for a_, b_ in zip(jax.tree.leaves(restart(late).info["monitor"]),
+                          jax.tree.leaves(reference.info["monitor"])):
+            np.testing.assert_array_equal(a_, b_)
+    assert restarts >= 4
+
+
 def test_termination_is_not_truncation():
     env = envs.make("point", semantics="classical", num_envs=2, episode_length=100,
                     limit=0.6)

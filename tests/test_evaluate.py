@@ -516,3 +516,34 @@ def test_ctrl_c_in_compare_names_the_command_that_resumes_it(tmp_path, capsys, m
     assert command[:len(argv) + 1] == ["jaxstl", *argv]
     run_dir = command[command.index("--run-dir") + 1]
     assert run_dir.startswith("runs/compare-point-") and "--resume-or-start" in command
+
+
+def test_one_rollout_program_for_every_semantics_equals_one_per_semantics():
+    """BestPolicies rolls out every semantics' actors in one program (the physics vmapped
+    over the semantics): the same episodes and metrics as one program per semantics; and
+    under classical semantics the run's own STL return is the classical robustness summed
+    over the episode (both monitors read the same spec as written)."""
+    from agents import sac
+    from agents.config import config_from
+    from agents.evaluate import rollout_program
+
+    names = ("sss", "classical", "lse")
+    config = config_from("quick", "point", semantics=",".join(names), hidden_sizes=(8, 8))
+    nets = sac.make_networks(config, 1)
+    actors = [jax.vmap(lambda k: sac.init(k, nets, 2, 1).actor_params)(
+        jax.random.split(jax.random.PRNGKey(s), 2)) for s in range(len(names))]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *actors)
+    key = jax.random.PRNGKey(3)
+    every, traces = rollout_program(config, names, 4, 30, over_seeds=True)(stacked, key)
+    assert every["MoS"].shape == (3, 2, 4)
+    for s, name in enumerate(names):
+        alone, alone_traces = rollout_program(config, name, 4, 30, over_seeds=True)(actors[s],
+                                                                                     key)
+        for metric in alone:
+            np.testing.assert_allclose(every[metric][s], alone[metric], rtol=1e-6, atol=1e-6,
+                                       err_msg=f"{name} {metric}")
+        np.testing.assert_allclose(traces["robustness"][s], alone_traces["robustness"],
+                                   rtol=1e-6)
+    classical = every["stl_return"][1]
+    np.testing.assert_allclose(classical, every["MoS"][1] * every["length"][1], rtol=1e-5)
+    assert not np.allclose(every["stl_return"][0], classical)   # sss scores otherwise
