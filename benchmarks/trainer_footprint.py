@@ -108,7 +108,9 @@ def table(results: dict, baseline: str) -> str:
     lines = [f"Measured by `python benchmarks/trainer_footprint.py --baseline {baseline}` on "
              f"{results.get('machine', 'this machine')}: each figure is one process pinned "
              "to one core, cold XLA cache, the baseline commit's code and today's on the "
-             "same machine in one session (at most one other measurement on the other core).",
+             "same machine in one session (the other core running at most one other "
+             "measurement or the test suite: compare the ratios, not the seconds across "
+             "tables).",
              "",
              f"| measurement | {baseline} | now | now / then |", "|---|---|---|---|"]
     for env in ("hopper", "humanoid"):
@@ -137,6 +139,20 @@ def table(results: dict, baseline: str) -> str:
                   f"unrolled in one (the Hopper cell measured the same way): peak "
                   f"{tried['peak_rss_gib']:.2f} GiB, time to first update "
                   f"{tried['first_update_s']:.0f} s (five compiles one after another)."]
+    shared = results.get("shared-physics cell hopper")
+    current = results.get("current cell hopper")
+    if shared and current:
+        lines += ["", "Tried and not kept yet: the semantics' physics stepped as one vmapped "
+                  f"computation ({shared['code']}; the Hopper cell measured the same way, "
+                  "beside the other measurements): peak "
+                  f"{shared['peak_rss_gib']:.2f} GiB against {current['peak_rss_gib']:.2f}, "
+                  f"time to first update {shared['first_update_s']:.0f} s against "
+                  f"{current['first_update_s']:.0f} s, a training chunk "
+                  f"{shared['chunk_s']:.0f} s against {current['chunk_s']:.0f} s."]
+    lines += ["", *results.get("notes", [])] if results.get("notes") else []
+    budget = results.get("current budget hopper", {}).get("measured_on")
+    if budget:
+        lines += ["", f"The 15-minute budget's \"now\" was measured on {budget}."]
     for env in ("hopper", "humanoid"):
         old, new = (get(f"{v} first-update {env}", "chunk_s") for v in ("baseline", "current"))
         if old and new:
