@@ -107,7 +107,7 @@ class Trainer:
         key, act_key, update_key = jax.random.split(run.key, 3)
         # the streams whose episode ended at the last iteration (every stream, before the
         # first) start anew; their new first observations replace the frames written then
-        restarting = run.env_state.info["terminated"] | run.env_state.info["truncated"]
+        restarting = env.finished(run.env_state)
         env_state = env.restart_finished(run.env_state)
         buf = replay.restart_frames(run.buffer, env_state.obs, restarting)
         obs = env_state.obs

@@ -196,12 +196,17 @@ class BatchedSTLEnv:
         return nxt.replace(info=info, reward=jnp.where(finite, nxt.reward, 0.0),
                            done=done.astype(jnp.float32), metrics=metrics)
 
+    @staticmethod
+    def finished(state) -> jax.Array:
+        """The streams whose episode ended at the last step: [num_envs] bool."""
+        return state.info["terminated"] | state.info["truncated"]
+
     def restart_finished(self, state):
-        """The streams whose episode ended (``info["terminated"] | info["truncated"]``)
-        continue from a fresh initial state and monitor, drawn with their own keys; every
-        stream's key is split. The step's reward, metrics, signals and the transition's
-        flags stay those of the transition just made."""
-        done = state.info["terminated"] | state.info["truncated"]
+        """The streams whose episode ended (:meth:`finished`) continue from a fresh initial
+        state and monitor, drawn with their own keys; every stream's key is split. The
+        step's reward, metrics, signals and the transition's flags stay those of the
+        transition just made."""
+        done = self.finished(state)
         reset_keys, carry_keys = jax.vmap(jax.random.split, out_axes=1)(state.info["key"])
         kept = {k: state.info[k] for k in ("signals",) + self._TRANSITION}
 
@@ -229,9 +234,9 @@ class BatchedSTLEnv:
         state = jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
         keys = jax.random.split(rng, self.num_envs)
         n = self.num_envs
+        # (the other flags are zeros already: not truncated)
         return state.replace(info={**state.info, "key": keys,
                                    "terminated": jnp.ones(n, bool),
-                                   "truncated": jnp.zeros(n, bool),
                                    "valid": jnp.ones(n, bool)})
 
     @functools.cached_property
