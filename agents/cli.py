@@ -18,7 +18,7 @@ import time
 from typing import Optional, Sequence
 
 from agents.config import (PRESETS, ConfigError, SACConfig, canonical_env, config_from,
-                           error_text)
+                           env_label, error_text)
 from jaxstl import compile_cache
 from jaxstl.cli import CliError, Interrupted, add_monitor_command, run_command
 
@@ -109,6 +109,10 @@ def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) 
         elif field.name == "env":
             group.add_argument(flag, dest="env", metavar="ENV", help=(
                 f"{docs.get('env')} Choices: {', '.join(_env_names())}."))
+            group.add_argument("--xml", dest="env", metavar="FILE", help=(
+                "an env from any MJCF file (its actuators, sensors, joints and bodies; "
+                "jaxstl envs --xml FILE lists its signals), or gym:NAME for gymnasium's "
+                "own model of a benchmark (docs/your-robot.md)"))
         else:
             group.add_argument(flag, dest=field.name, metavar=_metavar(field),
                                help=docs.get(field.name))
@@ -163,7 +167,7 @@ def config_from_args(args) -> tuple[SACConfig, str, bool]:
     config = config_from(args.preset, env, **given)
     _say_what_spec_changed(args.preset, config, given)
     run_dir = args.run_dir or os.path.join(
-        "runs", f"{config.env.replace(':', '.')}-{'-'.join(config.semantics)}-"
+        "runs", f"{env_label(config.env)}-{'-'.join(config.semantics)}-"
                 f"{time.strftime('%Y%m%d-%H%M%S')}")
     return config, run_dir, resume
 
@@ -392,6 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "signals with their units and meanings, its spec, safety part and action "
                     "size: what a --spec may read.")
     env_cmd.add_argument("env", nargs="?", metavar="ENV", help="one env to describe")
+    env_cmd.add_argument("--xml", metavar="FILE",
+                         help="an MJCF file (or gym:NAME): its signals with their units, its "
+                              "observation layout, actions and defaults")
     env_cmd.set_defaults(func=cmd_envs)
 
     plo = sub.add_parser(
@@ -414,6 +421,8 @@ def cmd_envs(args) -> int:
     """Needs only the engine: the specs and signal tables are plain data."""
     from envs.specs import ENV_SPECS, SPEC_FORMS
 
+    if args.xml is not None or (args.env is not None and _is_mjcf_name(args.env)):
+        return _describe_robot(args.xml or args.env)
     if args.env is None:
         width = max(map(len, ENV_SPECS))
         print(f"{'env':{width}}  actions  spec (the paper's, as written)")
@@ -433,6 +442,45 @@ def cmd_envs(args) -> int:
     width = max(map(len, spec.signal_doc))
     for name, meaning in spec.signal_doc.items():
         print(f"    {name:{width}}  {meaning}")
+    return 0
+
+
+def _is_mjcf_name(name: str) -> bool:
+    from envs.mjcf import is_mjcf_name
+
+    return is_mjcf_name(name)
+
+
+def _describe_robot(name: str) -> int:
+    """``jaxstl envs --xml FILE``: what a spec on the file may read, and the env it makes."""
+    _need_rl("envs --xml")
+    from envs.mjcf import load_robot
+
+    with _user_errors(ValueError):
+        robot = load_robot(name)
+    m = robot.mj_model
+    where = "" if robot.path == name else f" ({robot.path})"
+    print(f"{name}{where}: {m.nu} action{'s' * (m.nu != 1)} in [-1, 1], scaled to each actuator's "
+          f"ctrlrange; physics step {m.opt.timestep:g} s, {robot.frame_skip} per control "
+          f"step (control period {m.opt.timestep * robot.frame_skip:g} s); reset noise "
+          f"+-{robot.reset_noise_scale:g} on qpos and qvel")
+    print(f"  spec:       {robot.spec or 'none in the file (pass --spec)'}")
+    if robot.safety:
+        print(f"  safety:     {robot.safety}")
+    if robot.keyframes:
+        print(f"  keyframes:  {', '.join(robot.keyframes)} (--keyframe NAME)")
+    layout = ", ".join(f"{what}: {size}" for what, size in robot.observation_layout)
+    print(f"  observation ({sum(size for _, size in robot.observation_layout)}): {layout}")
+    print("  signals:")
+    width = max(len(s.name) for s in robot.signals)
+    unit_width = max(len(s.unit) for s in robot.signals)
+    for s in robot.signals:
+        print(f"    {s.name:{width}}  {s.unit:{unit_width}}  {s.meaning}")
+    for sensor, kind, lost in robot.dropped_sensors:
+        print(f"  not available: sensor {sensor!r} ({kind}, which MJX cannot compute): "
+              f"{', '.join(lost)}")
+    for signal, why in robot.left_out:
+        print(f"  left out: {signal} ({why})")
     return 0
 
 
@@ -488,7 +536,7 @@ def cmd_compare(args) -> int:
     steps = given.pop("total_steps", None)
     seeds = given.pop("seeds", 1)
     run_dir = args.run_dir or os.path.join(
-        "runs", f"compare-{env.replace(':', '.')}-{time.strftime('%Y%m%d-%H%M%S')}")
+        "runs", f"compare-{env_label(env)}-{time.strftime('%Y%m%d-%H%M%S')}")
     again = shlex.join(["jaxstl", *args.argv] + ([] if args.run_dir else ["--run-dir", run_dir]))
     resume = again if "--resume" in args.argv else f"{again} --resume"
     _say_what_spec_changed(args.preset, config_from(args.preset, env, **given), given)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 from dataclasses import dataclass
 from typing import Optional
 
@@ -135,6 +136,14 @@ class SACConfig:
     solver_iterations: int = _field(
         0, "MJX solver iterations (0: the env's own; benchmarks/mjx_solver.py measures 1).")
     ls_iterations: int = _field(0, "MJX solver line-search iterations (0: the env's own).")
+    frame_skip: int = _field(
+        0, "An MJCF env's physics steps per control step (0: the file's default; gym's "
+           "models: gym's).")
+    reset_noise_scale: float = _field(
+        -1.0, "An MJCF env's reset noise: half-width of the uniform noise on the initial qpos "
+              "and qvel (negative: the default, 0.005; gym's models: gym's).")
+    keyframe: str = _field(
+        "", "An MJCF env's keyframe that episodes start from (empty: the model's qpos0).")
     log_every: int = _field(
         5_000, "Env steps between host syncs (metrics, progress bar); a multiple of num_envs.")
     checkpoint_every: int = _field(
@@ -188,6 +197,14 @@ class SACConfig:
                                   ("ls_iterations", self.ls_iterations)) if v}
 
     @property
+    def model_options(self) -> dict:
+        """An MJCF env's options for envs.make (empty: its defaults; none for another env)."""
+        return {k: v for k, v in (("frame_skip", self.frame_skip),
+                                  ("reset_noise_scale", self.reset_noise_scale),
+                                  ("keyframe", self.keyframe))
+                if v != getattr(SACConfig, k)}
+
+    @property
     def env_backend(self):
         """The backend for envs.make (None: the env's own)."""
         return None if self.backend == "auto" else self.backend
@@ -232,6 +249,40 @@ def _quick(env: str) -> dict:
     # forward, ending the episode early is optimal, and at this budget SSS on Hopper learned
     # exactly that with it on (episode length 116 -> 10 steps between 20k and 35k steps).
     return dict(gamma=0.9999 if env == "swimmer" else 0.99, terminate_when_unhealthy=False)
+
+
+def _is_benchmark(env: str) -> bool:
+    from envs.specs import ENV_SPECS  # here, not at import: the CLI parses before the rl check
+
+    return env in ENV_SPECS
+
+
+def _is_mjcf(env: str) -> bool:
+    from envs.mjcf import is_mjcf_name  # here, not at import: the CLI parses before the rl check
+
+    return is_mjcf_name(env)
+
+
+def preset_env(env: str) -> str:
+    """The benchmark whose preset settings apply to ``env``: the benchmark itself, the one
+    that a gym model (``gym:hopper``) is, else ``env``."""
+    from envs.mjcf import gym_model, is_mjcf_name
+
+    if is_mjcf_name(env):
+        try:
+            model = gym_model(env)
+        except ValueError:
+            return env
+        return env if model is None else model.benchmark
+    return env
+
+
+def env_label(env: str) -> str:
+    """A file-name-safe label of an env for default run directories: an MJCF file's base
+    name (``cartpole`` for ``robots/cartpole.xml``), ``gym.hopper`` for ``gym:hopper``."""
+    if env.lower().endswith(".xml"):
+        return os.path.splitext(os.path.basename(env))[0]
+    return env.replace(":", ".")
 
 
 def _health_is_safety(env: str) -> bool:
@@ -298,7 +349,9 @@ def _crossq(env: str) -> dict:
                 updates_per_step=1, learning_starts=5_000, buffer_size=1_000_000,
                 batch_size=256, hidden_sizes=(256, 256), actor_lr=1e-3, critic_lr=1e-3,
                 alpha_lr=1e-3, adam_beta1=0.5, policy_delay=3, log_every=5_000,
-                checkpoint_every=25_000, eval_every=10_000, spec_form="as-coded")
+                checkpoint_every=25_000, eval_every=10_000,
+                # (the form applies to the paper's specs: another env's is as written)
+                spec_form="as-coded" if _is_benchmark(env) else "as-written")
 
 
 PRESETS = {"paper": _paper, "quick": _quick, "crossq": _crossq}
@@ -313,8 +366,7 @@ FIELD_GROUPS = {
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
-            "solver_iterations",
-            "ls_iterations"),
+            "solver_iterations", "ls_iterations", "frame_skip", "reset_noise_scale", "keyframe"),
     "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
@@ -428,6 +480,17 @@ def validate(config: SACConfig) -> SACConfig:
         _fail("spec_form", config.spec_form, "'as-coded' is how the paper's code read the "
               "paper's specs; a spec of your own (--spec) is trained as written")
 
+    if config.model_options and not _is_mjcf(config.env):
+        name = next(iter(config.model_options))
+        _fail(name, getattr(config, name), f"is an option of an MJCF env (--xml FILE), and "
+              f"{config.env} is not one")
+    if isinstance(config.frame_skip, bool) or not isinstance(config.frame_skip, int) \
+            or config.frame_skip < 0:
+        _fail("frame_skip", config.frame_skip, "must be a non-negative integer (0: the default)")
+    if not isinstance(config.reset_noise_scale, (int, float)) \
+            or config.reset_noise_scale != config.reset_noise_scale:
+        _fail("reset_noise_scale", config.reset_noise_scale, "must be a number")
+
     if not config.semantics:
         _fail("semantics", config.semantics, "name at least one semantics")
     for name in config.semantics:
@@ -478,7 +541,7 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
             raise ConfigError(f"unknown config field {name!r}; fields are: "
                               f"{', '.join(sorted(fields))}")
     env = canonical_env(env)
-    values = {**PRESETS[preset](env), **overrides, "env": env}
+    values = {**PRESETS[preset](preset_env(env)), **overrides, "env": env}
     if overrides.get("spec") and "spec_form" not in overrides:
         values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs
     if overrides.get("spec") and "terminate_when_unsafe" not in overrides:

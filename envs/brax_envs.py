@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 import jaxstl
-from envs import quiet
+from envs import mjcf, quiet
 from envs.specs import EnvSpec, check_unsafe_termination, get_spec, resolve_spec
 
 __all__ = ["make", "register", "default_formula", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
@@ -317,8 +317,16 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     spec's safety part as the health check; ValueError without one). ``options`` go to the
     Brax env's constructor."""
     sem = jaxstl.semantics(semantics)
-    entry = _registered(name)
-    if entry is not None:
+    robot = _robot(name)
+    entry = None if robot is not None else _registered(name)
+    if robot is not None:   # an MJCF file: its signals, and the paper's spec for gym's models
+        bench, factory, signals = mjcf.paper_spec(robot), None, None
+        names, default_spec, default_safety = robot.signal_names, robot.spec, robot.safety
+        mjcf.check_reads(robot, spec or default_spec, safety or default_safety)
+        if spec is None and default_spec is None:
+            raise ValueError(f"{name} defines no spec (a <custom><text name=\"jaxstl_spec\" "
+                             "data=\"...\"/></custom> entry): pass spec=")
+    elif entry is not None:
         factory, default_spec, signals, names, default_safety = entry
         bench = None
     else:
@@ -332,6 +340,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     check_unsafe_termination(terminate_when_unsafe, safety, formula)
     if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
         backend = "generalized" if bench is not None and bench.name == "swimmer" else "mjx"
+    if robot is not None and backend != "mjx":
+        raise ValueError(f"an MJCF env runs on backend='mjx' only (got {backend!r})")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; choose one of {', '.join(BACKENDS)}")
     if num_envs is not None and (isinstance(num_envs, bool) or not isinstance(num_envs, int)
@@ -349,11 +359,19 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     for key, value in solver.items():
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"solver option {key!r} must be a positive integer, got {value!r}")
-    if solver and (backend != "mjx" or bench is None):
+    if solver and robot is None and (backend != "mjx" or bench is None):
         raise ValueError("solver options apply to the six benchmarks on backend='mjx' only "
                          f"(got {name!r} on {backend!r}); set a registered env's own model")
 
-    if bench is None:
+    unknown = sorted(set(options) - set(mjcf.MODEL_OPTIONS))
+    if robot is not None and unknown:
+        raise ValueError(f"unknown option {unknown[0]!r} for an MJCF env; choose "
+                         f"{', '.join(mjcf.MODEL_OPTIONS)}")
+    if robot is not None:
+        env = mjcf.make_env(robot, terminate_when_unhealthy=terminate_when_unhealthy,
+                            solver=solver, **options)
+        signals = mjcf.signal_reader(robot)
+    elif bench is None:
         env = factory(**options)
     else:
         if bench.name == "swimmer" and backend != "generalized":
@@ -372,10 +390,15 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
             options = {"terminate_when_unhealthy": terminate_when_unhealthy, **options}
         env = brax_envs.get_environment(bench.brax_name, backend=backend, **options)
         signals = benchmark_signals(bench, env)
-    if solver:
+    if solver and robot is None:
         env.sys = env.sys.tree_replace({f"opt.{k}": v for k, v in solver.items()})
     stl = STLEnv(env, formula, sem, signals, safety, terminate_when_unsafe)
     return stl if num_envs is None else BatchedSTLEnv(stl, num_envs, episode_length)
+
+
+def _robot(name: str):
+    """The :class:`envs.mjcf.Robot` of an MJCF env name (``*.xml``, ``gym:NAME``), else None."""
+    return mjcf.load_robot(name) if mjcf.is_mjcf_name(name) else None
 
 
 def _registered(name: str) -> Optional[tuple]:
@@ -399,6 +422,9 @@ def _benchmark(name: str) -> EnvSpec:
 def signal_names(name: str) -> tuple:
     """The signals a spec on env ``name`` may read (a benchmark's or a registered env's);
     ValueError naming the known envs for any other name."""
+    robot = _robot(name)
+    if robot is not None:
+        return robot.signal_names
     entry = _registered(name)
     return entry[3] if entry is not None else tuple(_benchmark(name).signal_doc)
 
@@ -411,7 +437,12 @@ def spec_texts(name: str, spec: Optional[str] = None,
     given otherwise is the spec's top-level always part."""
     from envs.specs import always_part
 
-    if spec is None:
+    robot = _robot(name)
+    if spec is None and robot is not None:
+        if robot.spec is None:
+            raise ValueError(f"{name} defines no spec: pass one")
+        spec, safety = robot.spec, safety or robot.safety
+    elif spec is None:
         entry = _registered(name)
         if entry is None:
             bench = get_spec(name)
@@ -426,6 +457,14 @@ def spec_texts(name: str, spec: Optional[str] = None,
 def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
     """The reward formula ``make(name, semantics, spec_form=...)`` uses by default: the
     benchmark's spec in that form, normalised for AGM (built without any env)."""
+    robot = _robot(name)
+    if robot is not None:
+        if robot.gym is not None:
+            return resolve_spec(name, semantics, spec_form=spec_form,
+                                bench=mjcf.paper_spec(robot)).formula
+        if robot.spec is None:
+            raise ValueError(f"{name} defines no spec: pass one")
+        return jaxstl.parse(robot.spec)
     entry = _registered(name)
     if entry is not None:
         return jaxstl.parse(entry[1])
