@@ -176,7 +176,9 @@ def _say_what_spec_changed(preset: str, config: SACConfig, given: dict) -> None:
     """``--spec`` switches two preset settings that are for the paper's specs (the spec
     form and the unsafe termination, agents.config.config_from): said on stderr, so that
     it is not silent."""
-    if not given.get("spec"):
+    from agents.config import is_own_model
+
+    if not given.get("spec") or is_own_model(config.env):   # (a file's settings follow its spec)
         return
     preset_values = config_from(preset, config.env)
     changed = [f"{name} {getattr(config, name)!r} (the preset's: "

@@ -263,6 +263,27 @@ def _is_mjcf(env: str) -> bool:
     return is_mjcf_name(env)
 
 
+def is_own_model(env: str) -> bool:
+    """An MJCF file that is not one of gym's models."""
+    from envs.mjcf import is_mjcf_name
+
+    return is_mjcf_name(env) and not env.lower().startswith("gym:")
+
+
+def _model_spec_has_safety(env: str, spec: Optional[str], safety: Optional[str]) -> bool:
+    """Whether the spec a run on an MJCF file trains on (``spec``, else the file's) has a
+    safety part (``safety``, the file's, or its top-level always part)."""
+    from envs.brax_envs import spec_texts
+
+    with input_errors():
+        try:
+            return spec_texts(env, spec or None, safety or None)[1] is not None
+        except ValueError:
+            if spec:
+                raise
+            return False   # the file defines no spec: envs.make says so
+
+
 def preset_env(env: str) -> str:
     """The benchmark whose preset settings apply to ``env``: the benchmark itself, the one
     that a gym model (``gym:hopper``) is, else ``env``."""
@@ -546,6 +567,12 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
         values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs
     if overrides.get("spec") and "terminate_when_unsafe" not in overrides:
         values["terminate_when_unsafe"] = False   # so is its Swimmer safety check
+    if "terminate_when_unsafe" not in overrides and is_own_model(env):
+        # a file of your own has no health check but its spec's safety part: a violation
+        # ends the training episode (on the example cart-pole, without it the learner saw
+        # 950 steps of a hanging pole per episode and never balanced it: docs/your-robot.md)
+        values["terminate_when_unsafe"] = _model_spec_has_safety(env, values.get("spec"),
+                                                                 values.get("safety"))
     if not values.get("terminate_when_unsafe") and "terminate_when_unsafe_from" not in overrides:
         values["terminate_when_unsafe_from"] = 0  # the preset's delay of a check now off
     if isinstance(values.get("semantics"), str):

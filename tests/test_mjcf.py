@@ -287,3 +287,39 @@ def test_envs_lists_a_files_signals_with_units(floating, capsys):
     assert "4 per control step (control period 0.008 s)" in out
     assert main(["envs", "--xml", "gym:nope"]) == 2
     assert "unknown gym model 'gym:nope'; choose one of gym:hopper" in capsys.readouterr().err
+
+
+def test_an_own_file_ends_training_episodes_at_a_violation_gyms_models_as_the_benchmark():
+    from agents.config import config_from
+
+    own = config_from("crossq", CARTPOLE)
+    assert own.terminate_when_unsafe and own.spec_form == "as-written"
+    # a spec without a safety part has nothing to watch
+    assert not config_from("crossq", CARTPOLE, spec="eventually[0,5](x > 0.1)").terminate_when_unsafe
+    assert config_from("crossq", CARTPOLE, terminate_when_unsafe=False).terminate_when_unsafe is False
+    # gym's models take their benchmark's preset: Walker2d's health check, both as coded
+    hopper, walker = config_from("crossq", "gym:hopper"), config_from("crossq", "gym:walker2d")
+    assert (hopper.terminate_when_unhealthy, walker.terminate_when_unhealthy) == (False, True)
+    assert hopper.spec_form == walker.spec_form == "as-coded"
+    assert walker.total_steps == config_from("crossq", "walker2d").total_steps
+
+
+def test_the_example_cartpole_learns_its_own_spec(tmp_path, capsys):
+    """examples/robots/cartpole.xml, trained on the spec in the file with 30k env steps
+    (about 4 minutes on 2 CPU cores), satisfies it in at least 18 of 20 stochastic
+    evaluation episodes of 1000 steps; the run directory names the file, and an evaluation
+    reads it from there."""
+    import json
+
+    from agents.cli import main
+
+    run = tmp_path / "cartpole"
+    assert main(["train", "--xml", CARTPOLE, "--steps", "30000", "--run-dir", str(run),
+                 "--no-progress"]) == 0
+    config = json.loads((run / "config.json").read_text())
+    assert config["env"] == CARTPOLE and config["terminate_when_unsafe"] is True
+    assert main(["evaluate", str(run), "--episodes", "20"]) == 0
+    summary = json.loads((run / "eval-last" / "evaluation.json").read_text())
+    assert summary["spec"] == mjcf.load_robot(CARTPOLE).spec
+    sat = summary["results"]["sss/seed0"]["SAT"]
+    assert sat["count"] >= 18, sat

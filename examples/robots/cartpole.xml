@@ -5,18 +5,18 @@ hinge, and a site at the pole's tip read by a frame-position sensor.
   jaxstl envs --xml examples/robots/cartpole.xml          (its signals)
   jaxstl train --xml examples/robots/cartpole.xml --steps 30000 --time-budget-min 5
 
-The spec below is the file's default (the custom text jaxstl_spec): within 50 control steps
-(1 s) bring the cart 0.5 m to the right of where it started, and for the whole episode keep
-the pole's tip above 0.55 m (the pole within about 24 degrees of upright) and the cart
-within 1.2 m of the middle. Every name it reads comes from this file: x is the cart's
-position (the cart is the model's base, on a slide joint), tip_z the sensor's height.
+The spec below is the file's default (the custom text jaxstl_spec): within 100 control
+steps (2 s) bring the cart 0.3 m right of the middle, and all the while keep the pole's
+tip above 0.55 m (the pole within about 24 degrees of upright) and the cart within 1 m of
+the middle. Every name it reads comes from this file: x is the cart's position (the cart
+is the model's base, on a slide joint), tip_z the sensor's height. docs/your-robot.md.
 -->
 <mujoco model="cartpole">
   <compiler angle="radian"/>
   <option timestep="0.01"/>
   <custom>
     <text name="jaxstl_spec"
-          data="eventually[0,50](x > 0.5) and always[0,50]((tip_z > 0.55) and (abs(x) &lt; 1.2))"/>
+          data="eventually[0,100](x > 0.3) and always[0,50]((tip_z > 0.55) and (abs(x) &lt; 1))"/>
   </custom>
   <default>
     <geom contype="0" conaffinity="0"/>
