@@ -431,6 +431,8 @@ def cmd_envs(args) -> int:
         for name, spec in ENV_SPECS.items():
             print(f"{name:{width}}  {spec.action_size:7d}  {spec.spec}")
         print("\njaxstl envs ENV: its signals; jaxstl train --env ENV --spec TEXT: your own spec")
+        print("jaxstl envs --xml FILE: the signals of any MJCF file (gym:NAME: gymnasium's "
+              "model of a benchmark); jaxstl train --xml FILE: train on it")
         return 0
     spec = ENV_SPECS.get(args.env.lower())
     if spec is None:

@@ -89,7 +89,10 @@ def table_rows(env: str, per_semantics: dict) -> list[dict]:
     """One row per semantics from ``{semantics: [per-episode metric dicts, one per
     seed]}``: mean and std over all episodes pooled; SAT as a count out of the total."""
     rows = []
-    paper = PAPER_TABLE4.get(env, {})
+    from agents.config import preset_env
+
+    # the paper trained on gym's models: gym:hopper's rows sit beside Hopper's
+    paper = PAPER_TABLE4.get(preset_env(env), {})
     for name, seeds in per_semantics.items():
         row = {"semantics": name}
         # episodes whose physics went non-finite are counted, not averaged: their last

@@ -91,7 +91,9 @@ def _gym_action_high(env_name: str) -> float:
 
 
 def _distance(env_name: str, signals: dict) -> jax.Array:
-    if env_name == "ant":
+    from agents.config import preset_env
+
+    if preset_env(env_name) == "ant":   # Ant and gym's model of it: the distance in the plane
         return jnp.hypot(signals["x"], signals["y"])
     return signals.get("x", jnp.zeros(()))
 

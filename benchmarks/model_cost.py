@@ -1,0 +1,72 @@
+"""What one env step costs on Brax's port of a benchmark against gymnasium's own model of
+it (``--xml gym:NAME``), in one run: the STL env (``envs.STLEnv``) vmapped over the
+trainer's 2 streams and driven by one jitted ``lax.scan`` of zero actions, best of three.
+
+Gym's Hopper and Walker2d files integrate with RK4 and leave MuJoCo's solver at its
+defaults (100 iterations, 50 line-search steps); Brax's ports use Euler and 4 iterations.
+A third row runs gym's model with the solver set to the port's 4 iterations, so that the
+two causes can be told apart.
+
+    python benchmarks/model_cost.py [--envs hopper,walker2d] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+
+import jax
+import jax.numpy as jnp
+
+import envs
+from _common import ROOT, best_time
+from jaxstl.atomic import write_json
+
+
+def steps_per_second(name: str, num_envs: int, steps: int, solver=None) -> dict:
+    env = envs.make(name, semantics="sss", solver=solver)
+    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+    state = jax.block_until_ready(jax.jit(jax.vmap(env.reset))(keys))
+    action = jnp.zeros((num_envs, env.action_size))
+    rollout = jax.jit(lambda s: jax.lax.scan(
+        lambda c, _: (jax.vmap(env.step)(c, action), None), s, None, length=steps)[0])
+    jax.block_until_ready(rollout(state))   # compile
+    seconds = best_time(lambda: rollout(state), 3) / steps
+    model = env.env.sys.mj_model
+    return {"env": name, "solver": solver or {}, "integrator": int(model.opt.integrator),
+            "iterations": int(model.opt.iterations),
+            "timestep": float(model.opt.timestep), "control_period": float(env.dt),
+            "steps_per_s": num_envs / seconds}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--envs", default="hopper,walker2d")
+    parser.add_argument("--num-envs", type=int, default=2)
+    parser.add_argument("--steps", type=int, default=50, help="scan length per timing")
+    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" /
+                                             "model_cost.json"))
+    args = parser.parse_args()
+    rows = []
+    for name in args.envs.split(","):
+        port = steps_per_second(name, args.num_envs, args.steps)
+        rows.append(port)
+        for solver in (None, {"iterations": 4, "ls_iterations": 50}):
+            rows.append(steps_per_second(f"gym:{name}", args.num_envs, args.steps, solver))
+        for r in rows[-3:]:
+            r["relative_to_port"] = r["steps_per_s"] / port["steps_per_s"]
+    names = {0: "Euler", 1: "RK4", 2: "implicit", 3: "implicitfast"}
+    print(f"{args.num_envs} envs, {platform.processor() or platform.machine()}, "
+          f"jax {jax.__version__}")
+    print("| env | integrator | solver iterations | physics step (s) | control step (s) "
+          "| env steps/s | vs Brax's port |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['env']} | {names.get(r['integrator'], r['integrator'])} | {r['iterations']} "
+              f"| {r['timestep']:g} | {r['control_period']:g} | {r['steps_per_s']:,.0f} "
+              f"| {r['relative_to_port']:.2f}x |")
+    write_json(args.out, {"num_envs": args.num_envs, "steps": args.steps, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
