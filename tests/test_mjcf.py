@@ -323,3 +323,26 @@ def test_the_example_cartpole_learns_its_own_spec(tmp_path, capsys):
     assert summary["spec"] == mjcf.load_robot(CARTPOLE).spec
     sat = summary["results"]["sss/seed0"]["SAT"]
     assert sat["count"] >= 18, sat
+
+
+def test_the_files_own_defaults_and_the_default_control_period(tmp_path, floating):
+    """A file may carry its spec, safety part, frame skip and reset noise as custom
+    entries; without them the control period is the fewest physics steps of >= 20 ms."""
+    robot = mjcf.load_robot(floating)
+    assert robot.frame_skip == 4 and robot.reset_noise_scale == 0.005   # 0.005 s steps
+    assert robot.spec is None
+    path = tmp_path / "own.xml"
+    path.write_text(FLOATING.replace('<worldbody>', '''<custom>
+    <text name="jaxstl_spec" data="eventually[0,10](vx &gt; 0.1) and always[0,5](z &gt; 0.2)"/>
+    <text name="jaxstl_safety" data="always[0,5](z &gt; 0.3)"/>
+    <numeric name="jaxstl_frame_skip" data="3"/>
+    <numeric name="jaxstl_reset_noise" data="0.02"/>
+  </custom>
+  <worldbody>''', 1))
+    own = mjcf.load_robot(str(path))
+    assert (own.frame_skip, own.reset_noise_scale) == (3, 0.02)
+    assert envs.spec_texts(str(path)) == ("eventually[0,10](vx > 0.1) and always[0,5](z > 0.2)",
+                                          "always[0,5](z > 0.3)")
+    env = envs.make(str(path), semantics="classical")
+    assert env.dt == pytest.approx(0.015)
+    assert str(env.safety_monitor.formula) == "(always[0,5] (z > 0.3))"
