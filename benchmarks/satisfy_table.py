@@ -41,6 +41,7 @@ def row(item: str) -> list[str]:
         rows = list(csv.DictReader(fh))
     wall = max(float(r["wall_s"]) for r in rows)
     path = os.path.join(eval_dir, "evaluation.json") if eval_dir else _best_evaluation(run_dir)
+    eval_dir = eval_dir or os.path.dirname(path)   # (a bare RUN: where its best evaluation is)
     with open(path) as fh:
         ev = json.load(fh)
     out = []
