@@ -421,9 +421,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_envs(args) -> int:
     """Needs only the engine: the specs and signal tables are plain data."""
+    from envs.mjcf import is_mjcf_name
     from envs.specs import ENV_SPECS, SPEC_FORMS
 
-    if args.xml is not None or (args.env is not None and _is_mjcf_name(args.env)):
+    if args.xml is not None or (args.env is not None and is_mjcf_name(args.env)):
         return _describe_robot(args.xml or args.env)
     if args.env is None:
         width = max(map(len, ENV_SPECS))
@@ -447,12 +448,6 @@ def cmd_envs(args) -> int:
     for name, meaning in spec.signal_doc.items():
         print(f"    {name:{width}}  {meaning}")
     return 0
-
-
-def _is_mjcf_name(name: str) -> bool:
-    from envs.mjcf import is_mjcf_name
-
-    return is_mjcf_name(name)
 
 
 def _describe_robot(name: str) -> int:

@@ -323,9 +323,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
         bench, factory, signals = mjcf.paper_spec(robot), None, None
         names, default_spec, default_safety = robot.signal_names, robot.spec, robot.safety
         mjcf.check_reads(robot, spec or default_spec, safety or default_safety)
-        if spec is None and default_spec is None:
-            raise ValueError(f"{name} defines no spec (a <custom><text name=\"jaxstl_spec\" "
-                             "data=\"...\"/></custom> entry): pass spec=")
+        if spec is None:
+            robot.required_spec()
     elif entry is not None:
         factory, default_spec, signals, names, default_safety = entry
         bench = None
@@ -363,11 +362,11 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
         raise ValueError("solver options apply to the six benchmarks on backend='mjx' only "
                          f"(got {name!r} on {backend!r}); set a registered env's own model")
 
-    unknown = sorted(set(options) - set(mjcf.MODEL_OPTIONS))
-    if robot is not None and unknown:
-        raise ValueError(f"unknown option {unknown[0]!r} for an MJCF env; choose "
-                         f"{', '.join(mjcf.MODEL_OPTIONS)}")
     if robot is not None:
+        unknown = sorted(set(options) - set(mjcf.MODEL_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown option {unknown[0]!r} for an MJCF env; choose "
+                             f"{', '.join(mjcf.MODEL_OPTIONS)}")
         env = mjcf.make_env(robot, terminate_when_unhealthy=terminate_when_unhealthy,
                             solver=solver, **options)
         signals = mjcf.signal_reader(robot)
@@ -439,9 +438,7 @@ def spec_texts(name: str, spec: Optional[str] = None,
 
     robot = _robot(name)
     if spec is None and robot is not None:
-        if robot.spec is None:
-            raise ValueError(f"{name} defines no spec: pass one")
-        spec, safety = robot.spec, safety or robot.safety
+        spec, safety = robot.required_spec(), safety or robot.safety
     elif spec is None:
         entry = _registered(name)
         if entry is None:
@@ -462,9 +459,7 @@ def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
         if robot.gym is not None:
             return resolve_spec(name, semantics, spec_form=spec_form,
                                 bench=mjcf.paper_spec(robot)).formula
-        if robot.spec is None:
-            raise ValueError(f"{name} defines no spec: pass one")
-        return jaxstl.parse(robot.spec)
+        return jaxstl.parse(robot.required_spec())
     entry = _registered(name)
     if entry is not None:
         return jaxstl.parse(entry[1])

@@ -335,6 +335,13 @@ class Robot:
                 ("sensordata (every sensor MJX computes, in the file's order)",
                  self.mj_model.nsensordata)]
 
+    def required_spec(self) -> str:
+        """The file's default spec; ValueError saying how to give one where it has none."""
+        if self.spec is None:
+            raise ValueError(f"{self.name} defines no spec (a <custom><text name=\"jaxstl_spec\" "
+                             "data=\"...\"/></custom> entry): pass one")
+        return self.spec
+
     def missing_signals(self, names) -> list[tuple[str, str, str]]:
         """``(signal, sensor, sensor type)`` for each of ``names`` that a dropped sensor
         would have defined."""
@@ -451,6 +458,8 @@ def signal_reader(robot: Robot) -> Callable:
     """``(previous pipeline state or None, pipeline state, action) -> {name: value}``."""
     import jax.numpy as jnp
 
+    from envs.specs import _rms   # the benchmarks' action magnitude, the same u
+
     base = _base_body(robot.mj_model)
     by_field: dict[str, list[tuple[str, int]]] = {}
     for s in robot.signals:
@@ -459,7 +468,7 @@ def signal_reader(robot: Robot) -> Callable:
     def read(previous, state, action):
         fields = {"qpos": state.qpos, "qvel": state.qvel, "sensordata": state.sensordata,
                   "xpos": state.x.pos.reshape(-1), "xvel": state.xd.vel.reshape(-1),
-                  "u": jnp.sqrt(jnp.mean(jnp.square(action)))[None]}
+                  "u": _rms(action)[None]}
         if base is not None:
             fields["base"] = jnp.concatenate([state.x.pos[base - 1], state.xd.vel[base - 1],
                                               _quaternion_to_euler(state.x.rot[base - 1])])
