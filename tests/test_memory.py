@@ -6,6 +6,13 @@ one with a replay capacity of 600 thousand transitions and one with 6 thousand; 
 difference of their peak RSS (``VmHWM``) is what the buffers cost, copies included (a
 chunk that did not update the buffer in place, or a checkpoint that copied it, would show
 here). ``memory_needed`` must account for it within a few percent, never below it.
+
+Each process compiles the chunk program first, gives the compile's memory back and then
+resets its peak counter (``/proc/self/clear_refs``, value 5): the compile's transient
+(about 350 MB here) does not depend on the capacity, but where it lands beside the
+buffers' allocation does (glibc's arenas): measured with it, the difference came out 5-9%
+above ``memory_needed`` in repeated runs of these two processes, while the steady RSS
+after the chunks differed by 0.98 of it.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ class Wide(PointMass):
 envs.register("wide-point", Wide, POINT_SPEC, point_signals, ("x", "v", "u"),
               safety=POINT_SAFETY)
 from agents.config import config_from
+from agents.program import return_freed_memory
 from agents.train import memory_needed, prepare, train
 
 capacity = int(sys.argv[1])
@@ -46,10 +54,16 @@ config = config_from("crossq", "wide-point", semantics=("sss", "classical"),
                      hidden_sizes=(32, 32), batch_size=64, episode_length=50,
                      checkpoint_every=capacity, eval_every=0)
 trainer = prepare(config)
+trainer.compile(trainer.abstract_runs())     # train() finds it compiled; the compile's
+return_freed_memory()                         # memory goes back before the peak is reset
+with open("/proc/self/clear_refs", "w") as fh:
+    fh.write("5")                             # VmHWM := VmRSS
+status = lambda key: [int(l.split()[1]) * 1024 for l in open("/proc/self/status")
+                      if l.startswith(key)][0]
+before = status("VmRSS")
 train(config, os.path.join(tempfile.mkdtemp(), "run"), progress=False, trainer=trainer)
-peak = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM")][0]
-print(json.dumps({"peak": peak, "need": memory_needed(config, trainer.obs_size,
-                                                       trainer.action_size)}))
+print(json.dumps({"peak": status("VmHWM") - before,
+                  "need": memory_needed(config, trainer.obs_size, trainer.action_size)}))
 """
 
 
