@@ -41,6 +41,10 @@ def _parse_field(field: dataclasses.Field, text):
         return text
     try:
         if name in ("semantics",):
+            if text.strip().lower() == "all":
+                from agents.config import SEMANTICS_NAMES
+
+                return tuple(SEMANTICS_NAMES)
             return tuple(s.strip() for s in text.split(",") if s.strip())
         if name in ("hidden_sizes", "critic_hidden_sizes"):
             return tuple(int(s) for s in text.split(",") if s.strip())
@@ -416,7 +420,83 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a legend label per run, in order (default: directory names)")
     plo.add_argument("--title", default="", help="figure title")
     plo.set_defaults(func=cmd_plot)
+
+    swp = sub.add_parser(
+        "sweep", allow_abbrev=False,
+        help="a grid of compare cells (envs x seeds) on Ray: this machine or a cluster",
+        usage="jaxstl sweep --env ENV[,ENV...] --seeds 1-3 --run-dir DIR [--address ADDR] "
+              "[--cpus-per-cell N] [compare flags]\n       jaxstl sweep --status DIR",
+        description="Run every (env, seed) of a grid as one `jaxstl compare` cell (all the "
+                    "named semantics in one program) in DIR/ENV-seedN, each a Ray task with "
+                    "its cores and memory: on a Ray cluster started here for the sweep (the "
+                    "default) or on the one at --address. A finished cell is not started "
+                    "again, a cell whose worker died is retried and resumes from its "
+                    "checkpoint, a cell refused on its input is reported and the others go "
+                    "on. Every other flag goes to each cell's `jaxstl compare` "
+                    "(docs/sweeps.md).")
+    swp.add_argument("--env", default="", metavar="ENV[,ENV...]",
+                     help="the envs of the grid (benchmarks, module:function or gym:NAME)")
+    swp.add_argument("--xml", action="append", default=[], metavar="FILE",
+                     help="an MJCF file as one more env of the grid (repeatable)")
+    swp.add_argument("--seeds", default="0", metavar="SEEDS",
+                     help="the seeds of the grid: 1-3, 0,2,5 or 0-2,7 (default 0)")
+    swp.add_argument("--run-dir", help="the sweep's directory: a cell per ENV-seedN in it (on "
+                                       "a cluster: a path every node sees)")
+    swp.add_argument("--address", default=None,
+                     help="a running Ray cluster to join (auto, or HOST:PORT); default: "
+                          "start one on this machine for the sweep")
+    swp.add_argument("--cpus-per-cell", type=int, default=1,
+                     help="cores per cell, each cell pinned to its own (default 1)")
+    swp.add_argument("--gpus-per-cell", type=float, default=0.0,
+                     help="GPUs per cell (a cell per GPU: 1; default 0)")
+    swp.add_argument("--memory-per-cell", type=float, default=None, metavar="GIB",
+                     help="memory Ray reserves per cell (default: the cell's replay buffers "
+                          "plus 3.6 GiB for its compiles)")
+    swp.add_argument("--retries", type=int, default=3,
+                     help="times a cell whose worker or process died is started again (3)")
+    swp.add_argument("--no-progress", action="store_true",
+                     help="no table of the cells while they run, only the summary")
+    swp.add_argument("--status", metavar="DIR",
+                     help="print the table of the sweep in DIR from its directories and exit")
+    swp.set_defaults(func=cmd_sweep)
     return parser
+
+
+def cmd_sweep(args) -> int:
+    from rich.console import Console
+
+    from agents import sweep
+
+    if args.status:
+        if args.cell_args or args.env or args.xml:
+            raise CliError("--status reads a sweep's directory and takes no other flags")
+        rows = sweep.read_sweep(args.status)
+        Console(width=200).print(sweep.render_table(rows, title=f"sweep {args.status}"))
+        print("\n".join(sweep.summary_lines(rows)))
+        return 0
+    if not args.run_dir:
+        raise CliError("--run-dir is required (the sweep's directory; a cell per ENV-seedN "
+                       "in it)")
+    envs = [e.strip() for e in args.env.split(",") if e.strip()]
+    envs += [os.path.abspath(f) if f.lower().endswith(".xml") else f for f in args.xml]
+    if not envs:
+        raise CliError("--env (or --xml) is required: the envs of the grid")
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:
+        raise CliError("`jaxstl sweep` needs Ray: pip install 'jaxstl[sweep]' (from a "
+                       "checkout: pip install -e '.[rl,sweep]')")
+    seeds = sweep.parse_seeds(args.seeds)
+    rows = sweep.sweep(envs, seeds, args.cell_args, args.run_dir, address=args.address,
+                       cpus_per_cell=args.cpus_per_cell, gpus_per_cell=args.gpus_per_cell,
+                       memory_per_cell=args.memory_per_cell, retries=args.retries,
+                       progress=not args.no_progress,
+                       command=shlex.join(["jaxstl", *args.argv]))
+    print("\n".join(sweep.summary_lines(rows)))
+    print(f"cells in {args.run_dir}; jaxstl sweep --status {shlex.quote(args.run_dir)} "
+          "shows them; python benchmarks/table4.py "
+          f"{shlex.quote(args.run_dir)} tabulates them")
+    return 0 if all(r["state"] == "done" for r in rows) else 1
 
 
 def cmd_envs(args) -> int:
@@ -602,7 +682,11 @@ def cmd_evaluate(args) -> int:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(argv)
+    args, rest = parser.parse_known_args(argv)
+    if args.command == "sweep":
+        args.cell_args = rest   # each cell's compare flags (checked by agents.sweep.plan)
+    elif rest:
+        parser.parse_args(argv)   # argparse's own message for the flags it does not know
     args.argv = argv   # the command as typed: what an interrupted compare resumes with
     if args.command not in ("monitor", "envs", "plot"):   # plot checks its one need itself
         command = args.func

@@ -72,7 +72,8 @@ class SACConfig:
     env: str = _field("hopper", "Env name (one of envs.ENV_SPECS or a registered one).")
     semantics: tuple = _field(
         ("sss",),
-        "STL semantics of the reward; several train side by side in one compiled program.")
+        "STL semantics of the reward; several train side by side in one compiled program "
+        "(all: the five).")
     seeds: int = _field(
         1, "Independent runs per semantics, vmapped in one program (seed0, seed0+1, ...).")
     seed: int = _field(0, "First seed.")

@@ -67,3 +67,22 @@ class Drifter(PointMass):
     def step(self, state, action):
         nxt = super().step(state, action)
         return nxt.replace(done=state.done)
+
+
+def point():
+    """The point mass as a command-line env (``--env tests.toy_env:point``, from the
+    repository's root): what the sweep's tests run as cells."""
+    import envs
+
+    return envs.EnvDefinition(PointMass, POINT_SPEC, point_signals, ("x", "v", "u"),
+                              POINT_SAFETY)
+
+
+def point_without_position():
+    """The point mass without its ``x`` signal: a spec reading ``x`` is refused on it."""
+    import envs
+
+    def signals(previous, current, action):
+        return {"v": current.qvel[0], "u": jnp.abs(action[0])}
+
+    return envs.EnvDefinition(PointMass, "eventually[0,3](v > 0.2)", signals, ("v", "u"))
