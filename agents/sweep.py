@@ -43,7 +43,7 @@ from typing import Optional, Sequence
 from agents.config import ConfigError, env_label
 from jaxstl.atomic import write_json
 
-__all__ = ["Cell", "parse_seeds", "plan", "run_cell", "read_cell", "read_sweep", "sweep",
+__all__ = ["Cell", "parse_seeds", "grid", "check_envs", "run_cell", "read_cell", "read_sweep", "sweep",
            "COMPILE_MEMORY", "CellCrashed"]
 
 # What a cell holds beside its replay buffers (agents.train.memory_needed): XLA's compile of
@@ -137,24 +137,27 @@ def cell_memory(env: str, parsed) -> int:
     return memory_needed(config, trainer.obs_size, trainer.action_size) + COMPILE_MEMORY
 
 
-def plan(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str],
-         memory_per_cell: Optional[float] = None) -> tuple[list[Cell], dict]:
-    """The grid's cells, env by env, and ``{env: message}`` for the envs whose cells
-    ``jaxstl compare`` would refuse (their cells are not started; the others are)."""
-    parsed = check_compare_args(compare_args)
-    cells, refused = [], {}
+def grid(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]) -> list[Cell]:
+    """The grid's cells, env by env (their memory not yet known)."""
+    return [Cell(env, seed, cell_name(env, seed), ("--env", env, "--seed", str(seed),
+                                                    *compare_args))
+            for env in envs for seed in seeds]
+
+
+def check_envs(envs: Sequence[str], parsed, memory_per_cell: Optional[float] = None
+               ) -> tuple[dict, dict]:
+    """``({env: bytes a cell needs}, {env: message})``: the second for the envs whose
+    cells ``jaxstl compare`` would refuse (they are not started; the others are)."""
+    memory, refused = {}, {}
     for env in envs:
         try:
-            memory = cell_memory(env, parsed)
+            memory[env] = cell_memory(env, parsed)
         except ConfigError as err:
             refused[env] = str(err)
             continue
         if memory_per_cell:
-            memory = int(memory_per_cell * 2**30)
-        for seed in seeds:
-            args = ("--env", env, "--seed", str(seed), *compare_args)
-            cells.append(Cell(env, seed, cell_name(env, seed), args, memory))
-    return cells, refused
+            memory[env] = int(memory_per_cell * 2**30)
+    return memory, refused
 
 
 # ---- one cell, inside a Ray task ---------------------------------------------------------
@@ -340,25 +343,36 @@ def _recent(record: dict) -> bool:
 
 
 def read_sweep(run_dir: str) -> list[dict]:
-    """Every cell's row (read_cell) of the sweep in ``run_dir`` (its sweep.json)."""
+    """Every cell's row (read_cell) of the sweep in ``run_dir`` (its sweep.json); a cell of
+    an env the sweep refused, never started since, is ``refused`` with the message."""
     grid = read_json_quietly(os.path.join(run_dir, "sweep.json"))
     if not grid.get("cells"):
         raise ConfigError(f"{run_dir} holds no sweep (no sweep.json with cells); start one "
                           "with jaxstl sweep --env ENV --seeds N --run-dir DIR")
-    return [read_cell(run_dir, c["name"], c["env"], c["seed"], c["args"])
-            for c in grid["cells"]]
+    refused = grid.get("refused", {})
+    rows = []
+    for c in grid["cells"]:
+        row = read_cell(run_dir, c["name"], c["env"], c["seed"], c["args"])
+        if c["env"] in refused and row["state"] == "pending":
+            row = _refused_row(Cell(c["env"], c["seed"], c["name"], tuple(c["args"])),
+                               refused[c["env"]])
+        rows.append(row)
+    return rows
 
 
 def _record_grid(run_dir: str, cells: Sequence[Cell], refused: dict, command: str) -> None:
-    """sweep.json: the grid (cells named by earlier sweeps into the same directory kept)."""
+    """sweep.json: the grid, with the cells (and refused envs) of earlier sweeps into the
+    same directory kept unless this one has them."""
     path = os.path.join(run_dir, "sweep.json")
     grid = read_json_quietly(path)
     known = {c["name"]: c for c in grid.get("cells", [])}
     for cell in cells:
         known[cell.name] = {"name": cell.name, "env": cell.env, "seed": cell.seed,
                             "args": list(cell.args)}
+    ours = {cell.env for cell in cells}
+    kept = {env: why for env, why in grid.get("refused", {}).items() if env not in ours}
     write_json(path, {"command": command, "cells": list(known.values()),
-                      "refused": refused})
+                      "refused": {**kept, **refused}})
 
 
 # ---- the table ---------------------------------------------------------------------------
@@ -379,7 +393,8 @@ def render_table(rows: Sequence[dict], title: str = ""):
 
     table = Table(title=title or None)
     for column in _COLUMNS:
-        table.add_column(column, justify="left" if column in ("cell", "state") else "right")
+        table.add_column(column, justify="left" if column in ("cell", "state") else "right",
+                         overflow="fold")
     for row in rows:
         table.add_row(*_row_cells(row))
     return table
@@ -456,7 +471,10 @@ def _start_ray(address: Optional[str], cpus_per_cell: int):
     # the object store holds only the cells' small status records
     # its workers at the user's priority, not Ray's default niceness of 15: a cell must not
     # yield its core to whatever else runs on the machine
-    return ray.init(num_cpus=cores, _memory=int(0.9 * free), object_store_memory=100 * 2**20,
+    # address="local": a new cluster even where another one on this machine (or a stale
+    # record of one in /tmp/ray) would be joined by default
+    return ray.init(address="local", num_cpus=cores, _memory=int(0.9 * free),
+                    object_store_memory=100 * 2**20,
                     include_dashboard=False, _system_config={"worker_niceness": 0}, **quiet)
 
 
@@ -473,23 +491,37 @@ def sweep(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]
         raise ConfigError(f"--cpus-per-cell must be at least 1, got {cpus_per_cell}")
     if retries < 0:
         raise ConfigError(f"--retries must be non-negative, got {retries}")
-    cells, refused = plan(envs, seeds, compare_args, memory_per_cell)
+    parsed = check_compare_args(compare_args)      # the whole grid's flags: before Ray
+    cells = grid(envs, seeds, compare_args)
     run_dir = os.path.abspath(run_dir)
     os.makedirs(run_dir, exist_ok=True)
-    _record_grid(run_dir, cells, refused, command)
-    refused_rows = [{"name": cell_name(env, seed), "env": env, "seed": seed,
-                     "state": "refused", "steps": 0, "total": None, "steps_per_s": None,
-                     "sat": [], "dc": [], "eta_s": None, "error": message, "attempt": 0}
-                    for env, message in refused.items() for seed in seeds]
-    rows = lambda: [read_cell(run_dir, c.name, c.env, c.seed, c.args,  # noqa: E731
-                              probe_lock=False) for c in cells] + refused_rows
+    refused: dict = {}
+
+    def rows() -> list[dict]:
+        return [_refused_row(c, refused[c.env]) if c.env in refused else
+                read_cell(run_dir, c.name, c.env, c.seed, c.args, probe_lock=False)
+                for c in cells]
+
     todo = [c for c, row in zip(cells, rows()) if row["state"] != "done"]
+    _record_grid(run_dir, cells, refused, command)
     shown = Progress(progress)
     try:
         shown.update(rows())
         if todo:
-            _run_on_ray(todo, run_dir, address, cpus_per_cell, gpus_per_cell, retries,
-                        poll_s, lambda: shown.update(rows()))
+            # Ray forks its processes first: the checks below start JAX in this process
+            _start_ray(address, cpus_per_cell)
+            try:
+                memory, found = check_envs(list(dict.fromkeys(c.env for c in todo)), parsed,
+                                           memory_per_cell)
+                refused.update(found)
+                _record_grid(run_dir, cells, refused, command)
+                _run_cells([dataclasses.replace(c, memory=memory[c.env]) for c in todo
+                            if c.env in memory], run_dir, cpus_per_cell, gpus_per_cell,
+                           retries, poll_s, lambda: shown.update(rows()))
+            finally:
+                import ray
+
+                ray.shutdown()
         final = rows()
         shown.update(final)
     finally:
@@ -497,44 +529,47 @@ def sweep(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]
     return final
 
 
-def _run_on_ray(todo: Sequence[Cell], run_dir: str, address, cpus_per_cell: int,
-                gpus_per_cell: float, retries: int, poll_s: float, on_poll) -> None:
+def _refused_row(cell: Cell, message: str) -> dict:
+    return {"name": cell.name, "env": cell.env, "seed": cell.seed, "state": "refused",
+            "steps": 0, "total": None, "steps_per_s": None, "sat": [], "dc": [],
+            "eta_s": None, "error": message, "attempt": 0}
+
+
+def _run_cells(cells: Sequence[Cell], run_dir: str, cpus_per_cell: int,
+               gpus_per_cell: float, retries: int, poll_s: float, on_poll) -> None:
+    """Each cell a Ray task (its cores, GPUs and memory); returns when all have ended."""
     import ray
 
-    _start_ray(address, cpus_per_cell)
-    try:
-        task = ray.remote(run_cell)
-        pending = {}
-        for cell in todo:
-            options = dict(num_cpus=cpus_per_cell, memory=cell.memory, max_retries=retries,
-                           retry_exceptions=[CellCrashed])
-            if gpus_per_cell:
-                options["num_gpus"] = gpus_per_cell
-            ref = task.options(name=f"cell {cell.name}", **options).remote(
-                os.path.join(run_dir, cell.name), list(cell.args), cpus_per_cell, os.getcwd())
-            pending[ref] = cell
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1, timeout=poll_s)
-            for ref in done:
-                cell = pending.pop(ref)
-                try:
-                    ray.get(ref)
-                except (CellCrashed, ray.exceptions.RayError) as err:
-                    # retries spent: say why in its cell.json (a lost worker wrote nothing)
-                    cell_dir = os.path.join(run_dir, cell.name)
-                    if read_json_quietly(os.path.join(cell_dir, "cell.json")).get("state") \
-                            not in ("failed", "crashed") and os.path.isdir(cell_dir):
-                        _write_cell(cell_dir, state="crashed", ended=time.time(),
-                                    error=str(err).splitlines()[-1][:300])
-            on_poll()
-    finally:
-        ray.shutdown()
+    task = ray.remote(run_cell)
+    pending = {}
+    for cell in cells:
+        options = dict(num_cpus=cpus_per_cell, memory=cell.memory, max_retries=retries,
+                       retry_exceptions=[CellCrashed])
+        if gpus_per_cell:
+            options["num_gpus"] = gpus_per_cell
+        ref = task.options(name=f"cell {cell.name}", **options).remote(
+            os.path.join(run_dir, cell.name), list(cell.args), cpus_per_cell, os.getcwd())
+        pending[ref] = cell
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1, timeout=poll_s)
+        for ref in done:
+            cell = pending.pop(ref)
+            try:
+                ray.get(ref)
+            except (CellCrashed, ray.exceptions.RayError) as err:
+                # retries spent: say why in its cell.json (a lost worker wrote nothing)
+                cell_dir = os.path.join(run_dir, cell.name)
+                if read_json_quietly(os.path.join(cell_dir, "cell.json")).get("state") \
+                        not in ("failed", "crashed") and os.path.isdir(cell_dir):
+                    _write_cell(cell_dir, state="crashed", ended=time.time(),
+                                error=str(err).splitlines()[-1][:300])
+        on_poll()
 
 
 def summary_lines(rows: Sequence[dict]) -> list[str]:
     counts = {s: sum(r["state"] == s for r in rows) for s in STATES}
     head = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
-    lines = [f"{len(rows)} cells: {head}"]
+    lines = [f"{len(rows)} cell{'s' if len(rows) != 1 else ''}: {head}"]
     lines += [f"  {r['name']}: {r['state']}: {r['error']}" for r in rows
               if r["state"] in ("failed", "refused", "crashed") and r["error"]]
     return lines

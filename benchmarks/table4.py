@@ -3,6 +3,7 @@ directories of ``jaxstl compare`` (one per env, every semantics in it).
 
     python benchmarks/table4.py results/table4/hopper results/table4/walker2d ...
     python benchmarks/table4.py --out results/table4/README.md results/table4/*/
+    python benchmarks/table4.py --out grid/README.md grid     # a jaxstl sweep's directory
 
 One env's seeds may come from several runs (``jaxstl compare --env hopper --seed 1
 --run-dir results/table4/hopper-seed1``: a seed per run fits a working session where three
@@ -142,6 +143,28 @@ def leader_sentence(env: str, stats: dict, which: str) -> str:
 # What may differ between the run directories of one env: which seeds each ran, and the
 # wall-clock limit (a step limit is what makes the runs comparable).
 PER_RUN_FIELDS = ("seed", "seeds", "time_budget_min")
+
+
+def expand_sweeps(paths) -> list:
+    """The run directories named: a directory that is not itself a run (no config.json),
+    such as a ``jaxstl sweep`` directory or ``results/table4``, stands for every run in it
+    whose compare finished (its table.json written), in name order."""
+    runs = []
+    for path in paths:
+        if os.path.isfile(os.path.join(path, "config.json")) or not os.path.isdir(path):
+            runs.append(path)
+            continue
+        inside = sorted(os.path.join(path, name) for name in os.listdir(path))
+        finished = [run for run in inside if os.path.isfile(os.path.join(run, "table.json"))]
+        unfinished = [run for run in inside if os.path.isfile(os.path.join(run, "config.json"))
+                      and run not in finished]
+        if unfinished:
+            print(f"table4: left out, not finished: {', '.join(unfinished)}", file=sys.stderr)
+        if not finished:
+            raise RunDirError(f"{path} holds no finished jaxstl compare run (a directory "
+                              "with table.json)")
+        runs.extend(finished)
+    return runs
 
 
 def group_by_env(run_dirs) -> dict:
@@ -371,13 +394,14 @@ def env_section(configs: list, out_dir: str) -> tuple:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", help="run directories of jaxstl compare")
+    parser.add_argument("runs", nargs="+", help="run directories of jaxstl compare, or "
+                                                 "directories of them (a jaxstl sweep's)")
     parser.add_argument("--out", default=os.path.join(ROOT, "results", "table4", "README.md"))
     args = parser.parse_args(argv)
     out_dir = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(out_dir, exist_ok=True)
     try:
-        groups = group_by_env(args.runs)
+        groups = group_by_env(expand_sweeps(args.runs))
         sections, overview = zip(*(env_section(groups[env], out_dir)
                                    for env in paper_order(groups)))
     except RunDirError as err:

@@ -53,7 +53,8 @@ PLACEHOLDER = re.compile(r"[<>*{}$]|\b[A-Z_]{3,}\b|example|\bmy|\bfoo")
 # files of this repository
 OUTPUTS = {"table.md", "table.csv", "table.json", "evaluation.json", "evaluation.csv",
            "metrics.csv", "config.json", "params.npz", "policy.json", "learning_curves.png",
-           "learning_curves.svg", "robustness_traces.png", "metrics.png", "metrics.svg"}
+           "learning_curves.svg", "robustness_traces.png", "metrics.png", "metrics.svg",
+           "cell.json", "sweep.json"}
 
 
 def _outside_refs(text: str, tracked: set) -> list:

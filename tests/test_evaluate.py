@@ -248,6 +248,9 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     text = report.read_text()
     assert "seed(s) 0, 1" in text and "cmp-seed1" in text and "(seeds " in text
     assert text.count("## point") == 1
+    # a directory of runs (a jaxstl sweep's) stands for its finished runs: the same report
+    assert table4([str(tmp_path), "--out", str(report)]) == 0
+    assert report.read_text() == text
     with pytest.raises(SystemExit, match="seed 0 is in both"):
         table4([run, run, "--out", str(report)])
     other = _relabelled_copy(run, str(tmp_path / "cmp-other"), seed=2, gamma=0.5)

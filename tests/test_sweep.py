@@ -174,4 +174,11 @@ def test_a_grid_on_ray_retries_a_killed_worker_resumes_and_is_not_run_twice(tmp_
     assert status.returncode == 0, status.stderr
     for name in ("point-seed0", "point-seed1", "point-seed2"):
         assert f"tests.toy_env.{name}" in status.stdout
-    assert status.stdout.count("12,000/12,000") == 3 and "3 cells: 3 done" in status.stdout
+    assert status.stdout.count("12,000/12,000") == 3
+    assert "5 cells: 3 done, 2 refused" in status.stdout
+    # the Table 4 report reads the sweep's directory as it is
+    from benchmarks.table4 import main as table4
+
+    report = tmp_path / "report" / "README.md"
+    assert table4([run_dir, "--out", str(report)]) == 0
+    assert "seed(s) 0, 1, 2" in report.read_text()

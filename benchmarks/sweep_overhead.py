@@ -1,0 +1,136 @@
+"""What ``jaxstl sweep`` costs over starting the same cells by hand.
+
+    python benchmarks/sweep_overhead.py                     # Hopper, two cells, two cores
+    python benchmarks/sweep_overhead.py --steps 20000 --repeats 2
+
+Two ``jaxstl compare`` cells (two seeds of one env, the same flags) run twice, on this
+machine's first two cores:
+
+- **by hand**: each started as ``taskset -c N jaxstl compare ...``, one per core, at once;
+- **sweep**: ``jaxstl sweep --seeds A,B ...``, which starts a local Ray cluster, runs the
+  two cells as Ray tasks (each pinned to a core it claims) and stops the cluster.
+
+The wall-clock of each arm runs from the start of its first process to the end of its last,
+so the sweep's figure includes Ray's start and stop. One untimed cell first fills the XLA
+compile cache, so that neither arm compiles more than the other; with ``--repeats`` the arms
+alternate (by hand, sweep, sweep, by hand, ...). Raw figures go to
+``benchmarks/results/sweep_overhead.json``, the table to docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from benchmarks._common import write_readme_section  # noqa: E402
+from jaxstl.atomic import write_json  # noqa: E402
+
+JAXSTL = [sys.executable, "-m", "agents"]
+
+
+def cell_flags(args) -> list[str]:
+    return ["--semantics", args.semantics, "--steps", str(args.steps),
+            "--eval-every", str(args.steps // 2), "--episodes", str(args.episodes)]
+
+
+def by_hand(env: str, seeds, flags, cores, work: str) -> float:
+    start = time.perf_counter()
+    procs = [subprocess.Popen(["taskset", "-c", str(core), *JAXSTL, "compare", "--env", env,
+                               "--seed", str(seed), "--no-progress", "--run-dir",
+                               os.path.join(work, f"{env}-seed{seed}"), *flags],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              cwd=ROOT)
+             for seed, core in zip(seeds, cores)]
+    for proc in procs:
+        _, err = proc.communicate()
+        if proc.returncode != 0:
+            raise SystemExit(f"a cell by hand failed:\n{err[-3000:]}")
+    return time.perf_counter() - start
+
+
+def by_sweep(env: str, seeds, flags, work: str) -> float:
+    start = time.perf_counter()
+    proc = subprocess.run([*JAXSTL, "sweep", "--env", env, "--seeds",
+                           ",".join(map(str, seeds)), "--run-dir", work, "--no-progress",
+                           *flags], capture_output=True, text=True, cwd=ROOT)
+    took = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"the sweep failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}")
+    return took
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="hopper")
+    parser.add_argument("--semantics", default="sss,classical")
+    parser.add_argument("--steps", type=int, default=15000,
+                        help="env steps per cell (a multiple of the preset's log_every)")
+    parser.add_argument("--episodes", type=int, default=20,
+                        help="episodes of each cell's final evaluation")
+    parser.add_argument("--seeds", default="11,12", help="the two cells' seeds")
+    parser.add_argument("--repeats", type=int, default=1, help="timed runs of each arm")
+    parser.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results",
+                                                      "sweep_overhead.json"))
+    parser.add_argument("--no-docs", action="store_true", help="leave docs/benchmarks.md")
+    args = parser.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    cores = sorted(os.sched_getaffinity(0))[:len(seeds)]
+    if len(cores) < len(seeds):
+        raise SystemExit(f"{len(seeds)} cells need {len(seeds)} cores; this process has "
+                         f"{len(cores)}")
+    flags = cell_flags(args)
+    work = tempfile.mkdtemp(prefix="sweep-overhead-")
+    try:
+        warm = by_hand(args.env, seeds[:1], flags, cores[:1], os.path.join(work, "warm"))
+        hand, swept = [], []
+        for i in range(args.repeats):
+            order = ("hand", "sweep") if i % 2 == 0 else ("sweep", "hand")
+            for arm in order:
+                where = os.path.join(work, f"{arm}-{i}")
+                if arm == "hand":
+                    hand.append(by_hand(args.env, seeds, flags, cores, where))
+                else:
+                    swept.append(by_sweep(args.env, seeds, flags, where))
+                print(f"{arm} {i}: {(hand if arm == 'hand' else swept)[-1]:.1f} s",
+                      file=sys.stderr)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    import platform
+
+    result = {"env": args.env, "seeds": seeds, "cores": cores, "flags": flags,
+              "warm_cell_s": warm, "by_hand_s": hand, "sweep_s": swept,
+              "ratio": sum(swept) / sum(hand), "machine": platform.processor() or
+              platform.machine(), "cpus": os.cpu_count(),
+              "date": time.strftime("%Y-%m-%d %H:%M")}
+    write_json(args.out, result)
+    table = "\n".join([
+        "| arm | wall-clock per run (s) | mean (s) |",
+        "|---|---|---:|",
+        f"| two cells by hand (`taskset -c N jaxstl compare`, one per core) | "
+        f"{', '.join(f'{t:.1f}' for t in hand)} | {sum(hand) / len(hand):.1f} |",
+        f"| the same two cells through `jaxstl sweep` (Ray started and stopped) | "
+        f"{', '.join(f'{t:.1f}' for t in swept)} | {sum(swept) / len(swept):.1f} |",
+        "",
+        f"sweep / by hand: **{result['ratio']:.3f}** ({args.env}, cells of "
+        f"{args.steps:,} env steps, semantics {args.semantics}, {args.episodes} final "
+        f"episodes; {len(hand)} run(s) of each arm, alternating; one untimed cell first "
+        f"warmed the compile cache, {warm:.0f} s).",
+    ])
+    if not args.no_docs:
+        write_readme_section("sweep-overhead", table)
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
