@@ -20,7 +20,6 @@ alternate (by hand, sweep, sweep, by hand, ...). Raw figures go to
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import subprocess
