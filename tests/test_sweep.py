@@ -96,6 +96,39 @@ def test_a_cell_stopped_by_its_input_is_failed_with_its_message_not_retried(tmp_
     assert row["state"] == "failed" and "the spec reads 'x'" in plain_line(row)
 
 
+def test_a_cell_killed_by_a_signal_raises_what_ray_retries_and_its_status_says_so(tmp_path):
+    """run_cell (no Ray) whose process the OOM killer (here: a SIGKILL) takes: CellCrashed,
+    the exception the sweep's tasks are retried on; cell.json says crashed."""
+    import threading
+
+    from agents.sweep import CellCrashed
+
+    cell_dir = str(tmp_path / "cell")
+    raised = []
+
+    def run():
+        try:
+            run_cell(cell_dir, ["--env", POINT, "--seed", "0", *CELL_FLAGS], 1, ROOT)
+        except CellCrashed as err:
+            raised.append(err)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        path = os.path.join(cell_dir, "cell.json")
+        if os.path.isfile(path) and _json(path).get("pid"):
+            os.kill(_json(path)["pid"], signal.SIGKILL)
+            break
+        time.sleep(0.05)
+    thread.join(timeout=300)
+    assert raised and "killed by signal 9" in str(raised[0])
+    record = _json(os.path.join(cell_dir, "cell.json"))
+    assert record["state"] == "crashed" and record["returncode"] == -9
+    row = read_cell(str(tmp_path), "cell")
+    assert row["state"] == "crashed" and "killed by signal 9" in plain_line(row)
+
+
 @pytest.mark.slow
 def test_a_grid_on_ray_retries_a_killed_worker_resumes_and_is_not_run_twice(tmp_path):
     run_dir = str(tmp_path / "grid")
