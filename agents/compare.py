@@ -269,6 +269,15 @@ def compare(env: str, semantics: Sequence[str], steps: Optional[int], seeds: int
     return {"rows": rows, "config": config, "summary": summary, "note": note}
 
 
+def _paper_steps(env: str) -> str:
+    """The env steps the paper trained ``env`` for (its preset: 1M, Humanoid 2M)."""
+    try:
+        steps = config_from("paper", env).total_steps
+    except ValueError:      # an env of the user's (ConfigError is a ValueError)
+        return "1M steps (2M for Humanoid)"
+    return f"{steps / 1e6:g}M steps"
+
+
 def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
     """Table 4 and the plots from a run directory's evaluation of its last policies
     (``eval-last/evaluation.csv``)."""
@@ -293,8 +302,9 @@ def tabulate(run_dir: str, config, summary: dict) -> tuple[list, str]:
             f"{'deterministic' if deterministic else 'stochastic'} evaluation episodes per "
             f"seed on Brax ({config.backend}"
             + (f", solver {config.solver}" if config.solver else "") + "); episodes whose "
-            "physics went non-finite are counted apart and left out of the means. Paper: 1M "
-            "steps (SB3 SAC, gym v3 mujoco-py), 100 episodes; its CC column is our cc_code; "
+            "physics went non-finite are counted apart and left out of the means. Paper: "
+            f"{_paper_steps(config.env)} (SB3 SAC, gym v3 mujoco-py), 100 episodes; its CC "
+            "column is our cc_code; "
             "Brax's default rewards differ from gym v3's in details, so DR compares loosely.")
     write_table(rows, config.env, run_dir, note)
     traces = {label.split("/")[0]: trace for label, trace in summary["traces"].items()

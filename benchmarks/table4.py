@@ -1,27 +1,31 @@
 """The paper's Table 4, ours beside the paper's: ``results/table4/README.md`` from the run
-directories of ``jaxstl compare`` (one per env, every semantics in it).
+directories of ``jaxstl compare`` (one per env and seed, every semantics in each).
 
-    python benchmarks/table4.py results/table4/hopper results/table4/walker2d ...
-    python benchmarks/table4.py --out results/table4/README.md results/table4/*/
-    python benchmarks/table4.py --out grid/README.md grid     # a jaxstl sweep's directory
+    python benchmarks/table4.py --out results/table4/README.md results/table4
+    python benchmarks/table4.py results/table4/hopper results/table4/hopper-seed1 ...
 
-One env's seeds may come from several runs (``jaxstl compare --env hopper --seed 1
---run-dir results/table4/hopper-seed1``: a seed per run fits a working session where three
-seeds in one program do not); they are pooled, and must be the same experiment.
+A directory that is not a run itself (``results/table4``, a ``jaxstl sweep`` directory)
+stands for every finished run in it. One env's seeds may come from several runs (``jaxstl
+compare --env hopper --seed 1 --run-dir results/table4/hopper-seed1``, or a sweep's
+``hopper-seed1``); they are pooled, and must be the same experiment.
 
 For each run directory it reads the evaluations of the last policies
 (``eval-last/evaluation.csv``; in runs evaluated before that layout, ``evaluation.csv``) and
 of the best ones (``eval-best/evaluation.csv``), the config and ``metrics.csv``, and
 writes, per env:
 
-- a table: per semantics, SAT, MoS and DC of the best and of the last policies (pooled over
-  every episode of every seed; with several seeds, the range of the per-seed means), and the
-  paper's SAT, MoS and DC;
-- the learning curves (``<env>-curves.png``: SAT, MoS, DC and STL return against env steps
-  and wall-clock, one colour per semantics);
-- one sentence per metric saying which semantics leads, and, where there are several
-  seeds, whether its lead is beyond the spread between seeds (its worst seed beats the
-  runner-up's best) or within it.
+- a table: per semantics, SAT, MoS and DC of the best and of the last policies (the mean
+  over seeds with its 95% two-stage bootstrap interval, benchmarks/intervals.py, and each
+  seed's mean), the training episode length late in training, and the paper's figures.
+  Seed 0, the seed the preset was tuned on, is kept apart where held-out seeds exist;
+- one sentence per metric saying which semantics leads: only where its interval lies
+  above every other's, otherwise a tie within the interval;
+- the probability that a seed of SSS beats a seed of each other semantics, with its
+  interval (two seeds or more);
+- the paper's figures that lie outside our intervals, with no cause put to them ("not
+  measured"), and the other evaluations found in the run directories (the same policies
+  under another setting), by file;
+- the learning curves (``<env>-curves.png``).
 
 Nothing is typed in by hand: rerun it after any run changes.
 """
@@ -44,6 +48,7 @@ from agents.compare import PAPER_TABLE4  # noqa: E402
 from agents.config import config_from, describe_training  # noqa: E402
 from agents.metrics import TABLE4_METRICS  # noqa: E402
 from agents.rundir import RunDirError, evaluation_file, load_config  # noqa: E402
+from benchmarks.intervals import bootstrap_interval, improvement_interval, separated  # noqa: E402
 from jaxstl.atomic import write_text  # noqa: E402
 
 PRETTY = {"classical": "Classical", "agm": "AGM", "lse": "LSE", "softmax": "SoftMax",
@@ -71,38 +76,44 @@ def read_episodes(path: str) -> dict:
 
 
 def summarise(per_seed: dict) -> dict:
-    """Per metric: the pooled mean over all (finite) episodes, and the per-seed means."""
+    """Per metric: the mean over seeds of each seed's mean over its (finite) episodes, with
+    its 95% two-stage bootstrap interval (benchmarks/intervals.py), the pooled count of
+    satisfied episodes, the per-seed means and the per-seed episode values."""
     out = {}
     for name in SHOWN:
-        pooled, means = [], []
+        values = []
         for metrics in per_seed.values():
             keep = metrics["nonfinite"] == 0
-            values = metrics[name][keep]
-            if name == "SAT" and np.all(np.isnan(values)):
+            kept = metrics[name][keep]
+            if name == "SAT" and np.all(np.isnan(kept)):
                 continue
-            pooled.append(values)
-            means.append(float(np.mean(values)) if values.size else np.nan)
-        if not pooled:
+            if kept.size:
+                values.append(kept)
+        if not values:
             out[name] = None
             continue
-        values = np.concatenate(pooled)
-        out[name] = {"mean": float(np.mean(values)), "std": float(np.std(values)),
-                     "count": int(np.sum(values)) if name == "SAT" else None,
-                     "episodes": int(values.size), "seed_means": means}
+        interval = bootstrap_interval(values)
+        out[name] = {"mean": interval[0], "interval": interval,
+                     "count": int(sum(v.sum() for v in values)) if name == "SAT" else None,
+                     "episodes": int(sum(v.size for v in values)),
+                     "seed_means": [float(v.mean()) for v in values], "values": values}
     return out
 
 
+def _number(value: float, name: str) -> str:
+    return f"{value:.0%}" if name == "SAT" else f"{value:.3g}"
+
+
 def _cell(stat, name: str) -> str:
+    """SAT as satisfied/episodes, MoS and DC as the mean; then the 95% interval, and with
+    several seeds each seed's mean."""
     if stat is None:
         return "–"
-    if name == "SAT":
-        text = f"{stat['count']}/{stat['episodes']}"
-    else:
-        text = f"{stat['mean']:.3g} ± {stat['std']:.2g}"
+    _, low, high = stat["interval"]
+    text = (f"{stat['count']}/{stat['episodes']}" if name == "SAT"
+            else f"{stat['mean']:.3g}") + f" [{_number(low, name)}, {_number(high, name)}]"
     if len(stat["seed_means"]) > 1:
-        low, high = min(stat["seed_means"]), max(stat["seed_means"])
-        text += (f" (seeds {low:.0%}–{high:.0%})" if name == "SAT"
-                 else f" (seeds {low:.3g}–{high:.3g})")
+        text += " (seeds " + ", ".join(_number(m, name) for m in stat["seed_means"]) + ")"
     return text
 
 
@@ -115,29 +126,64 @@ def _paper(env: str, semantics: str, name: str) -> str:
 
 
 def leader_sentence(env: str, stats: dict, which: str) -> str:
-    """Which semantics leads on each metric, and whether beyond the seed spread."""
+    """Per metric, the semantics with the top mean and whether it leads: only when its
+    interval lies above every other's; otherwise the semantics whose intervals reach the
+    top one's are a tie within the interval."""
     parts = []
     for name in SHOWN:
         ranked = sorted(((s[name]["mean"], sem, s[name]) for sem, s in stats.items()
                          if s[name] is not None), key=lambda r: r[0], reverse=True)
         if not ranked:
             continue
-        top_mean, top, top_stat = ranked[0]
+        _, top, top_stat = ranked[0]
         if len(ranked) == 1:
             parts.append(f"{name}: {PRETTY.get(top, top)} (alone)")
             continue
-        second_mean, second, second_stat = ranked[1]
-        tied = [PRETTY.get(sem, sem) for mean, sem, _ in ranked if mean == top_mean]
-        if len(tied) > 1:
-            parts.append(f"{name}: a tie of {', '.join(tied)}")
+        tied = [PRETTY.get(sem, sem) for _, sem, stat in ranked[1:]
+                if not separated(top_stat["interval"], stat["interval"])]
+        if tied:
+            parts.append(f"{name}: tie within the interval of {PRETTY.get(top, top)} "
+                         f"(highest mean), {', '.join(tied)}")
+        else:
+            parts.append(f"{name}: {PRETTY.get(top, top)} leads (its interval lies above "
+                         "every other's)")
+    one_seed = all(len(st[name]["seed_means"]) == 1 for st in stats.values()
+                   for name in SHOWN if st[name] is not None)
+    return (f"{which} policies: " + "; ".join(parts) + "."
+            + (" One seed: the intervals are over its episodes only, not over seeds."
+               if one_seed else ""))
+
+
+def improvement_lines(stats: dict, ours: str = "sss") -> list:
+    """The probability that a seed of ``ours`` scores above a seed of each other semantics
+    (benchmarks/intervals.py), per metric, with its interval: a table, or one line saying
+    why there is none (fewer than two seeds)."""
+    mine = stats.get(ours)
+    others = [sem for sem in stats if sem != ours]
+    if mine is None or not others:
+        return []
+    seeds = min(len(st[name]["seed_means"]) for st in stats.values() for name in SHOWN
+                if st[name] is not None)
+    if seeds < 2:
+        return [f"Probability of improvement of {PRETTY.get(ours, ours)}: not computed "
+                "(fewer than 2 seeds per semantics)."]
+    lines = [f"Probability that a seed of {PRETTY.get(ours, ours)} scores above a seed of "
+             "each other semantics (last policies; 95% interval):", "",
+             "| metric | " + " | ".join(PRETTY.get(s, s) for s in others) + " |",
+             "|---|" + "---|" * len(others)]
+    for name in SHOWN:
+        if mine[name] is None:
             continue
-        text = f"{name}: {PRETTY.get(top, top)}, ahead of {PRETTY.get(second, second)}"
-        if len(top_stat["seed_means"]) > 1 and len(second_stat["seed_means"]) > 1:
-            beyond = min(top_stat["seed_means"]) > max(second_stat["seed_means"])
-            text += (" beyond the spread between seeds" if beyond
-                     else " within the spread between seeds")
-        parts.append(text)
-    return f"{which} policies: " + "; ".join(parts) + "."
+        cells = []
+        for sem in others:
+            theirs = stats[sem][name]
+            if theirs is None:
+                cells.append("–")
+                continue
+            p, low, high = improvement_interval(mine[name]["values"], theirs["values"])
+            cells.append(f"{p:.2f} [{low:.2f}, {high:.2f}]")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 # What may differ between the run directories of one env: which seeds each ran, and the
@@ -205,34 +251,6 @@ def read_runs(runs, which: str) -> dict:
     return merged
 
 
-# What the paper's published code did differently (docs/paper.md), by semantics: the causes
-# a gap between its row and ours can be put down to. Each held the paper's own row back, so
-# each is offered only for a gap where ours is ahead of the paper's.
-_AGM_CAUSE = ("the paper's AGM `eventually` over an all-negative window returned -(G+1) "
-              "instead of 1-G, and a mostly negative reward with gym's termination on made "
-              "dying early pay (its saved AGM controllers ended episodes within 7-77 steps); "
-              "ours is the published AGM on the normalised spec")
-_SOFTMAX_CAUSE = ("the paper's SoftMax `always` over a positive window used exp(s) instead of "
-                  "exp(-nu s), a soft max where a soft min belongs; ours is the published "
-                  "SoftMax")
-KNOWN_CAUSES = {
-    "agm": {"SAT": _AGM_CAUSE, "DC": _AGM_CAUSE},
-    "softmax": {"SAT": _SOFTMAX_CAUSE, "DC": _SOFTMAX_CAUSE},
-    "lse": {"DC": "unnormalised LSE with beta = 1 is offset by log(n) over an n-sample "
-                  "window, which drowns the speed margin",
-            "SAT": "the paper's LSE controllers, with gym's termination on and a mostly "
-                   "negative reward from LSE's log(n) offset, learned to fall within 7-77 "
-                   "steps, which SAT counts as a violation"},
-}
-"""Semantics -> metric -> the cause of a gap in that metric where ours is ahead."""
-NEEDS_SAFETY = {"softmax", "lse"}
-"""Semantics whose known cause acts through the spec's safety (``always``) part: the
-SoftMax bug is in ``always``, LSE's offset drowns a margin only in a conjunction. An env
-whose spec has none (HalfCheetah) does not get them."""
-SAT_GAP = 20        # episodes of 100
-DC_GAP = 2.0        # metres, and a factor of 2
-
-
 def _leaders(values: dict) -> list:
     """The semantics with the top value (several where tied); none without values."""
     present = {s: v for s, v in values.items() if v is not None and np.isfinite(v)}
@@ -258,9 +276,9 @@ def leaders_beside_paper(env: str, ours: dict, name: str) -> tuple[list, list]:
 
 def paper_comparison(env: str, ours: dict, steps: int) -> list:
     """Sentences setting our last policies beside the paper's Table 4 (its final models):
-    whose lead agrees, and each row whose SAT or DC is far from the paper's: where ours is
-    ahead, with the known cause where docs/paper.md gives one (the paper's bugs held its own
-    rows back); where ours is behind, the budget."""
+    whose lead agrees, and per semantics each paper figure that lies outside our interval.
+    No cause is put to a difference here: what would explain one is measured, or it is
+    "not measured" (the other evaluations in the run directories are listed apart)."""
     paper = PAPER_TABLE4.get(env, {})
     if not paper:
         return []
@@ -274,58 +292,74 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
         else:
             differ.append(f"{name} (ours {_names(mine)}, the paper's {_names(theirs)})")
     lines = []
+    theirs_steps = config_from("paper", env).total_steps
     if agree or differ:
         lines.append("Beside the paper's final models, our last policies' leaders "
                      + (f"agree on {', '.join(agree)}" if agree else "agree on none")
-                     + (f"; they differ on {', '.join(differ)}" if differ else "") + ".")
-    has_safety = any(stat.get("SAT") is not None for stat in ours.values())
-    theirs = config_from("paper", env).total_steps
-    budget = f"{steps:,} env steps of our CrossQ against {theirs // 10**6}M of the paper's SAC"
+                     + (f"; they differ on {', '.join(differ)}" if differ else "")
+                     + f" (ours: {steps:,} env steps of CrossQ; the paper's: "
+                     f"{theirs_steps / 1e6:g}M of SAC).")
     for sem, stat in ours.items():
         row = paper.get(sem)
         if row is None:
             continue
-        ahead, behind = [], []       # (metric, "SAT 99 vs 0")
-        sat, their_sat = stat.get("SAT"), row[PAPER_INDEX["SAT"]]
-        if sat is not None and their_sat is not None and \
-                abs(100 * sat["mean"] - their_sat) >= SAT_GAP:
-            (ahead if 100 * sat["mean"] > their_sat else behind).append(
-                ("SAT", f"SAT {100 * sat['mean']:.0f} vs {their_sat}"))
-        dc, their_dc = stat.get("DC"), row[PAPER_INDEX["DC"]]
-        if dc is not None and their_dc is not None:
-            low, high = sorted((dc["mean"], their_dc))
-            if high - low >= DC_GAP and (low <= 0 or high >= 2 * low):
-                (ahead if dc["mean"] > their_dc else behind).append(
-                    ("DC", f"DC {dc['mean']:.3g} vs {their_dc:g} m"))
-        if not (ahead or behind):
-            continue
-        causes = KNOWN_CAUSES.get(sem, {}) if has_safety or sem not in NEEDS_SAFETY else {}
-        parts, by_cause = [], {}
-        for metric, gap in ahead:      # gaps sharing a cause share its sentence
-            cause = causes.get(metric, f"no cause known; ours is ahead with fewer steps "
-                                       f"({budget})")
-            by_cause.setdefault(cause, []).append(gap)
-        parts += [f"ahead on {', '.join(gaps)}: {cause}" for cause, gaps in by_cause.items()]
-        if behind:
-            parts.append(f"behind on {', '.join(g for _, g in behind)}: no cause known beyond "
-                         f"the budget ({budget})")
-        split = _seeds_split(sat, their_sat)
-        lines.append(f"- {PRETTY.get(sem, sem)}: ours against the paper's, "
-                     f"{split + '; ' if split else ''}{'; '.join(parts)}.")
+        outside = []
+        for name in SHOWN:
+            value, mine = row[PAPER_INDEX[name]], stat.get(name)
+            if value is None or mine is None:
+                continue
+            _, low, high = mine["interval"]
+            scaled = value / 100 if name == "SAT" else value
+            if not low <= scaled <= high:
+                side = "above" if scaled > high else "below"
+                shown = f"{value}/100" if name == "SAT" else f"{value:g}"
+                outside.append(f"{name} {shown} lies {side} ours "
+                               f"[{_number(low, name)}, {_number(high, name)}]")
+        if outside:
+            lines.append(f"- {PRETTY.get(sem, sem)}: the paper's {'; its '.join(outside)}. "
+                         "Cause: not measured.")
     return lines
 
 
-def _seeds_split(sat, their_sat) -> str:
-    """Where seeds disagree about SAT across the paper's figure (some within SAT_GAP of it,
-    some not), say so: the pooled gap is then some seeds' failure, not the semantics'."""
-    if sat is None or their_sat is None or len(sat["seed_means"]) < 2:
-        return ""
-    near = [abs(100 * m - their_sat) < SAT_GAP for m in sat["seed_means"]]
-    if all(near) or not any(near):
-        return ""
-    per_seed = ", ".join(f"{m:.0%}" for m in sat["seed_means"])
-    return (f"the seeds disagree (SAT {per_seed} per seed): {sum(near)} of {len(near)} "
-            "match the paper's, the gap is the others'")
+def other_evaluations(runs) -> list:
+    """The evaluations in the run directories besides ``eval-last`` and ``eval-best`` (the
+    same policies under another setting, e.g. ``eval-last-solver4x20``): one line each with
+    SAT per semantics, the file named."""
+    lines = []
+    for run in runs:
+        for name in sorted(os.listdir(run)):
+            path = os.path.join(run, name, "evaluation.csv")
+            if not name.startswith("eval-") or name in ("eval-last", "eval-best") \
+                    or not os.path.isfile(path):
+                continue
+            stats = {sem: summarise(seeds) for sem, seeds in read_episodes(path).items()}
+            sat = ", ".join(f"{PRETTY.get(sem, sem)} {st['SAT']['count']}/"
+                            f"{st['SAT']['episodes']}" for sem, st in stats.items()
+                            if st.get("SAT"))
+            where = os.path.relpath(os.path.join(run, name), ROOT)
+            lines.append(f"- `{where}`: SAT {sat or '–'}")
+    return (["Other evaluations of these policies (each directory names its setting):",
+             *lines, ""] if lines else [])
+
+
+def training_episode_lengths(runs, semantics, seeds) -> dict:
+    """Per semantics, the mean training episode length (steps) over the last fifth of
+    training, from the runs' metrics.csv (the given seeds): a semantics whose episodes end
+    early (its policy falls, or dies on purpose) shows here."""
+    per: dict = {}
+    for run in runs:
+        path = os.path.join(run, "metrics.csv")
+        if not os.path.isfile(path):
+            continue
+        with open(path, newline="") as fh:
+            rows = [r for r in csv.DictReader(fh) if r.get("episode_length") not in ("", None)]
+        if not rows:
+            continue
+        last = max(int(r["env_steps"]) for r in rows)
+        for r in rows:
+            if int(r["env_steps"]) > 0.8 * last and int(r["seed"]) in seeds:
+                per.setdefault(r["semantics"], []).append(float(r["episode_length"]))
+    return {sem: float(np.mean(per[sem])) for sem in semantics if per.get(sem)}
 
 
 def overview_row(env: str, last: dict) -> str:
@@ -347,6 +381,46 @@ def paper_order(groups: dict) -> list:
     return sorted(groups, key=lambda env: known.index(env) if env in known else len(known))
 
 
+TUNING_SEED = 0
+"""The seed every env's preset settings were chosen on (crossq's spec form, Swimmer's gamma
+and unsafe switch, Ant's solver, Walker2d's termination: from seed-0 runs). Its runs are
+shown apart; the statistics come from the other (held-out) seeds where there are any."""
+
+
+def _held_out(per_sem: dict) -> tuple[dict, dict]:
+    """``(held-out seeds, the tuning seed)`` of ``{semantics: {seed: metrics}}``; where no
+    held-out seed exists, the first is the tuning seed's (and the second empty)."""
+    held = {sem: {k: v for k, v in seeds.items() if k != TUNING_SEED}
+            for sem, seeds in per_sem.items()}
+    if not any(held.values()):
+        return per_sem, {}
+    tuning = {sem: {k: v for k, v in seeds.items() if k == TUNING_SEED}
+              for sem, seeds in per_sem.items()}
+    return ({s: v for s, v in held.items() if v}, {s: v for s, v in tuning.items() if v})
+
+
+def _table(env: str, semantics, best, last: dict, lengths: dict) -> list:
+    """Per semantics: SAT, MoS and DC of the best and the last policies, the training
+    episode length (where given), and the paper's figures."""
+    header = ["semantics"]
+    if best is not None:
+        header += [f"best {m}" for m in SHOWN]
+    header += [f"last {m}" for m in SHOWN]
+    header += ["training episode length"] if lengths else []
+    header += [f"paper {m}" for m in SHOWN]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for sem in semantics:
+        cells = [PRETTY.get(sem, sem)]
+        if best is not None:
+            cells += [_cell(best.get(sem, {}).get(m), m) for m in SHOWN]
+        cells += [_cell(last.get(sem, {}).get(m), m) for m in SHOWN]
+        if lengths:
+            cells.append(f"{lengths[sem]:.0f}" if sem in lengths else "–")
+        cells += [_paper(env, sem, m) for m in SHOWN]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def env_section(configs: list, out_dir: str) -> tuple:
     """One env's section from its ``[(run dir, its config), ...]`` (:func:`group_by_env`),
     and its overview line (:func:`overview_row`)."""
@@ -355,39 +429,46 @@ def env_section(configs: list, out_dir: str) -> tuple:
     runs = [run for run, _ in configs]
     config = configs[0][1]
     env = config.env
-    last = {s: summarise(v) for s, v in read_runs(runs, "last").items()}
+    held, tuning = _held_out(read_runs(runs, "last"))
+    last = {s: summarise(v) for s, v in held.items()}
     has_best = [os.path.isfile(evaluation_file(run, "best")) for run in runs]
     if any(has_best) and not all(has_best):
         missing = runs[has_best.index(False)]
         raise RunDirError(f"{missing}: no eval-best/evaluation.csv, which the other {env} "
                           "runs have")
-    best = ({s: summarise(v) for s, v in read_runs(runs, "best").items()}
-            if all(has_best) else None)
+    best_held, best_tuning = _held_out(read_runs(runs, "best")) if all(has_best) else ({}, {})
+    best = {s: summarise(v) for s, v in best_held.items()} if all(has_best) else None
     curves = plot_runs(runs, os.path.join(out_dir, f"{env}-curves.png"), [env] * len(runs),
                        f"{env}: evaluations during training, one colour per semantics")
     seeds = sorted({c.seed + k for _, c in configs for k in range(c.seeds)})
     where = ", ".join(f"`{os.path.relpath(run, ROOT)}`" for run in runs)
+    if tuning:
+        which = (f"The statistics are of the held-out seeds "
+                 f"{', '.join(str(k) for k in seeds if k != TUNING_SEED)}; seed "
+                 f"{TUNING_SEED}, the seed the preset was tuned on, is shown apart below.")
+    else:
+        which = (f"Only seed {TUNING_SEED} so far, the seed the preset was tuned on: no "
+                 "held-out seed yet.")
     lines = [f"## {env}", "",
              f"{where}: {', '.join(config.semantics)}; seed(s) "
              f"{', '.join(map(str, seeds))}; {config.total_steps:,} env steps per "
-             f"run, {describe_training(config)}.", ""]
-    header = ["semantics"]
-    if best is not None:
-        header += [f"best {m}" for m in SHOWN]
-    header += [f"last {m}" for m in SHOWN] + [f"paper {m}" for m in SHOWN]
-    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for sem in config.semantics:
-        cells = [PRETTY.get(sem, sem)]
-        if best is not None:
-            cells += [_cell(best.get(sem, {}).get(m), m) for m in SHOWN]
-        cells += [_cell(last.get(sem, {}).get(m), m) for m in SHOWN]
-        cells += [_paper(env, sem, m) for m in SHOWN]
-        lines.append("| " + " | ".join(cells) + " |")
+             f"run, {describe_training(config)}. {which}", ""]
+    lengths = training_episode_lengths(
+        runs, config.semantics, {k for per in held.values() for k in per})
+    lines += _table(env, config.semantics, best, last, lengths)
     lines += ["", (leader_sentence(env, best, "Best") + " ") if best else "",
               leader_sentence(env, last, "Last"), ""]
+    lines += improvement_lines(last)
     comparison = paper_comparison(env, last, config.total_steps)
     if comparison:
         lines += comparison + [""]
+    if tuning:
+        lines += [f"Seed {TUNING_SEED} (the tuning seed), apart:", ""]
+        tuned_best = ({s: summarise(v) for s, v in best_tuning.items()}
+                      if best is not None else None)
+        lines += _table(env, config.semantics, tuned_best,
+                        {s: summarise(v) for s, v in tuning.items()}, {}) + [""]
+    lines += other_evaluations(runs)
     lines += [f"![{env} curves]({os.path.relpath(curves, out_dir)})", ""]
     return "\n".join(lines), overview_row(env, last)
 
@@ -411,15 +492,26 @@ def main(argv=None) -> int:
             "Each env's run trains every semantics in one `jaxstl compare` program (the same "
             "preset and env steps for each), then evaluates the best and the last policy of "
             "every run on 100 stochastic episodes with gym's unhealthy termination off, "
-            "scored on the spec as written under classical semantics (MoS, SAT), as the "
-            "paper did. SAT counts the episodes whose safety part holds at every step; DC "
-            "is the distance covered (m). Paper: SB3's SAC at 1M steps (Humanoid 2M), one "
-            "seed, its code's AGM and SoftMax (docs/paper.md). With several seeds a cell "
-            "gives the range of the per-seed means.", "",
+            "scored on the spec as written under classical semantics (MoS, SAT). The "
+            "paper also scored under classical semantics, but its code read every two-part "
+            "spec as `eventually(live and always(safe))` (docs/paper.md). SAT counts the "
+            "episodes whose safety part holds at every step; DC is the distance covered "
+            "(m). Paper: SB3's SAC at 1M steps (Humanoid 2M), one seed, its code's AGM and "
+            "SoftMax (docs/paper.md).", "",
+            "A cell is the mean over seeds of each seed's mean over its episodes, with its "
+            "95% interval from a two-stage bootstrap (seeds, then each seed's episodes; "
+            "benchmarks/intervals.py), and each seed's mean where there are several. "
+            f"Seed {TUNING_SEED} is the seed the preset was tuned on: where an env has "
+            "other seeds, the statistics are theirs and seed 0 is shown apart. A semantics "
+            "leads only where its interval lies above every other's; otherwise the "
+            "semantics are a tie within the interval. No difference from the paper is put "
+            "down to a cause that is not measured.", "",
             "## Overview: who leads", "",
-            "Per metric, the semantics whose last policies lead, ours / the paper's; then "
-            "SSS's last policies beside the paper's SSS. Each env's section below has the "
-            "whole table, the best policies, and whether a lead is beyond the seed spread.",
+            "Per metric, the semantics whose last policies have the highest mean, ours / "
+            "the paper's (whether the lead is beyond the interval is in each env's "
+            "section); then SSS's last policies beside the paper's SSS. Each env's section "
+            "below has the whole table, the best policies, the probability of improvement "
+            "and the other evaluations.",
             "",
             "| env | SAT leader | MoS leader | DC leader | SSS SAT | SSS DC (m) |",
             "|---|---|---|---|---|---|", *overview, ""]

@@ -246,7 +246,10 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     twin = _relabelled_copy(run, str(tmp_path / "cmp-seed1"), seed=1)
     assert table4([run, twin, "--out", str(report)]) == 0
     text = report.read_text()
-    assert "seed(s) 0, 1" in text and "cmp-seed1" in text and "(seeds " in text
+    assert "seed(s) 0, 1" in text and "cmp-seed1" in text
+    # seed 0 is the tuning seed: the statistics are the held-out seed's, seed 0 apart
+    assert "The statistics are of the held-out seeds 1;" in text
+    assert "Seed 0 (the tuning seed), apart:" in text
     assert text.count("## point") == 1
     # a directory of runs (a jaxstl sweep's) stands for its finished runs: the same report
     assert table4([str(tmp_path), "--out", str(report)]) == 0
@@ -398,60 +401,56 @@ def test_render_hopper_gif_or_a_clear_message(tmp_path, capsys):
     assert not np.allclose(np.asarray(a[1]), np.asarray(b[1]))   # it did use the parameters
 
 
-def test_table4_sets_our_rows_beside_the_papers_with_known_causes():
-    """Leaders agree or differ against PAPER_TABLE4; a row far from the paper's (SAT by 20
-    episodes, DC by 2 m and a factor 2) is listed, with its known cause where ours is
-    ahead, a close one not."""
-    from benchmarks.table4 import KNOWN_CAUSES, paper_comparison
+def test_table4_sets_our_rows_beside_the_papers_with_intervals_and_no_cause_by_rule():
+    """Leaders agree or differ against PAPER_TABLE4; each paper figure outside our interval
+    is listed and its cause said to be "not measured" (no cause by rule); a lead counts only
+    where its interval lies above every other's; the probability of improvement needs two
+    seeds."""
+    from benchmarks.table4 import (improvement_lines, leader_sentence, paper_comparison,
+                                   summarise)
 
-    def stat(mean):
-        return {"mean": mean, "std": 0.0, "count": None, "episodes": 100, "seed_means": [mean]}
+    def stat(mean, low, high, seeds=1):
+        return {"mean": mean, "interval": (mean, low, high), "count": None,
+                "episodes": 100 * seeds, "seed_means": [mean] * seeds}
 
-    ours = {"classical": {"SAT": stat(0.95), "MoS": stat(0.3), "DC": stat(9.0)},   # paper 99, 8.56
-            "agm": {"SAT": stat(0.99), "MoS": stat(0.3), "DC": stat(20.0)},        # paper 0, -0.07
-            "sss": {"SAT": stat(1.0), "MoS": stat(0.8), "DC": stat(21.0)}}         # paper 100, 18.71
+    ours = {"classical": {"SAT": stat(0.95, 0.9, 1.0), "MoS": stat(0.3, 0.2, 0.4),
+                          "DC": stat(9.0, 8.0, 10.0)},            # paper 99, 0.71, 8.56
+            "agm": {"SAT": stat(0.99, 0.97, 1.0), "MoS": stat(0.3, 0.25, 0.35),
+                    "DC": stat(20.0, 19.0, 21.0)},                # paper 0, -0.37, -0.07
+            "sss": {"SAT": stat(1.0, 1.0, 1.0), "MoS": stat(0.8, 0.7, 0.9),
+                    "DC": stat(21.0, 20.5, 21.5)}}                # paper 100, ..., 18.71
     lines = paper_comparison("walker2d", ours, 150_000)
     assert lines[0].startswith("Beside the paper's final models")
     assert "SAT (SSS)" in lines[0] and "DC (SSS)" in lines[0]
     assert "they differ on MoS (ours SSS, the paper's Classical)" in lines[0]
-    gaps = lines[1:]
-    assert len(gaps) == 1 and gaps[0].startswith("- AGM:")
-    assert "SAT 99 vs 0" in gaps[0] and "DC 20 vs -0.07 m" in gaps[0]
-    assert "ahead on SAT 99 vs 0, DC 20 vs -0.07 m: " + KNOWN_CAUSES["agm"]["SAT"] in gaps[0]
-    # a gap without a known cause names the budget; an env the paper lacks gives nothing
-    ours["classical"]["DC"] = stat(30.0)
-    assert any("Classical" in g and "150,000 env steps" in g
-               for g in paper_comparison("walker2d", ours, 150_000))
+    assert "150,000 env steps of CrossQ; the paper's: 1M of SAC" in lines[0]
+    by_row = {line.split(":")[0]: line for line in lines[1:]}
+    assert "the paper's SAT 0/100 lies below ours [97%, 100%]" in by_row["- AGM"]
+    assert "its DC -0.07 lies below ours [19, 21]" in by_row["- AGM"]
+    assert by_row["- AGM"].endswith("Cause: not measured.")
+    # the paper's Classical SAT 99 is inside [90%, 100%]: not listed for SAT
+    assert "SAT" not in by_row["- Classical"]
+    for line in lines:
+        for rule_word in ("bug", "budget", "offset", "dying early"):
+            assert rule_word not in line, line
     assert paper_comparison("point", ours, 10) == []
-    # seeds that disagree about SAT across the paper's figure are named, agreeing ones not
-    ours["classical"]["SAT"] = {**stat(2 / 3), "seed_means": [1.0, 1.0, 0.0]}
-    split = [g for g in paper_comparison("walker2d", ours, 150_000) if g.startswith("- Classical")]
-    assert len(split) == 1 and "SAT 100%, 100%, 0% per seed" in split[0] \
-        and "2 of 3 match the paper's" in split[0]
-    ours["classical"]["SAT"] = {**stat(0.1), "seed_means": [0.2, 0.0]}
-    assert not any("seeds disagree" in g for g in paper_comparison("walker2d", ours, 150_000))
-    # a spec without a safety part (HalfCheetah): LSE's offset and SoftMax's `always` bug
-    # are not its causes; a row ahead of the paper's says so rather than blame the budget
-    cheetah = {"lse": {"SAT": None, "MoS": stat(8.0), "DC": stat(301.0)},   # paper 111.86
-               "softmax": {"SAT": None, "MoS": stat(1.0), "DC": stat(100.0)}}  # paper 471
-    lines = {g.split(":")[0]: g for g in paper_comparison("halfcheetah", cheetah, 150_000)[1:]}
-    assert KNOWN_CAUSES["lse"]["DC"] not in lines["- LSE"] and "ours is ahead" in lines["- LSE"]
-    assert KNOWN_CAUSES["softmax"]["DC"] not in lines["- SoftMax"] \
-        and "beyond the budget" in lines["- SoftMax"]
-    # the paper's bugs held its own rows back: they are no cause where ours is behind
-    # (Ant, whose paper AGM satisfied 100/100); a mixed row gets each its own; Humanoid's
-    # paper budget is 2M steps
-    ant = {"agm": {"SAT": stat(0.06), "MoS": stat(-0.2), "DC": stat(12.0)},    # paper 100, 40
-           "lse": {"SAT": stat(0.0), "MoS": stat(-0.5), "DC": stat(8.9)}}      # paper 100, 0.32
-    lines = {g.split(":")[0]: g for g in paper_comparison("ant", ant, 200_000)[1:]}
-    assert KNOWN_CAUSES["agm"]["SAT"] not in lines["- AGM"]
-    assert "behind on SAT 6 vs 100, DC 12 vs 40.04 m: no cause known beyond the budget" \
-        in lines["- AGM"]
-    assert "ahead on DC 8.9 vs 0.32 m: " + KNOWN_CAUSES["lse"]["DC"] in lines["- LSE"] \
-        and "behind on SAT 0 vs 100" in lines["- LSE"] \
-        and KNOWN_CAUSES["lse"]["SAT"] not in lines["- LSE"]
-    tall = {"sss": {"SAT": stat(0.3), "MoS": stat(0.0), "DC": stat(5.0)}}     # paper 100, 26.79
-    assert "against 2M of the paper's SAC" in paper_comparison("humanoid", tall, 200_000)[-1]
+    assert "the paper's: 2M of SAC" in paper_comparison(
+        "humanoid", {"sss": ours["sss"]}, 200_000)[0]
+    # leads only beyond the interval
+    said = leader_sentence("walker2d", ours, "Last")
+    assert "SAT: tie within the interval of SSS (highest mean), AGM, Classical" in said
+    assert "MoS: SSS leads (its interval lies above every other's)" in said
+    assert "DC: tie within the interval of SSS (highest mean), AGM" in said
+    assert "One seed: the intervals are over its episodes only" in said
+    assert "not computed (fewer than 2 seeds" in improvement_lines(ours)[0]
+    # two seeds each: the probability of improvement, with its interval
+    two = {sem: summarise({0: {"SAT": np.ones(20), "MoS": np.full(20, m), "DC": np.full(20, d),
+                               "nonfinite": np.zeros(20)},
+                           1: {"SAT": np.ones(20), "MoS": np.full(20, m + 0.1),
+                               "DC": np.full(20, d + 1), "nonfinite": np.zeros(20)}})
+           for sem, m, d in (("sss", 0.5, 10.0), ("classical", 0.1, 2.0))}
+    table = "\n".join(improvement_lines(two))
+    assert "| MoS | 1.00 [1.00, 1.00] |" in table and "| SAT | 0.50 [0.50, 0.50] |" in table
 
 
 def test_one_vocabulary_and_the_old_names_for_one_release(capsys):
