@@ -316,8 +316,8 @@ def read_cell(run_dir: str, name: str, env: str = "", seed: Optional[int] = None
         state = "stopped"          # its sweep ended without it: a new sweep resumes it
     row = {"name": name, "env": env or record.get("env", ""), "seed": seed, "state": state,
            "steps": 0, "total": config.get("total_steps"), "steps_per_s": None,
-           "sat": [], "dc": [], "eta_s": None, "error": record.get("error"),
-           "attempt": record.get("attempt", 0)}
+           "sat": [], "dc": [], "semantics": [], "eta_s": None,
+           "error": record.get("error"), "attempt": record.get("attempt", 0)}
     metrics = os.path.join(cell_dir, "metrics.csv")
     if os.path.isfile(metrics):
         with open(metrics, newline="") as fh:
@@ -332,6 +332,7 @@ def read_cell(run_dir: str, name: str, env: str = "", seed: Optional[int] = None
                 at = [r for r in evaluated if int(r["env_steps"]) == when]
                 row["sat"] = [round(100 * float(r["eval_SAT"])) for r in at]
                 row["dc"] = [float(r["eval_DC"]) for r in at]
+                row["semantics"] = [r["semantics"] for r in at]
             if row["total"] and row["steps_per_s"] and state == "running":
                 row["eta_s"] = max(row["total"] - last, 0) / row["steps_per_s"]
     return row
@@ -391,9 +392,12 @@ def _row_cells(row: dict) -> tuple:
 def render_table(rows: Sequence[dict], title: str = ""):
     from rich.table import Table
 
+    orders = {tuple(r["semantics"]) for r in rows if r["semantics"]}
+    order = f" ({' '.join(orders.pop())})" if len(orders) == 1 else ""
     table = Table(title=title or None)
     for column in _COLUMNS:
-        table.add_column(column, justify="left" if column in ("cell", "state") else "right",
+        table.add_column(column + (order if column in ("SAT %", "DC m") else ""),
+                         justify="left" if column in ("cell", "state") else "right",
                          overflow="fold")
     for row in rows:
         table.add_row(*_row_cells(row))
@@ -404,8 +408,12 @@ def plain_line(row: dict) -> str:
     name, state, steps, rate, sat, dc, eta = _row_cells(row)
     parts = [f"{name}: {state}", f"{steps} env steps"]
     parts += [f"{rate} steps/s"] if rate else []
-    parts += [f"SAT {sat}"] if sat else []
-    parts += [f"DC {dc}"] if dc else []
+    if row["sat"]:
+        parts.append("SAT % " + " ".join(f"{sem} {v}" for sem, v in
+                                         zip(row["semantics"], row["sat"])))
+    if row["dc"]:
+        parts.append("DC m " + " ".join(f"{sem} {v:.1f}" for sem, v in
+                                        zip(row["semantics"], row["dc"])))
     parts += [f"ETA {eta}"] if eta else []
     if row["error"] and row["state"] in ("failed", "refused", "crashed"):
         parts.append(row["error"])
@@ -532,7 +540,7 @@ def sweep(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]
 def _refused_row(cell: Cell, message: str) -> dict:
     return {"name": cell.name, "env": cell.env, "seed": cell.seed, "state": "refused",
             "steps": 0, "total": None, "steps_per_s": None, "sat": [], "dc": [],
-            "eta_s": None, "error": message, "attempt": 0}
+            "semantics": [], "eta_s": None, "error": message, "attempt": 0}
 
 
 def _run_cells(cells: Sequence[Cell], run_dir: str, cpus_per_cell: int,
