@@ -17,7 +17,8 @@ writes, per env:
 - a table: per semantics, SAT, MoS and DC of the best and of the last policies (the mean
   over seeds with its 95% two-stage bootstrap interval, benchmarks/intervals.py, and each
   seed's mean), the training episode length late in training, and the paper's figures.
-  Seed 0, the seed the preset was tuned on, is kept apart where held-out seeds exist;
+  The seeds the preset was tuned on (TUNING_SEEDS) are kept apart where held-out seeds
+  exist;
 - one sentence per metric saying which semantics leads: only where its interval lies
   above every other's, otherwise a tie within the interval;
 - the probability that a seed of SSS beats a seed of each other semantics, with its
@@ -381,20 +382,44 @@ def paper_order(groups: dict) -> list:
     return sorted(groups, key=lambda env: known.index(env) if env in known else len(known))
 
 
-TUNING_SEED = 0
-"""The seed every env's preset settings were chosen on (crossq's spec form, Swimmer's gamma
-and unsafe switch, Ant's solver, Walker2d's termination: from seed-0 runs). Its runs are
-shown apart; the statistics come from the other (held-out) seeds where there are any."""
+# The seeds each env's preset settings were chosen on, and what was chosen (agents/config.py,
+# the crossq preset's comments; the runs are in results/satisfy/). Their Table 4 runs are
+# shown apart; the statistics come from the other (held-out) seeds where there are any.
+TUNING_SEEDS = {
+    "hopper": ((0, 1, 2), "UTD 0.5, 3-step returns and the as-coded spec form, from SSS runs "
+                          "of seeds 0-2 (results/satisfy/hopper*)"),
+    "walker2d": ((0,), "gym's termination on in training, from the SSS run of seed 0 "
+                       "(results/satisfy/walker2d)"),
+    "swimmer": ((0, 1), "gamma 0.999 and the safety check from 140k steps on, from SSS runs "
+                        "of seeds 0-1 (results/satisfy/swimmer*)"),
+    "ant": ((0, 1), "MJX's 4-iteration, 20-line-search solver, from SSS runs of seeds 0-1 "
+                    "(results/satisfy/ant*)"),
+    "halfcheetah": ((0,), "the preset's budget, checked on the SSS run of seed 0 "
+                          "(results/satisfy/halfcheetah)"),
+    "humanoid": ((0,), "the preset's budget, checked on the SSS run of seed 0 "
+                       "(results/satisfy/humanoid)"),
+}
+DEFAULT_TUNING_SEEDS = (0,)
+"""An env the preset was not tuned on (a user's) counts seed 0 as its tuning seed."""
 
 
-def _held_out(per_sem: dict) -> tuple[dict, dict]:
-    """``(held-out seeds, the tuning seed)`` of ``{semantics: {seed: metrics}}``; where no
-    held-out seed exists, the first is the tuning seed's (and the second empty)."""
-    held = {sem: {k: v for k, v in seeds.items() if k != TUNING_SEED}
+def tuning_seeds(env: str) -> tuple:
+    return TUNING_SEEDS.get(env, (DEFAULT_TUNING_SEEDS, ""))[0]
+
+
+def _seed_list(seeds) -> str:
+    return ", ".join(map(str, seeds))
+
+
+def _held_out(per_sem: dict, env: str) -> tuple[dict, dict]:
+    """``(held-out seeds, the tuning seeds)`` of ``{semantics: {seed: metrics}}``; where no
+    held-out seed exists, the first is the tuning seeds' (and the second empty)."""
+    tuned = tuning_seeds(env)
+    held = {sem: {k: v for k, v in seeds.items() if k not in tuned}
             for sem, seeds in per_sem.items()}
     if not any(held.values()):
         return per_sem, {}
-    tuning = {sem: {k: v for k, v in seeds.items() if k == TUNING_SEED}
+    tuning = {sem: {k: v for k, v in seeds.items() if k in tuned}
               for sem, seeds in per_sem.items()}
     return ({s: v for s, v in held.items() if v}, {s: v for s, v in tuning.items() if v})
 
@@ -429,26 +454,30 @@ def env_section(configs: list, out_dir: str) -> tuple:
     runs = [run for run, _ in configs]
     config = configs[0][1]
     env = config.env
-    held, tuning = _held_out(read_runs(runs, "last"))
+    held, tuning = _held_out(read_runs(runs, "last"), env)
     last = {s: summarise(v) for s, v in held.items()}
     has_best = [os.path.isfile(evaluation_file(run, "best")) for run in runs]
     if any(has_best) and not all(has_best):
         missing = runs[has_best.index(False)]
         raise RunDirError(f"{missing}: no eval-best/evaluation.csv, which the other {env} "
                           "runs have")
-    best_held, best_tuning = _held_out(read_runs(runs, "best")) if all(has_best) else ({}, {})
+    best_held, best_tuning = (_held_out(read_runs(runs, "best"), env) if all(has_best)
+                              else ({}, {}))
     best = {s: summarise(v) for s, v in best_held.items()} if all(has_best) else None
     curves = plot_runs(runs, os.path.join(out_dir, f"{env}-curves.png"), [env] * len(runs),
                        f"{env}: evaluations during training, one colour per semantics")
     seeds = sorted({c.seed + k for _, c in configs for k in range(c.seeds)})
     where = ", ".join(f"`{os.path.relpath(run, ROOT)}`" for run in runs)
+    tuned = tuning_seeds(env)
+    tuned_here = [k for k in seeds if k in tuned]
     if tuning:
         which = (f"The statistics are of the held-out seeds "
-                 f"{', '.join(str(k) for k in seeds if k != TUNING_SEED)}; seed "
-                 f"{TUNING_SEED}, the seed the preset was tuned on, is shown apart below.")
+                 f"{_seed_list(k for k in seeds if k not in tuned)}; seed(s) "
+                 f"{_seed_list(tuned_here)}, on which the preset was tuned, are shown "
+                 "apart below.")
     else:
-        which = (f"Only seed {TUNING_SEED} so far, the seed the preset was tuned on: no "
-                 "held-out seed yet.")
+        which = (f"Only seed(s) {_seed_list(tuned_here or seeds)} so far, on which the preset "
+                 "was tuned: no held-out seed yet.")
     lines = [f"## {env}", "",
              f"{where}: {', '.join(config.semantics)}; seed(s) "
              f"{', '.join(map(str, seeds))}; {config.total_steps:,} env steps per "
@@ -463,7 +492,8 @@ def env_section(configs: list, out_dir: str) -> tuple:
     if comparison:
         lines += comparison + [""]
     if tuning:
-        lines += [f"Seed {TUNING_SEED} (the tuning seed), apart:", ""]
+        lines += [f"Seed(s) {_seed_list(tuned_here)}, on which the preset was tuned, apart:",
+                  ""]
         tuned_best = ({s: summarise(v) for s, v in best_tuning.items()}
                       if best is not None else None)
         lines += _table(env, config.semantics, tuned_best,
@@ -501,11 +531,15 @@ def main(argv=None) -> int:
             "A cell is the mean over seeds of each seed's mean over its episodes, with its "
             "95% interval from a two-stage bootstrap (seeds, then each seed's episodes; "
             "benchmarks/intervals.py), and each seed's mean where there are several. "
-            f"Seed {TUNING_SEED} is the seed the preset was tuned on: where an env has "
-            "other seeds, the statistics are theirs and seed 0 is shown apart. A semantics "
+            "The seeds each env's preset settings were chosen on are listed below; where "
+            "an env has other seeds, the statistics are theirs and the tuning seeds are "
+            "shown apart. A semantics "
             "leads only where its interval lies above every other's; otherwise the "
             "semantics are a tie within the interval. No difference from the paper is put "
             "down to a cause that is not measured.", "",
+            "Settings chosen on some runs (agents/config.py, the crossq preset), by env:", "",
+            *[f"- {env}: seed(s) {_seed_list(seeds)}: {what}"
+              for env, (seeds, what) in TUNING_SEEDS.items()], "",
             "## Overview: who leads", "",
             "Per metric, the semantics whose last policies have the highest mean, ours / "
             "the paper's (whether the lead is beyond the interval is in each env's "

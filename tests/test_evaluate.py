@@ -249,7 +249,7 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     assert "seed(s) 0, 1" in text and "cmp-seed1" in text
     # seed 0 is the tuning seed: the statistics are the held-out seed's, seed 0 apart
     assert "The statistics are of the held-out seeds 1;" in text
-    assert "Seed 0 (the tuning seed), apart:" in text
+    assert "Seed(s) 0, on which the preset was tuned, apart:" in text
     assert text.count("## point") == 1
     # a directory of runs (a jaxstl sweep's) stands for its finished runs: the same report
     assert table4([str(tmp_path), "--out", str(report)]) == 0
