@@ -462,6 +462,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _cell_flags(cell_args: Sequence[str]) -> tuple[str, dict]:
+    """A sweep's flags for its cells, parsed as ``jaxstl compare``'s (every train flag
+    applies): ``(preset, the config fields they set)``. A flag compare does not know, a
+    value a field cannot take, or a flag the sweep sets itself is a CliError."""
+    import io
+
+    from agents.sweep import OWN_FLAGS
+
+    own = [a.split("=", 1)[0] for a in cell_args if a.split("=", 1)[0] in OWN_FLAGS]
+    if own:
+        raise CliError(f"{own[0]} is set by the sweep for each cell (use --env, --xml, "
+                       "--seeds and --run-dir of jaxstl sweep)")
+    said = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(said):
+            parsed = build_parser().parse_args(["compare", *cell_args])
+    except SystemExit:
+        lines = [line for line in said.getvalue().splitlines() if line.strip()]
+        message = lines[-1].split("error: ", 1)[-1] if lines else "cannot read the flags"
+        raise CliError(f"the flags for each cell: {message}") from None
+    _check_episodes(parsed)
+    return parsed.preset, fields_given(parsed)
+
+
 def cmd_sweep(args) -> int:
     from rich.console import Console
 
@@ -487,7 +511,9 @@ def cmd_sweep(args) -> int:
         raise CliError("`jaxstl sweep` needs Ray: pip install 'jaxstl[sweep]' (from a "
                        "checkout: pip install -e '.[rl,sweep]')")
     seeds = sweep.parse_seeds(args.seeds)
-    rows = sweep.sweep(envs, seeds, args.cell_args, args.run_dir, address=args.address,
+    preset, fields = _cell_flags(args.cell_args)     # the whole grid's flags: before Ray
+    rows = sweep.sweep(envs, seeds, args.cell_args, args.run_dir, preset=preset,
+                       fields=fields, address=args.address,
                        cpus_per_cell=args.cpus_per_cell, gpus_per_cell=args.gpus_per_cell,
                        memory_per_cell=args.memory_per_cell, retries=args.retries,
                        progress=not args.no_progress,

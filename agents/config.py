@@ -31,7 +31,7 @@ import os
 from dataclasses import dataclass
 from typing import Optional
 
-from jaxstl import SEMANTICS
+from jaxstl import SEMANTICS, VARIANTS
 
 __all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAMES",
            "input_errors", "error_text"]
@@ -516,8 +516,9 @@ def validate(config: SACConfig) -> SACConfig:
     if not config.semantics:
         _fail("semantics", config.semantics, "name at least one semantics")
     for name in config.semantics:
-        if name not in SEMANTICS_NAMES:
-            _fail("semantics", name, f"unknown; choose from {', '.join(SEMANTICS_NAMES)}")
+        if name not in SEMANTICS_NAMES + VARIANTS:
+            _fail("semantics", name, f"unknown; choose from "
+                                     f"{', '.join(SEMANTICS_NAMES + VARIANTS)}")
     if len(set(config.semantics)) != len(config.semantics):
         _fail("semantics", config.semantics, "names a semantics twice")
     if config.log_every % config.num_envs:

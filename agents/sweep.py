@@ -24,12 +24,9 @@ nothing large travels through Ray's object store.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import csv
 import dataclasses
 import errno
-import io
 import json
 import os
 import re
@@ -54,8 +51,8 @@ __all__ = ["Cell", "parse_seeds", "grid", "check_envs", "run_cell", "read_cell",
 COMPILE_MEMORY = int(3.6 * 2**30)
 
 # flags of `jaxstl compare` that the sweep sets for each cell itself
-_OWN_FLAGS = ("--run-dir", "--resume", "--resume-or-start", "--seed", "--seeds", "--env",
-              "--xml", "--no-progress")
+OWN_FLAGS = ("--run-dir", "--resume", "--resume-or-start", "--seed", "--seeds", "--env",
+             "--xml", "--no-progress")
 
 STATES = ("pending", "running", "done", "failed", "crashed", "stopped", "refused")
 
@@ -94,44 +91,18 @@ def cell_name(env: str, seed: int) -> str:
     return f"{env_label(env)}-seed{seed}"
 
 
-def check_compare_args(args: Sequence[str]) -> argparse.Namespace:
-    """``args`` parsed as ``jaxstl compare`` flags (every train flag applies); a flag it
-    does not know, a bad value or one the sweep sets itself is a ConfigError."""
-    from agents.cli import build_parser
-
-    own = [a for a in args if a.split("=", 1)[0] in _OWN_FLAGS]
-    if own:
-        raise ConfigError(f"{own[0].split('=', 1)[0]} is set by the sweep for each cell (use "
-                          "--env, --xml, --seeds and --run-dir of jaxstl sweep)")
-    said = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(said):
-            parsed = build_parser().parse_args(["compare", *args])
-    except SystemExit:
-        lines = [line for line in said.getvalue().splitlines() if line.strip()]
-        message = lines[-1].split("error: ", 1)[-1] if lines else "cannot read the flags"
-        raise ConfigError(f"the flags for each cell: {message}") from None
-    if parsed.episodes < 1:
-        raise ConfigError(f"--episodes must be positive, got {parsed.episodes}")
-    from agents.cli import fields_given
-
-    fields_given(parsed)    # a value a field cannot take is the whole grid's error
-    return parsed
-
-
-def cell_memory(env: str, parsed) -> int:
+def cell_memory(env: str, preset: str, fields: dict) -> int:
     """Bytes one cell of ``env`` needs (its buffers, agents.train.memory_needed, plus
     COMPILE_MEMORY), after the checks ``jaxstl compare`` makes before it compiles (the env,
-    the spec and its signals, the config's values): a ConfigError names what is wrong."""
-    from agents.cli import fields_given
+    the spec and its signals, the config's values): a ConfigError names what is wrong.
+    ``fields``: the config fields the cells' flags set."""
     from agents.config import SEMANTICS_NAMES, canonical_env, config_from, input_errors
     from agents.train import memory_needed, prepare
 
-    given = fields_given(parsed)
-    given.pop("env", None)
+    given = {k: v for k, v in fields.items() if k not in ("env", "seed", "seeds")}
     semantics = given.pop("semantics", SEMANTICS_NAMES)
     with input_errors():
-        config = config_from(parsed.preset, canonical_env(env), semantics=tuple(semantics),
+        config = config_from(preset, canonical_env(env), semantics=tuple(semantics),
                              seeds=1, **given)
         trainer = prepare(config)
     return memory_needed(config, trainer.obs_size, trainer.action_size) + COMPILE_MEMORY
@@ -144,14 +115,14 @@ def grid(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str])
             for env in envs for seed in seeds]
 
 
-def check_envs(envs: Sequence[str], parsed, memory_per_cell: Optional[float] = None
-               ) -> tuple[dict, dict]:
+def check_envs(envs: Sequence[str], preset: str, fields: dict,
+               memory_per_cell: Optional[float] = None) -> tuple[dict, dict]:
     """``({env: bytes a cell needs}, {env: message})``: the second for the envs whose
     cells ``jaxstl compare`` would refuse (they are not started; the others are)."""
     memory, refused = {}, {}
     for env in envs:
         try:
-            memory[env] = cell_memory(env, parsed)
+            memory[env] = cell_memory(env, preset, fields)
         except ConfigError as err:
             refused[env] = str(err)
             continue
@@ -487,19 +458,21 @@ def _start_ray(address: Optional[str], cpus_per_cell: int):
 
 
 def sweep(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str],
-          run_dir: str, address: Optional[str] = None, cpus_per_cell: int = 1,
+          run_dir: str, preset: str = "crossq", fields: Optional[dict] = None,
+          address: Optional[str] = None, cpus_per_cell: int = 1,
           gpus_per_cell: float = 0.0, memory_per_cell: Optional[float] = None,
           retries: int = 3, progress: bool = True, poll_s: float = 2.0,
           command: str = "") -> list[dict]:
     """Run the grid envs x seeds (every cell ``jaxstl compare ARGS`` in
     ``RUN_DIR/ENV-seedN``) as Ray tasks; returns the cells' final rows (read_cell). Cells
     already done with the same flags are not started; the envs whose cells compare would
-    refuse are reported (state ``refused``) and the rest run."""
+    refuse are reported (state ``refused``) and the rest run. ``preset`` and ``fields``
+    (the config fields ARGS set) are what the cells' configs are checked with; the
+    command line parses ARGS into them (agents.cli)."""
     if cpus_per_cell < 1:
         raise ConfigError(f"--cpus-per-cell must be at least 1, got {cpus_per_cell}")
     if retries < 0:
         raise ConfigError(f"--retries must be non-negative, got {retries}")
-    parsed = check_compare_args(compare_args)      # the whole grid's flags: before Ray
     cells = grid(envs, seeds, compare_args)
     run_dir = os.path.abspath(run_dir)
     os.makedirs(run_dir, exist_ok=True)
@@ -519,8 +492,8 @@ def sweep(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]
             # Ray forks its processes first: the checks below start JAX in this process
             _start_ray(address, cpus_per_cell)
             try:
-                memory, found = check_envs(list(dict.fromkeys(c.env for c in todo)), parsed,
-                                           memory_per_cell)
+                memory, found = check_envs(list(dict.fromkeys(c.env for c in todo)), preset,
+                                           fields or {}, memory_per_cell)
                 refused.update(found)
                 _record_grid(run_dir, cells, refused, command)
                 _run_cells([dataclasses.replace(c, memory=memory[c.env]) for c in todo

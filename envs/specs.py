@@ -22,6 +22,7 @@ import jaxstl
 from jaxstl import parse
 from jaxstl.online import OnlineFormula
 from jaxstl import syntax as S
+from jaxstl.semantics import AGM
 
 __all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS",
            "ResolvedSpec", "resolve_spec", "always_part"]
@@ -281,7 +282,7 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
     if spec is None:
         if bench is not None:
             formula = bench.formula_as(spec_form)
-            if sem.name == "agm":
+            if isinstance(sem, AGM):     # the paper's code's AGM too
                 formula = normalised_for_agm(formula, bench.agm_scales)
             default_safety = bench.safety
         elif default_spec is not None:

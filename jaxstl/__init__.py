@@ -13,9 +13,9 @@ from jaxstl.offline import robustness
 from jaxstl.host import HostMonitor
 from jaxstl.online import Monitor, MonitorState
 from jaxstl.parser import ParseError, parse
-from jaxstl.semantics import SEMANTICS, Semantics, semantics
+from jaxstl.semantics import SEMANTICS, VARIANTS, Semantics, semantics
 from jaxstl.syntax import F, Formula, to_past
 
 __all__ = ["parse", "ParseError", "F", "Formula", "to_past", "semantics", "Semantics",
-           "SEMANTICS", "robustness", "Monitor", "MonitorState", "HostMonitor"]
+           "SEMANTICS", "VARIANTS", "robustness", "Monitor", "MonitorState", "HostMonitor"]
 __version__ = "0.1.0"

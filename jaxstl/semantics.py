@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["Semantics", "Classical", "LSE", "SoftMax", "AGM", "SSS", "semantics", "SEMANTICS",
-           "float_dtype"]
+           "PaperAGM", "PaperSoftMax", "VARIANTS", "float_dtype"]
 
 
 def float_dtype():
@@ -313,6 +313,61 @@ class SSS(Semantics):
         return (total - spread * math.erf(self.mu * spread)) / len(values)
 
 
+# ---- the paper's code, bugs included (docs/paper.md): to measure what they did -----------
+@dataclasses.dataclass(frozen=True)
+class PaperAGM(AGM):
+    """AGM as the paper's published code computed it: its ``eventually`` over an
+    all-negative window returned ``-(G+1)`` instead of ``1-G``, with ``G`` the geometric
+    mean of ``1 - r_i`` (docs/paper.md). Since AGM's disjunction is negative exactly when
+    every entry is, that is AGM's value less 2 there, and AGM's value elsewhere. Applied
+    to every disjunction (``or`` too: in the paper's specs only ``eventually`` is one).
+    For measuring what the bug did to the paper's AGM rows, not for training."""
+
+    name: ClassVar[str] = "paper-agm"
+    reference: ClassVar[str] = "Singh & Saha 2023, their code's AGM"
+
+    def disj(self, x, axis: int = -1, where=None) -> jax.Array:
+        correct = super().disj(x, axis=axis, where=where)
+        # where `correct` is -inf (an empty window, a -inf entry) it stays -inf
+        return jnp.where(correct < 0, correct - 2.0, correct)
+
+    def disj_floats(self, values: Sequence[float]) -> float:
+        correct = super().disj_floats(values)
+        return correct - 2.0 if correct < 0 else correct
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperSoftMax(SoftMax):
+    """SoftMax as the paper's published code computed it: its ``always`` over a positive
+    window weighted each entry by ``exp(s)`` instead of ``exp(-nu s)``, ``s = (r - low) /
+    low`` (docs/paper.md): a soft max where the soft min belongs. Windows with an entry
+    <= 0 are SoftMax's. For measuring what the bug did to the paper's SoftMax rows, not
+    for training (its gradients are not looked after: the reward is not differentiated)."""
+
+    name: ClassVar[str] = "paper-softmax"
+    reference: ClassVar[str] = "Singh & Saha 2023, their code's SoftMax"
+
+    def _aggregate(self, r, mask, n, low, axis):
+        correct = super()._aggregate(r, mask, n, low, axis)
+        low = jax.lax.stop_gradient(low)
+        high = jax.lax.stop_gradient(jnp.max(jnp.where(mask, r, low), axis=axis, keepdims=True))
+        positive = low >= np.sqrt(np.finfo(r.dtype).tiny)   # as SoftMax: below, it gives 0
+        safe_low = jnp.where(positive, low, 1.0)
+        # exp(s) / sum exp(s) = exp(s - s_max) / sum ...: with s - s_max = (r - high) / low
+        # <= 0 no weight overflows, and the largest entry's is exactly 1 (den >= 1)
+        weight = jnp.where(mask, jnp.exp((r - high) / safe_low), 0.0)
+        num = jnp.sum(weight * r, axis=axis, keepdims=True)
+        den = jnp.sum(weight, axis=axis, keepdims=True)
+        return jnp.where(positive, num / _nonzero(den), correct)
+
+    def _aggregate_floats(self, values, total):
+        low, high = min(values), max(values)
+        if low < _SQRT_TINY_FLOAT64:
+            return super()._aggregate_floats(values, total)
+        weights = [math.exp((v - high) / low) for v in values]
+        return sum([w * v for w, v in zip(weights, values)]) / sum(weights)
+
+
 @functools.partial(jax.jit, static_argnums=(0, 1))
 def _conj_along(sem: Semantics, axis: int, x: jax.Array, where) -> jax.Array:
     return sem._conj_axis(x, where, axis)
@@ -320,6 +375,10 @@ def _conj_along(sem: Semantics, axis: int, x: jax.Array, where) -> jax.Array:
 
 _REGISTRY = {cls.name: cls for cls in (Classical, AGM, LSE, SoftMax, SSS)}
 SEMANTICS = tuple(_REGISTRY)
+"""The five semantics the paper compares, as published."""
+_VARIANTS = {cls.name: cls for cls in (PaperAGM, PaperSoftMax)}
+VARIANTS = tuple(_VARIANTS)
+"""The paper's code's own AGM and SoftMax, bugs included (docs/paper.md)."""
 
 
 def semantics(name, **params) -> Semantics:
@@ -331,9 +390,11 @@ def semantics(name, **params) -> Semantics:
         if params:
             raise ValueError("pass parameters with a semantics name, not with a semantics object")
         return name
-    if not isinstance(name, str) or name.lower() not in _REGISTRY:
-        raise ValueError(f"unknown semantics {name!r}; choose one of {', '.join(SEMANTICS)}")
-    cls = _REGISTRY[name.lower()]
+    known = {**_REGISTRY, **_VARIANTS}
+    if not isinstance(name, str) or name.lower() not in known:
+        raise ValueError(f"unknown semantics {name!r}; choose one of "
+                         f"{', '.join(SEMANTICS + VARIANTS)}")
+    cls = known[name.lower()]
     valid = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(params) - set(valid))
     if unknown:

@@ -180,13 +180,16 @@ class _AGMMonoid(_Guarded):
 
 
 def window_monoid(sem: Semantics) -> Optional[Monoid]:
-    """The sliding-window monoid of ``sem``'s conj, or None (SoftMax)."""
-    if isinstance(sem, Classical):
+    """The sliding-window monoid of ``sem``'s conj, or None (SoftMax, and the paper's code's
+    variants, whose windows go through ``sem.conj``/``sem.disj`` on a ring: by exact type,
+    so that a subclass that changes the formula never inherits its parent's monoid)."""
+    kind = type(sem)
+    if kind is Classical:
         return _MinMonoid()
-    if isinstance(sem, LSE):
+    if kind is LSE:
         return _LSEMonoid(sem.beta)
-    if isinstance(sem, SSS):
+    if kind is SSS:
         return _SSSMonoid(sem.mu, sem.eta)
-    if isinstance(sem, AGM):
+    if kind is AGM:
         return _AGMMonoid()
     return None
