@@ -475,9 +475,12 @@ def env_section(configs: list, out_dir: str) -> tuple:
                  f"{_seed_list(k for k in seeds if k not in tuned)}; seed(s) "
                  f"{_seed_list(tuned_here)}, on which the preset was tuned, are shown "
                  "apart below.")
+    elif tuned_here:
+        which = (f"Only seed(s) {_seed_list(tuned_here)} so far, on which the preset was "
+                 "tuned: no held-out seed yet.")
     else:
-        which = (f"Only seed(s) {_seed_list(tuned_here or seeds)} so far, on which the preset "
-                 "was tuned: no held-out seed yet.")
+        which = (f"Seed(s) {_seed_list(seeds)}: held out (no preset setting was chosen on "
+                 "them).")
     lines = [f"## {env}", "",
              f"{where}: {', '.join(config.semantics)}; seed(s) "
              f"{', '.join(map(str, seeds))}; {config.total_steps:,} env steps per "
