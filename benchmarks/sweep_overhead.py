@@ -123,7 +123,9 @@ def main(argv=None) -> int:
         f"sweep / by hand: **{result['ratio']:.3f}** ({args.env}, cells of "
         f"{args.steps:,} env steps, semantics {args.semantics}, {args.episodes} final "
         f"episodes; {len(hand)} run(s) of each arm, alternating; one untimed cell first "
-        f"warmed the compile cache, {warm:.0f} s).",
+        f"warmed the compile cache, {warm:.0f} s). Measured on {result['machine']}, "
+        f"{result['cpus']} cores, {result['date']}; raw figures in "
+        "`benchmarks/results/sweep_overhead.json`.",
     ])
     if not args.no_docs:
         write_readme_section("sweep-overhead", table)
