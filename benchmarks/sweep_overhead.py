@@ -68,11 +68,22 @@ def by_sweep(env: str, seeds, flags, work: str) -> float:
     return took
 
 
+def _cpu_name() -> str:
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as fh:
+            return next(line.split(":", 1)[1].strip() for line in fh
+                        if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="hopper")
-    parser.add_argument("--semantics", default="sss,classical")
-    parser.add_argument("--steps", type=int, default=15000,
+    parser.add_argument("--semantics", default="sss")
+    parser.add_argument("--steps", type=int, default=10000,
                         help="env steps per cell (a multiple of the preset's log_every)")
     parser.add_argument("--episodes", type=int, default=20,
                         help="episodes of each cell's final evaluation")
@@ -104,12 +115,9 @@ def main(argv=None) -> int:
                       file=sys.stderr)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    import platform
-
     result = {"env": args.env, "seeds": seeds, "cores": cores, "flags": flags,
               "warm_cell_s": warm, "by_hand_s": hand, "sweep_s": swept,
-              "ratio": sum(swept) / sum(hand), "machine": platform.processor() or
-              platform.machine(), "cpus": os.cpu_count(),
+              "ratio": sum(swept) / sum(hand), "machine": _cpu_name(), "cpus": os.cpu_count(),
               "date": time.strftime("%Y-%m-%d %H:%M")}
     write_json(args.out, result)
     table = "\n".join([
