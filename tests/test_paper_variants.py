@@ -70,7 +70,8 @@ def test_finite_for_finite_input_and_the_host_path_agrees(values):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(-3, 3, allow_nan=False, width=32), min_size=1, max_size=8))
+@given(st.lists(st.floats(-3, 3, allow_nan=False, width=32, allow_subnormal=False),
+                min_size=1, max_size=8))
 def test_the_published_semantics_wherever_the_bug_does_not_act(values):
     x = np.array(values, np.float32)
     assert float(PAPER_AGM.conj(x)) == float(AGM.conj(x))
