@@ -221,6 +221,25 @@ class RunLock:
         self.fd = fd
         return self
 
+    @staticmethod
+    def held(run_dir: str) -> bool:
+        """Whether a process holds ``run_dir``'s lock now (a probe: a shared lock taken and
+        dropped at once; a run directory without a lock file is not held)."""
+        import fcntl
+
+        path = os.path.join(run_dir, ".lock")
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except FileNotFoundError:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        finally:
+            os.close(fd)
+        return False
+
     def _owner(self) -> str:
         try:
             with open(self.path) as fh:

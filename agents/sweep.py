@@ -38,6 +38,7 @@ import time
 from typing import Optional, Sequence
 
 from agents.config import ConfigError, env_label
+from agents.rundir import RunLock
 from jaxstl.atomic import write_json
 
 __all__ = ["Cell", "parse_seeds", "grid", "check_envs", "run_cell", "read_cell", "read_sweep", "sweep",
@@ -253,22 +254,6 @@ def run_cell(cell_dir: str, args: Sequence[str], cpus: int, cwd: str) -> dict:
 
 
 # ---- what the directories say ------------------------------------------------------------
-def _lock_is_held(run_dir: str) -> bool:
-    import fcntl
-
-    path = os.path.join(run_dir, ".lock")
-    if not os.path.exists(path):
-        return False
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-    except OSError:
-        return True
-    finally:
-        os.close(fd)
-    return False
-
-
 def read_cell(run_dir: str, name: str, env: str = "", seed: Optional[int] = None,
               args: Optional[Sequence[str]] = None, probe_lock: bool = True) -> dict:
     """A cell's row of the progress table, from its directory alone: state, env steps
@@ -283,7 +268,7 @@ def read_cell(run_dir: str, name: str, env: str = "", seed: Optional[int] = None
     if args is not None and record.get("args") not in (None, list(args)):
         state = "pending"          # finished or failed with other flags: this grid reruns it
     elif (state == "running" and probe_lock and not _recent(record)
-          and not _lock_is_held(cell_dir)):
+          and not RunLock.held(cell_dir)):
         state = "stopped"          # its sweep ended without it: a new sweep resumes it
     row = {"name": name, "env": env or record.get("env", ""), "seed": seed, "state": state,
            "steps": 0, "total": config.get("total_steps"), "steps_per_s": None,
