@@ -29,6 +29,7 @@ import dataclasses
 import errno
 import json
 import os
+import pickle
 import re
 import socket
 import subprocess
@@ -38,11 +39,12 @@ import time
 from typing import Optional, Sequence
 
 from agents.config import ConfigError, env_label
+from agents.machine import host_memory_available, usable_cores
 from agents.rundir import RunLock
 from jaxstl.atomic import write_json
 
-__all__ = ["Cell", "parse_seeds", "grid", "check_envs", "run_cell", "read_cell", "read_sweep", "sweep",
-           "COMPILE_MEMORY", "CellCrashed"]
+__all__ = ["Cell", "parse_seeds", "grid", "check_envs", "EnvChecks", "run_cell", "read_cell",
+           "read_sweep", "sweep", "COMPILE_MEMORY", "CellCrashed"]
 
 # What a cell holds beside its replay buffers (agents.train.memory_needed): XLA's compile of
 # the chunk program, the runtime and the evaluation programs. docs/benchmarks.md measured a
@@ -132,6 +134,59 @@ def check_envs(envs: Sequence[str], preset: str, fields: dict,
     return memory, refused
 
 
+# The checks run in a child process started beside Ray's start: they build each env, which
+# starts JAX, and the sweep's own process must not hold JAX when it forks Ray's processes
+# (nor a built env for the whole sweep); and they take about as long as Ray's start, which
+# they then hide. The request (this process's sys.path, so that an env named module:function
+# imports there as here, and check_envs' arguments) and the answer travel pickled, the answer
+# on a copy of the child's stdout (its own stdout goes to its stderr: no print can mix in).
+_CHECK = r"""
+import os, pickle, sys
+answer = os.fdopen(os.dup(1), "wb")
+os.dup2(2, 1)
+path, request = pickle.load(sys.stdin.buffer)
+sys.path[:] = path
+from agents.sweep import check_envs
+pickle.dump(check_envs(*request), answer)
+answer.close()
+"""
+
+
+class EnvChecks:
+    """:func:`check_envs` running in a child process: ``EnvChecks(...)`` starts it,
+    :meth:`result` waits for its answer, :meth:`stop` ends it where nobody waits."""
+
+    def __init__(self, envs: Sequence[str], preset: str, fields: dict,
+                 memory_per_cell: Optional[float] = None):
+        self.stderr = tempfile.TemporaryFile()
+        self.proc = subprocess.Popen([sys.executable, "-c", _CHECK], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=self.stderr)
+        # a few hundred bytes: the pipe takes them without waiting for the child to read
+        self.proc.stdin.write(pickle.dumps(
+            (list(sys.path), (list(envs), preset, dict(fields), memory_per_cell))))
+        self.proc.stdin.close()
+
+    def result(self) -> tuple[dict, dict]:
+        """check_envs' answer; a RuntimeError with the child's traceback where it failed."""
+        answer = self.proc.stdout.read()
+        self.proc.wait()
+        if self.proc.returncode != 0 or not answer:
+            self.stderr.seek(0)
+            tail = self.stderr.read().decode(errors="replace")[-3000:]
+            raise RuntimeError(f"the env checks ended with exit status {self.proc.returncode}"
+                               f":\n{tail}")
+        return pickle.loads(answer)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        for pipe in (self.proc.stdin, self.proc.stdout):
+            if pipe and not pipe.closed:
+                pipe.close()
+        self.stderr.close()
+
+
 # ---- one cell, inside a Ray task ---------------------------------------------------------
 # Run in the cell's process before it becomes `python -m agents compare`: it dies with the
 # task's worker (a SIGKILLed worker's cell must not run on beside the retry) and keeps to its
@@ -168,9 +223,8 @@ def claim_cores(count: int) -> tuple[list[int], list[int]]:
     dies). Fewer cores than asked (or none) where others hold the rest."""
     import fcntl
 
-    allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     cores, fds = [], []
-    for core in allowed:
+    for core in usable_cores():
         if len(cores) == count:
             break
         fd = os.open(os.path.join(_core_lock_dir(), f"core-{core}.lock"),
@@ -425,11 +479,8 @@ def _start_ray(address: Optional[str], cpus_per_cell: int):
         except ConnectionError as err:
             raise ConfigError(f"--address {address}: no Ray cluster answers there "
                               f"({str(err).splitlines()[0]})") from None
-    from agents.train import _available_memory
-
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") \
-        else (os.cpu_count() or 1)
-    free = _available_memory() or 8 * 2**30
+    cores = len(usable_cores())
+    free = host_memory_available() or 8 * 2**30
     if cpus_per_cell > cores:
         raise ConfigError(f"--cpus-per-cell {cpus_per_cell}: this machine has {cores} cores")
     # the object store holds only the cells' small status records
@@ -474,11 +525,18 @@ def sweep(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]
     try:
         shown.update(rows())
         if todo:
-            # Ray forks its processes first: the checks below start JAX in this process
-            _start_ray(address, cpus_per_cell)
+            checks = EnvChecks(list(dict.fromkeys(c.env for c in todo)), preset,
+                               fields or {}, memory_per_cell)
             try:
-                memory, found = check_envs(list(dict.fromkeys(c.env for c in todo)), preset,
-                                           fields or {}, memory_per_cell)
+                _start_ray(address, cpus_per_cell)
+            except BaseException:
+                checks.stop()
+                raise
+            try:
+                try:
+                    memory, found = checks.result()
+                finally:
+                    checks.stop()
                 refused.update(found)
                 _record_grid(run_dir, cells, refused, command)
                 _run_cells([dataclasses.replace(c, memory=memory[c.env]) for c in todo

@@ -19,28 +19,25 @@ import numpy as np
 from agents import buffer as replay
 from agents import checkpoints, policies, rundir
 from agents.best import BestPolicies
+from agents.machine import host_memory_available, usable_cores
 from agents.metrics_log import MetricsLog
 from agents.program import Trainer, summarise
 from agents.config import ConfigError, SACConfig, input_errors
 from jaxstl.atomic import write_json
 
-__all__ = ["prepare", "train", "memory_needed", "check_memory", "TrainingInterrupted"]
+__all__ = ["prepare", "train", "available_memory", "memory_needed", "check_memory",
+           "TrainingInterrupted"]
 
 # ---- memory -----------------------------------------------------------------------------
-def _available_memory() -> Optional[int]:
+def available_memory() -> Optional[int]:
+    """Bytes free for the replay buffers: the accelerator's unused memory where JAX runs on
+    one that says, else the host's (agents.machine.host_memory_available)."""
     device = jax.devices()[0]
     if device.platform != "cpu":
         stats = device.memory_stats() or {}
         if "bytes_limit" in stats:
             return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return None
+    return host_memory_available()
 
 
 def memory_needed(config: SACConfig, obs_size: int, action_size: int) -> int:
@@ -52,7 +49,7 @@ def memory_needed(config: SACConfig, obs_size: int, action_size: int) -> int:
 
 
 def check_memory(config: SACConfig, obs_size: int, action_size: int) -> None:
-    need, free = memory_needed(config, obs_size, action_size), _available_memory()
+    need, free = memory_needed(config, obs_size, action_size), available_memory()
     if free is not None and need > 0.9 * free:
         runs = config.seeds * len(config.semantics)
         raise ConfigError(
@@ -147,8 +144,7 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
         # and the chunk program beside the init. On one core, threads would only share it: the
         # evaluations then compile at the first one. Their compiles are timed apart, so that
         # the time budget estimates what a chunk or an evaluation costs without them.
-        spare_core = len(os.sched_getaffinity(0)) > 1 if hasattr(os, "sched_getaffinity") \
-            else (os.cpu_count() or 1) > 1
+        spare_core = len(usable_cores()) > 1
         if progress:
             print("compiling the training program ...", file=sys.stderr, flush=True)
         compile_start = time.perf_counter()

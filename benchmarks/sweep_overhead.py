@@ -20,6 +20,7 @@ alternate (by hand, sweep, sweep, by hand, ...). Raw figures go to
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -31,6 +32,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from agents.sweep import cell_name  # noqa: E402
 from benchmarks._common import write_readme_section  # noqa: E402
 from jaxstl.atomic import write_json  # noqa: E402
 
@@ -57,15 +59,40 @@ def by_hand(env: str, seeds, flags, cores, work: str) -> float:
     return time.perf_counter() - start
 
 
-def by_sweep(env: str, seeds, flags, work: str) -> float:
-    start = time.perf_counter()
-    proc = subprocess.run([*JAXSTL, "sweep", "--env", env, "--seeds",
-                           ",".join(map(str, seeds)), "--run-dir", work, "--no-progress",
-                           *flags], capture_output=True, text=True, cwd=ROOT)
-    took = time.perf_counter() - start
+def _rss(pid: int) -> int:
+    """Resident bytes of process ``pid`` now (0 once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return next(int(line.split()[1]) * 1024 for line in fh
+                        if line.startswith("VmRSS:"))
+    except (OSError, StopIteration):
+        return 0
+
+
+def by_sweep(env: str, seeds, flags, work: str) -> dict:
+    """One sweep of the cells: its wall-clock, where that went (from its launch to the first
+    cell's start, the cells, the last cell's end to the sweep's exit; the cells' clocks are
+    their cell.json records) and the peak resident memory of the sweep's own process."""
+    launched, start = time.time(), time.perf_counter()
+    proc = subprocess.Popen([*JAXSTL, "sweep", "--env", env, "--seeds",
+                             ",".join(map(str, seeds)), "--run-dir", work, "--no-progress",
+                             *flags], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=ROOT)
+    peak = 0
+    while proc.poll() is None:
+        peak = max(peak, _rss(proc.pid))
+        time.sleep(0.2)
+    out, err = proc.communicate()
+    took, ended = time.perf_counter() - start, time.time()
     if proc.returncode != 0:
-        raise SystemExit(f"the sweep failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}")
-    return took
+        raise SystemExit(f"the sweep failed:\n{out[-2000:]}\n{err[-3000:]}")
+    records = []
+    for seed in seeds:
+        with open(os.path.join(work, cell_name(env, seed), "cell.json")) as fh:
+            records.append(json.load(fh))
+    first, last = min(r["started"] for r in records), max(r["ended"] for r in records)
+    return {"wall_s": took, "to_first_cell_s": first - launched, "cells_s": last - first,
+            "after_last_cell_s": ended - last, "driver_peak_rss_bytes": peak}
 
 
 def _cpu_name() -> str:
@@ -111,13 +138,18 @@ def main(argv=None) -> int:
                     hand.append(by_hand(args.env, seeds, flags, cores, where))
                 else:
                     swept.append(by_sweep(args.env, seeds, flags, where))
-                print(f"{arm} {i}: {(hand if arm == 'hand' else swept)[-1]:.1f} s",
-                      file=sys.stderr)
+                took = hand[-1] if arm == "hand" else swept[-1]["wall_s"]
+                print(f"{arm} {i}: {took:.1f} s", file=sys.stderr)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    walls = [run["wall_s"] for run in swept]
+
+    def mean(key: str) -> float:
+        return sum(run[key] for run in swept) / len(swept)
+
     result = {"env": args.env, "seeds": seeds, "cores": cores, "flags": flags,
-              "warm_cell_s": warm, "by_hand_s": hand, "sweep_s": swept,
-              "ratio": sum(swept) / sum(hand), "machine": _cpu_name(), "cpus": os.cpu_count(),
+              "warm_cell_s": warm, "by_hand_s": hand, "sweep_s": walls, "sweep_runs": swept,
+              "ratio": sum(walls) / sum(hand), "machine": _cpu_name(), "cpus": os.cpu_count(),
               "date": time.strftime("%Y-%m-%d %H:%M")}
     write_json(args.out, result)
     table = "\n".join([
@@ -126,14 +158,22 @@ def main(argv=None) -> int:
         f"| two cells by hand (`taskset -c N jaxstl compare`, one per core) | "
         f"{', '.join(f'{t:.1f}' for t in hand)} | {sum(hand) / len(hand):.1f} |",
         f"| the same two cells through `jaxstl sweep` (Ray started and stopped) | "
-        f"{', '.join(f'{t:.1f}' for t in swept)} | {sum(swept) / len(swept):.1f} |",
+        f"{', '.join(f'{t:.1f}' for t in walls)} | {sum(walls) / len(walls):.1f} |",
+        f"| - of which: from the sweep's start to its first cell's (Ray's start, the env "
+        f"checks beside it) | | {mean('to_first_cell_s'):.1f} |",
+        f"| - the cells, from the first one's start to the last one's end | | "
+        f"{mean('cells_s'):.1f} |",
+        f"| - from the last cell's end to the sweep's exit (Ray's stop) | | "
+        f"{mean('after_last_cell_s'):.1f} |",
         "",
         f"sweep / by hand: **{result['ratio']:.3f}** ({args.env}, cells of "
         f"{args.steps:,} env steps, semantics {args.semantics}, {args.episodes} final "
         f"episodes; {len(hand)} run(s) of each arm, alternating; one untimed cell first "
         f"warmed the compile cache, {warm:.0f} s). Measured on {result['machine']}, "
         f"{result['cpus']} cores, {result['date']}; raw figures in "
-        "`benchmarks/results/sweep_overhead.json`.",
+        "`benchmarks/results/sweep_overhead.json`. The sweep's own process peaked at "
+        f"{max(run['driver_peak_rss_bytes'] for run in swept) / 2**30:.2f} GiB resident "
+        "(sampled every 0.2 s; Ray's processes and the cells apart).",
     ])
     if not args.no_docs:
         write_readme_section("sweep-overhead", table)

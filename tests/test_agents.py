@@ -185,7 +185,7 @@ def test_presets():
 def test_memory_check_refuses_before_building(monkeypatch):
     from agents import train as run
 
-    monkeypatch.setattr(run, "_available_memory", lambda: 1 << 30)
+    monkeypatch.setattr(run, "available_memory", lambda: 1 << 30)
     cfg = config_from("quick", "point", **{**SMALL, "buffer_size": 50_000_000,
                                            "total_steps": 50_000_000})
     with pytest.raises(ConfigError, match="buffer_size.*GiB"):
@@ -448,11 +448,11 @@ def test_memory_check_refuses_buffers_over_90_percent_of_free_memory(monkeypatch
     need = train_module.memory_needed(config, 11, 3)
     # the buffers hold total_steps transitions, not buffer_size (a run writes no more)
     assert need < 0.3 * train_module.memory_needed(config.replace(total_steps=10**6), 11, 3)
-    monkeypatch.setattr(train_module, "_available_memory", lambda: int(need / 0.9) + 1)
+    monkeypatch.setattr(train_module, "available_memory", lambda: int(need / 0.9) + 1)
     train_module.check_memory(config, 11, 3)                  # just under 90%: accepted
-    monkeypatch.setattr(train_module, "_available_memory", lambda: int(need / 0.9) - 4096)
+    monkeypatch.setattr(train_module, "available_memory", lambda: int(need / 0.9) - 4096)
     with pytest.raises(ConfigError, match="'buffer_size' = 1000000: 2 replay buffers of "
                                           r"200,000 transitions need about .* more than 90%"):
         train_module.check_memory(config, 11, 3)
-    monkeypatch.setattr(train_module, "_available_memory", lambda: None)   # unknown: no check
+    monkeypatch.setattr(train_module, "available_memory", lambda: None)   # unknown: no check
     train_module.check_memory(config, 11, 3)

@@ -16,6 +16,7 @@ import time
 
 import pytest
 
+from agents.cli import _cell_flags
 from agents.config import ConfigError
 from agents.sweep import parse_seeds, plain_line, read_cell, run_cell
 
@@ -82,6 +83,47 @@ def test_bad_sweeps_are_refused_in_one_line_before_ray_starts(tmp_path, flags, s
     assert says in lines[-1], proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "grid").exists() or not os.listdir(run_dir)
+
+
+# the config fields CELL_FLAGS set, parsed as the command line parses them for the checks
+CELL_FIELDS = _cell_flags(CELL_FLAGS)[1]
+
+
+def test_env_checks_in_a_child_process_answer_as_in_this_one(monkeypatch, tmp_path):
+    """EnvChecks runs check_envs in a child process (the sweep's own process never starts
+    JAX): its answer, the bytes a cell needs and compare's message for the refused env, is
+    check_envs' here; an env importable only through this process's sys.path is found."""
+    from agents.sweep import EnvChecks, check_envs
+
+    (tmp_path / "elsewhere_env.py").write_text(
+        "from tests.toy_env import point\n\ndef make():\n    return point()\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    envs = [POINT, NO_X, "elsewhere_env:make"]
+    checks = EnvChecks(envs, "crossq", CELL_FIELDS)
+    try:
+        memory, refused = checks.result()
+    finally:
+        checks.stop()
+    assert (memory, refused) == check_envs(envs, "crossq", CELL_FIELDS)
+    assert set(memory) == {POINT, "elsewhere_env:make"} and memory[POINT] > 0
+    assert set(refused) == {NO_X} and "the spec reads 'x'" in refused[NO_X]
+
+
+def test_env_checks_that_crash_say_why_and_leave_no_process(monkeypatch, tmp_path):
+    """A check that fails on a bug (not the user's input) raises with the child's traceback;
+    stop() ends a child nobody waits for."""
+    from agents.sweep import EnvChecks
+
+    (tmp_path / "broken_env.py").write_text(
+        "def make():\n    raise RuntimeError('broken factory')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    checks = EnvChecks(["broken_env:make"], "crossq", CELL_FIELDS)
+    with pytest.raises(RuntimeError, match="exit status 1(.|\\n)*broken factory"):
+        checks.result()
+    checks.stop()
+    waiting = EnvChecks([POINT], "crossq", CELL_FIELDS)
+    waiting.stop()
+    assert waiting.proc.returncode is not None
 
 
 def test_a_cell_stopped_by_its_input_is_failed_with_its_message_not_retried(tmp_path):
@@ -153,6 +195,8 @@ def test_a_grid_on_ray_retries_a_killed_worker_resumes_and_is_not_run_twice(tmp_
     out, err = sweep.communicate(timeout=900)
     assert killed is not None, (out, err)
     assert sweep.returncode == 1, err          # the refused env's cells are not done
+    # the sweep's process never started JAX (its env checks ran in a child): no fork warning
+    assert "os.fork() was called" not in err, err[-3000:]
     # the killed cell was started again, resumed and finished
     record = _json((os.path.join(victim, "cell.json")))
     assert record["state"] == "done" and record["attempt"] == 2, record
