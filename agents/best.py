@@ -19,7 +19,8 @@ from agents.policies import load_policy, write_policy
 from agents.program import return_freed_memory
 from agents.rundir import policy_file, read_json
 
-__all__ = ["BestPolicies", "choose_best"]
+__all__ = ["BestPolicies", "choose_best", "last_below_best", "compare_evaluations",
+           "HOLD_BAND"]
 
 
 def _sat(result: dict) -> float:
@@ -217,3 +218,65 @@ class BestPolicies:
                          f"{cfg.best_tie_band:g} x the top MoS ties and the larger DC wins; "
                          f"over {cfg.eval_episodes} stochastic episodes",
             "chosen": chosen}, best=True)
+
+
+# ---- the last policy against the best ------------------------------------------------------
+HOLD_BAND = 0.05
+"""How far (a SAT rate) the last policy may fall below the best before the run says so."""
+
+
+def _last_evaluations(run_dir: str) -> dict:
+    """``{"SEMANTICS/seedN": (env_steps, SAT rate)}`` of each run's latest evaluation during
+    training (metrics.csv's rows with an ``eval_SAT``)."""
+    import csv
+
+    last = {}
+    try:
+        with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
+            for row in csv.DictReader(fh):
+                if row.get("eval_SAT") not in (None, "", "nan"):
+                    last[f"{row['semantics']}/seed{row['seed']}"] = (
+                        int(float(row["env_steps"])), float(row["eval_SAT"]))
+    except OSError:
+        return {}
+    return last
+
+
+def last_below_best(run_dir: str, band: float = HOLD_BAND) -> list[str]:
+    """One line per run of ``run_dir`` whose last policy's SAT rate, at the last evaluation
+    during training, is more than ``band`` below the rate its best policy was kept at
+    (policy/best/policy.json); [] where every last policy holds, or there is no best."""
+    path = policy_file(run_dir, "best")
+    if not os.path.isfile(path):
+        return []
+    chosen = read_json(path, "policy metadata").get("chosen", {})
+    lines = []
+    for label, (steps, sat) in _last_evaluations(run_dir).items():
+        entry = chosen.get(label)
+        if entry is None:
+            continue
+        best = _sat(entry["result"])
+        if sat < best - band and steps != entry["env_steps"]:
+            lines.append(f"{label}: the last policy satisfied {sat:.0%} of the evaluation "
+                         f"episodes at {steps:,} env steps, the best one {best:.0%} (kept "
+                         f"at {entry['env_steps']:,}): use --policy best")
+    return lines
+
+
+def compare_evaluations(last: dict, best: dict, band: float = HOLD_BAND) -> list[str]:
+    """One line per policy whose SAT rate in ``last`` (the evaluation.json of a run's last
+    policies) is more than ``band`` below its rate in ``best`` (the best policies'); []
+    where the two were not scored on the same spec and safety part."""
+    if (last.get("spec"), last.get("safety")) != (best.get("spec"), best.get("safety")):
+        return []
+    lines = []
+    for label, result in last["results"].items():
+        other = best["results"].get(label)
+        if label == "random" or other is None or result["SAT"]["mean"] is None \
+                or other["SAT"]["mean"] is None:
+            continue
+        if result["SAT"]["mean"] < other["SAT"]["mean"] - band:
+            lines.append(f"{label}: the last policy satisfied {result['SAT']['count']}/"
+                         f"{last['episodes']} episodes, the best one "
+                         f"{other['SAT']['count']}/{best['episodes']}: use --policy best")
+    return lines

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import os
 import shlex
 import sys
@@ -19,7 +20,7 @@ from typing import Optional, Sequence
 
 from agents.config import (PRESETS, ConfigError, SACConfig, canonical_env, config_from,
                            env_label, error_text)
-from jaxstl import compile_cache
+from jaxstl import compile_cache, xla_cpu
 from jaxstl.cli import CliError, Interrupted, add_monitor_command, run_command
 
 __all__ = ["main", "build_parser", "add_train_arguments", "fields_given"]
@@ -264,6 +265,7 @@ def cmd_train(args) -> int:
     started = time.perf_counter()
     import jax
 
+    from agents.best import last_below_best
     from agents.rundir import check_run_dir
     from agents.train import prepare, train
 
@@ -281,7 +283,14 @@ def cmd_train(args) -> int:
               start_if_new=args.resume_or_start, started=started)
     print(f"done: policy in {os.path.join(run_dir, 'policy')}, metrics in "
           f"{os.path.join(run_dir, 'metrics.csv')}", file=sys.stderr)
+    _say_if_last_fell(last_below_best(run_dir))
     return 0
+
+
+def _say_if_last_fell(lines) -> None:
+    """Say which last policies fell below their best (agents.best.HOLD_BAND)."""
+    for line in lines:
+        print(f"note: {line}", file=sys.stderr)
 
 
 def _need_rl(command: str) -> None:
@@ -653,6 +662,9 @@ def cmd_compare(args) -> int:
     with open(os.path.join(run_dir, "table.md")) as fh:
         print(fh.read())
     print(f"table, plots and per-episode metrics in {run_dir}")
+    from agents.best import last_below_best
+
+    _say_if_last_fell(last_below_best(run_dir))
     return 0
 
 
@@ -696,10 +708,19 @@ def cmd_evaluate(args) -> int:
                 cells.append(f"{r['mean']:.3g} ± {r['std']:.2g}")
         table.add_row(label, *cells)
     Console(width=200).print(table)
-    from agents.rundir import evaluation_dir
+    from agents.best import compare_evaluations
+    from agents.rundir import evaluation_dir, evaluation_file
 
     print(f"evaluation.json and evaluation.csv in "
           f"{args.out or evaluation_dir(args.run_dir, args.policy)}")
+    # the last policies against the best ones, where both were scored alike
+    other = "best" if args.policy == "last" else "last"
+    path = evaluation_file(args.run_dir, other, "evaluation.json")
+    if os.path.isfile(path):
+        with open(path) as fh:
+            theirs = json.load(fh)
+        pair = (summary, theirs) if args.policy == "last" else (theirs, summary)
+        _say_if_last_fell(compare_evaluations(*pair))
     return 0
 
 
@@ -719,7 +740,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
         def needing_rl(a):
             _need_rl(a.command)
-            # these compile MJX envs and trainers: keep the compiles for the next run
+            # these compile MJX envs and trainers: with XLA's CPU settings for programs that
+            # large (jaxstl.xla_cpu), and kept for the next run
+            xla_cpu.apply()
             compile_cache.enable()
             return command(a)
 

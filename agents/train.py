@@ -23,6 +23,7 @@ from agents.machine import host_memory_available, usable_cores
 from agents.metrics_log import MetricsLog
 from agents.program import Trainer, summarise
 from agents.config import ConfigError, SACConfig, input_errors
+from jaxstl import xla_cpu
 from jaxstl.atomic import write_json
 
 __all__ = ["prepare", "train", "available_memory", "memory_needed", "check_memory",
@@ -66,7 +67,9 @@ def prepare(config: SACConfig):
     """The Trainer of ``config``, after every check that needs no compile: the env, its
     spec and signals (``envs.make``) and the replay buffers' memory. What the user's input
     gets wrong there (a spec naming an unknown signal, an env module that is not there) is
-    a ConfigError naming it."""
+    a ConfigError naming it. XLA's CPU settings for a trainer's programs
+    (:func:`jaxstl.xla_cpu.apply`) are set first, where JAX has not computed yet."""
+    xla_cpu.apply()
     with input_errors():
         trainer = Trainer(config)
     check_memory(config, trainer.obs_size, trainer.action_size)

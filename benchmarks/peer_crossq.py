@@ -29,7 +29,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 
 from _common import ROOT
 from agents.rundir import evaluation_file
@@ -58,51 +57,24 @@ def run_ours(env: str, minutes: float, episodes: int, run_dir: str) -> dict:
 
 
 def run_peer(env: str, minutes: float, episodes: int, seed: int = 0) -> dict:
-    import gymnasium as gym
-    from sbx import CrossQ
-    from stable_baselines3.common.callbacks import BaseCallback
+    """sbx's CrossQ on the paper's spec (benchmarks/peer_sbx.py, in this process), its last
+    policy scored on ``episodes`` stochastic episodes."""
+    import tempfile
 
-    from envs.gym import STLReward
-    from envs.specs import get_spec
+    import peer_sbx
 
-    gym_id = get_spec(env).gym_id
-
-    def make(semantics):
-        return STLReward(gym.make(gym_id, terminate_when_unhealthy=False), semantics=semantics)
-
-    class Budget(BaseCallback):
-        def __init__(self, seconds):
-            super().__init__()
-            self.deadline = time.perf_counter() + seconds
-
-        def _on_step(self):
-            return time.perf_counter() < self.deadline
-
+    out = tempfile.mkdtemp(prefix=f"peer-{env}-")
     start = time.perf_counter()
-    model = CrossQ("MlpPolicy", make("sss"), policy_kwargs={"net_arch": [256, 256]},
-                   seed=seed, verbose=0)
-    model.learn(total_timesteps=10_000_000, callback=Budget(minutes * 60 - 5))
+    # no evaluations during training (the last policy is the one scored): one past the end
+    peer_sbx.main(["--env", env, "--minutes", str(minutes - 5 / 60), "--out", out,
+                   "--episodes", str(episodes), "--seed", str(seed),
+                   "--eval-every", str(10**12)])
     wall = time.perf_counter() - start
-    steps = model.num_timesteps
-
-    env_eval = make("classical")
-    sat, dc, mos = [], [], []
-    for e in range(episodes):
-        obs, info = env_eval.reset(seed=10_000 + e)
-        safe, rewards = True, []
-        for _ in range(1000):
-            action, _ = model.predict(obs, deterministic=False)
-            obs, reward, terminated, truncated, info = env_eval.step(action)
-            rewards.append(reward)
-            safe &= info["stl_safety"] > 0
-            if terminated or truncated:
-                break
-        sat.append(safe)
-        dc.append(info["x_position"])
-        mos.append(float(np.mean(rewards)))
-    stat = lambda v: {"mean": float(np.mean(v)), "std": float(np.std(v))}  # noqa: E731
-    return {"wall_s": wall, "env_steps": int(steps), "SAT": int(np.sum(sat)), "DC": stat(dc),
-            "MoS": stat(mos)}
+    with open(os.path.join(out, "result.json")) as fh:
+        result = json.load(fh)
+    last = result["final"]["last"]
+    return {"wall_s": wall, "env_steps": result["env_steps"], "SAT": last["SAT"],
+            "DC": last["DC"], "MoS": last["MoS"]}
 
 
 def main() -> None:

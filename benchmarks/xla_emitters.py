@@ -1,0 +1,97 @@
+"""XLA's CPU fusion emitters against the older ones, on a Table 4 cell's programs.
+
+    python benchmarks/xla_emitters.py [--env hopper humanoid] [--core 0] [--chunks 1]
+
+For each env, ``benchmarks/compile_memory.py ENV --chunks N`` (the crossq preset, all five
+semantics, cold XLA cache) runs twice on one core, one after the other: once with XLA's
+default (``XLA_FLAGS=--xla_cpu_use_fusion_emitters=true``) and once with the project's
+setting (:mod:`jaxstl.xla_cpu`: false). Each reports the chunk program's compile (seconds,
+the peak resident memory during it, what the process holds after it), N training chunks
+(seconds each: what the compiled program costs to run) and the evaluation program's
+compile. Raw figures go to ``benchmarks/results/xla_emitters.json``, the table to
+docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from _common import ROOT, write_readme_section
+from jaxstl.atomic import write_json
+
+RESULTS = ROOT / "benchmarks" / "results" / "xla_emitters.json"
+SETTINGS = {"XLA default (fusion emitters on)": "--xla_cpu_use_fusion_emitters=true",
+            "jaxstl.xla_cpu (fusion emitters off)": "--xla_cpu_use_fusion_emitters=false"}
+
+
+def measure(env: str, flags: str, core: int, chunks: int) -> dict:
+    out = os.path.join(tempfile.mkdtemp(prefix="xla-emitters-"), "result.json")
+    child_env = {**os.environ, "XLA_FLAGS": flags, "JAXSTL_XLA_CACHE": ""}
+    proc = subprocess.run(["taskset", "-c", str(core), sys.executable,
+                           str(ROOT / "benchmarks" / "compile_memory.py"), env,
+                           "--chunks", str(chunks), "--out", out],
+                          env=child_env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"compile_memory.py {env} with {flags} failed:\n{proc.stderr[-3000:]}")
+    with open(out) as fh:
+        return json.load(fh)
+
+
+def table(results: dict) -> str:
+    lines = ["| env | XLA's fusion emitters | chunk compile (s) | its peak (GiB) | held after it "
+             "(GiB) | training chunk (s) | evaluation compile (s) | its peak (GiB) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for env, by_setting in results["envs"].items():
+        for setting, r in by_setting.items():
+            chunk = r["chunk_compile"]
+            evaluation = r["evaluation_compile"]
+            per_chunk = ", ".join(f"{s:.1f}" for s in r["chunk_s"])
+            lines.append(f"| {env} | {setting} | {chunk['seconds']:.0f} | {chunk['peak_gib']:.2f} "
+                         f"| {chunk['rss_after_trim_gib']:.2f} | {per_chunk} | "
+                         f"{evaluation['seconds']:.0f} | {evaluation['peak_gib']:.2f} |")
+    lines += ["", f"`python benchmarks/xla_emitters.py --env {' '.join(results['envs'])} "
+              f"--core {results['core']} --chunks {results['chunks']}`: each row one process "
+              f"(`benchmarks/compile_memory.py`, crossq preset, five semantics, cold XLA "
+              f"cache) pinned to core {results['core']}, the two settings of an env one after "
+              f"the other; {results['machine']}, {results['date']}. A training chunk is "
+              "5,000 env steps of all five semantics after a warm-up chunk. Peaks are each "
+              "stage's own (`VmHWM`, reset before it); raw figures in "
+              "`benchmarks/results/xla_emitters.json`."]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", nargs="+", default=["hopper", "humanoid"])
+    parser.add_argument("--core", type=int, default=0)
+    parser.add_argument("--chunks", type=int, default=1)
+    parser.add_argument("--no-docs", action="store_true", help="leave docs/benchmarks.md")
+    args = parser.parse_args(argv)
+    with open("/proc/cpuinfo") as fh:
+        cpu = next((line.split(":", 1)[1].strip() for line in fh
+                    if line.startswith("model name")), "unknown CPU")
+    results = {"core": args.core, "chunks": args.chunks, "envs": {},
+               "machine": f"{cpu}, {os.cpu_count()} cores",
+               "date": time.strftime("%Y-%m-%d %H:%M")}
+    for env in args.env:
+        results["envs"][env] = {}
+        for setting, flags in SETTINGS.items():
+            results["envs"][env][setting] = measure(env, flags, args.core, args.chunks)
+            print(env, setting, json.dumps(results["envs"][env][setting]["chunk_compile"]),
+                  file=sys.stderr, flush=True)
+    write_json(str(RESULTS), results)
+    text = table(results)
+    if not args.no_docs:
+        write_readme_section("xla-emitters", text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
