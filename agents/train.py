@@ -8,7 +8,6 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-import threading
 import time
 import warnings
 from typing import Optional
@@ -122,6 +121,17 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
         done_steps, wall_before = 0, 0.0
         runs = None
         best = BestPolicies(trainer, run_dir) if config.eval_every else None
+        spare_core = len(usable_cores()) > 1
+        if progress:
+            print("compiling the training program ...", file=sys.stderr, flush=True)
+        compile_start = time.perf_counter()
+        # A new run's chunk program compiles before the runs' state (the replay buffers)
+        # exists, from its shapes: its compile is a cell's memory peak, and the buffers (1.2
+        # GiB in a Humanoid cell) would sit under it (benchmarks/trainer_footprint.py). A
+        # resumed run reads its checkpoint first, so that an unreadable one is refused before
+        # the compile; sharded seeds compile for their placement, so after the init.
+        if not continuing and trainer.seed_sharding is None:
+            trainer.compile(trainer.abstract_runs())
         if run_dir is not None:
             rundir.clean_stranded(run_dir)
             write_json(os.path.join(run_dir, "config.json"), config.to_dict())
@@ -142,25 +152,13 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                         best.load_written()
             logs = MetricsLog(run_dir, done_steps)
             closing.callback(logs.close)
-        # Compile ahead of the first chunk: the chunk program (warm-up and training in one) and,
-        # where this process has a second core, the evaluation programs beside it in a thread
-        # and the chunk program beside the init. On one core, threads would only share it: the
-        # evaluations then compile at the first one. Their compiles are timed apart, so that
-        # the time budget estimates what a chunk or an evaluation costs without them.
-        spare_core = len(usable_cores()) > 1
-        if progress:
-            print("compiling the training program ...", file=sys.stderr, flush=True)
-        compile_start = time.perf_counter()
-        if runs is None and spare_core and trainer.seed_sharding is None:
-            abstract = trainer.abstract_runs()
-            ahead = threading.Thread(target=trainer.compile, args=(abstract,),
-                                     name="compile-chunk", daemon=True)
-            ahead.start()
-            runs = trainer.init()
-            ahead.join()
+        # The evaluation program compiles, where this process has a second core, beside the
+        # first chunks in a thread; on one core, threads would only share it: it then compiles
+        # at the first evaluation. Compiles are timed apart, so that the time budget estimates
+        # what a chunk or an evaluation costs without them.
         if runs is None:
             runs = trainer.init()
-        trainer.compile(runs)
+        trainer.compile(runs)   # a no-op where it compiled above
         if best is not None and spare_core and best.program is None:
             best.compile(runs, background=True)
         if progress:

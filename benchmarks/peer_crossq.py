@@ -29,7 +29,6 @@ import subprocess
 import sys
 import time
 
-
 from _common import ROOT
 from agents.rundir import evaluation_file
 from jaxstl.atomic import write_json

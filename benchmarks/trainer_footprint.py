@@ -33,8 +33,12 @@ from jaxstl.atomic import write_text
 
 RESULTS = ROOT / "benchmarks" / "results" / "trainer_footprint.json"
 CHILD = ROOT / "benchmarks" / "footprint_child.py"
-MEASUREMENTS = ("cell hopper", "cell humanoid", "first-update hopper", "first-update humanoid",
-                "budget hopper")
+CELL_ENVS = ("hopper", "humanoid", "walker2d", "halfcheetah", "ant", "swimmer")
+MEASUREMENTS = (*(f"cell {env}" for env in CELL_ENVS), "first-update hopper",
+                "first-update humanoid", "budget hopper")
+# issue 31's targets: a Humanoid cell within 4 GB, every other env's within 3 GB
+PEAK_TARGET_GB = {"humanoid": 4.0}
+DEFAULT_PEAK_TARGET_GB = 3.0
 
 
 def cpu_model() -> str:
@@ -46,6 +50,15 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.machine()
+
+
+def _commit(path: str) -> str:
+    """The commit checked out at ``path``, marked ``+changes`` where its tree differs."""
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=path,
+                          capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=path,
+                           capture_output=True, text=True).stdout.strip()
+    return head + ("+changes" if dirty else "")
 
 
 def worktree(ref: str) -> str:
@@ -149,6 +162,18 @@ def table(results: dict, baseline: str) -> str:
                   f"time to first update {shared['first_update_s']:.0f} s against "
                   f"{current['first_update_s']:.0f} s, a training chunk "
                   f"{shared['chunk_s']:.0f} s against {current['chunk_s']:.0f} s."]
+    lines += ["", "Peak RSS of every env's Table 4 cell (crossq, five semantics, its preset "
+              "budget and replay capacity), today's code, against the targets:", "",
+              "| env | peak RSS | target | met | measured on |", "|---|---:|---:|---|---|"]
+    for env in CELL_ENVS:
+        entry = results.get(f"current cell {env}")
+        target = PEAK_TARGET_GB.get(env, DEFAULT_PEAK_TARGET_GB)
+        if entry is None:
+            lines.append(f"| {env} | not measured | {target:g} GB | | |")
+            continue
+        gb = entry["peak_rss_gib"] * 2**30 / 1e9
+        lines.append(f"| {env} | {entry['peak_rss_gib']:.2f} GiB ({gb:.2f} GB) | {target:g} GB | "
+                     f"{'yes' if gb <= target else 'no'} | {entry.get('commit', 'not recorded')} |")
     lines += ["", *results.get("notes", [])] if results.get("notes") else []
     budget = results.get("current budget hopper", {}).get("measured_on")
     if budget:
@@ -199,6 +224,7 @@ def main(argv=None) -> None:
         # read again before writing: another invocation may have measured something else
         results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
         for version, result in got.items():
+            result["commit"] = _commit(codes[version])
             results[f"{version} {measurement}"] = result
         results["machine"] = f"{cpu_model()}, {os.cpu_count()} cores"
         results["baseline"] = args.baseline

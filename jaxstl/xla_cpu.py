@@ -1,11 +1,11 @@
 """XLA's CPU compiler, set for programs as large as an MJX env's and a trainer's.
 
 jaxlib 0.10's XLA compiles the fused kernels of a CPU program through its MLIR fusion
-emitters by default. On the programs this project compiles, the older emitters
-(``--xla_cpu_use_fusion_emitters=false``) compile in about half the time and a small part
-of the memory, and the compiled programs run as fast: ``benchmarks/compile_memory.py``,
-table in docs/benchmarks.md ("XLA's fusion emitters"). A Table 4 cell's peak memory is its
-compiles', so this setting is what fits it in a laptop's memory.
+emitters by default. With the older emitters (``--xla_cpu_use_fusion_emitters=false``) a
+Table 4 cell's programs compile with less memory (its chunk program's compile peaked 0.8
+GiB lower, Hopper and Humanoid alike, and that peak is the cell's) and run about as fast; the five-semantics chunk program takes 1.3-1.5x as long to compile, the
+evaluation program and one-semantics programs less. Measured by
+``benchmarks/xla_emitters.py``, table in docs/benchmarks.md ("XLA's fusion emitters").
 
 :func:`apply` adds :data:`SETTINGS` to ``XLA_FLAGS`` for this process and the processes it
 starts. A flag that the user's ``XLA_FLAGS`` already names is theirs and is left as it is
