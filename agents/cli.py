@@ -460,7 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="GPUs per cell (a cell per GPU: 1; default 0)")
     swp.add_argument("--memory-per-cell", type=float, default=None, metavar="GIB",
                      help="memory Ray reserves per cell (default: the cell's replay buffers "
-                          "plus 3.6 GiB for its compiles)")
+                          "plus 3 GiB for its compiles)")
     swp.add_argument("--retries", type=int, default=3,
                      help="times a cell whose worker or process died is started again (3)")
     swp.add_argument("--no-progress", action="store_true",

@@ -48,10 +48,12 @@ __all__ = ["Cell", "parse_seeds", "grid", "check_envs", "EnvChecks", "run_cell",
 
 # What a cell holds beside its replay buffers (agents.train.memory_needed): XLA's compile of
 # the chunk program, the runtime and the evaluation programs. docs/benchmarks.md measured a
-# five-semantics cell's peak RSS at 3.09 GiB (Hopper, 0.08 GiB of buffers) and 4.63 GiB
-# (Humanoid, 1.22 GiB of buffers): 3.0-3.4 GiB beside the buffers, and this leaves a margin.
-# Ray schedules a cell only where this much memory is free (--memory-per-cell replaces it).
-COMPILE_MEMORY = int(3.6 * 2**30)
+# five-semantics cell's peak RSS at 2.32 GiB (Hopper, 0.08 GiB of buffers) and 3.23 GiB
+# (Humanoid, 1.22 GiB of buffers) with XLA's older fusion emitters (jaxstl/xla_cpu.py):
+# 2.0-2.3 GiB beside the buffers. The other envs' cells are not measured: this leaves them
+# a margin. Ray schedules a cell only where this much memory is free (--memory-per-cell
+# replaces it).
+COMPILE_MEMORY = int(3.0 * 2**30)
 
 # flags of `jaxstl compare` that the sweep sets for each cell itself
 OWN_FLAGS = ("--run-dir", "--resume", "--resume-or-start", "--seed", "--seeds", "--env",

@@ -153,7 +153,8 @@ def table(results: dict, baseline: str) -> str:
                   f"{tried['peak_rss_gib']:.2f} GiB, time to first update "
                   f"{tried['first_update_s']:.0f} s (five compiles one after another)."]
     shared = results.get("shared-physics cell hopper")
-    current = results.get("current cell hopper")
+    # the code it was measured beside (before XLA's older emitters), else today's
+    current = results.get("default-emitters cell hopper") or results.get("current cell hopper")
     if shared and current:
         lines += ["", "Tried and not kept yet: the semantics' physics stepped as one vmapped "
                   f"computation ({shared['code']}; the Hopper cell measured the same way, "
@@ -174,6 +175,15 @@ def table(results: dict, baseline: str) -> str:
         gb = entry["peak_rss_gib"] * 2**30 / 1e9
         lines.append(f"| {env} | {entry['peak_rss_gib']:.2f} GiB ({gb:.2f} GB) | {target:g} GB | "
                      f"{'yes' if gb <= target else 'no'} | {entry.get('commit', 'not recorded')} |")
+    earlier = [(env, results.get(f"{label} cell {env}"), what) for env in CELL_ENVS
+               for label, what in (("default-emitters", "with XLA's default fusion emitters"),
+                                   ("compile-after-init", "with the older emitters, the chunk "
+                                    "program compiled after the init"))
+               if results.get(f"{label} cell {env}")]
+    if earlier:
+        lines += ["", "The same cells on earlier code: " + "; ".join(
+            f"{env} {entry['peak_rss_gib']:.2f} GiB {what} ({entry['commit']})"
+            for env, entry, what in earlier) + "."]
     lines += ["", *results.get("notes", [])] if results.get("notes") else []
     budget = results.get("current budget hopper", {}).get("measured_on")
     if budget:

@@ -298,8 +298,9 @@ def test_a_write_that_cannot_open_leaks_no_descriptor_nor_file(tmp_path):
 
 def test_training_closes_its_writers_however_it_ends(tiny, tmp_path, monkeypatch):
     """The checkpoint manager and the TensorBoard writer are closed when the run fails
-    after they opened (here: the compile ahead of the first chunk, or that chunk, raises),
-    not only at a clean finish."""
+    after they opened (here: the first chunk raises), not only at a clean finish; a new
+    run's compile comes before either opens (it compiles before the replay buffers exist),
+    so a failing compile leaves none open and writes no metrics."""
     import orbax.checkpoint as ocp
 
     from agents.train import train
@@ -315,13 +316,14 @@ def test_training_closes_its_writers_however_it_ends(tiny, tmp_path, monkeypatch
     def failing(*args, **kwargs):
         raise RuntimeError("fails (simulated)")
 
-    for step in ("compile", "chunk"):
+    for step, opened in (("compile", []), ("chunk", ["checkpoints", "metrics"])):
         closed.clear()
         with monkeypatch.context() as patch:
             patch.setattr(tiny, step, failing)
             with pytest.raises(RuntimeError, match="simulated"):
                 train(tiny.config, str(tmp_path / step), progress=False, trainer=tiny)
-        assert sorted(closed) == ["checkpoints", "metrics"], step
+        assert sorted(closed) == opened, step
+        assert os.path.exists(tmp_path / step / "metrics.csv") == bool(opened), step
 
 
 def test_cleanup_leaves_a_live_writers_temporary_files(tmp_path):
