@@ -1,5 +1,6 @@
 """What this machine offers a run, read without starting JAX: the cores this process may
-use and the host memory free now.
+use, the host memory free now, the CPU's name, and a process's resident memory and its
+peak (for the benchmarks and memory tests that measure them).
 
 Without JAX on purpose: ``jaxstl sweep``'s own process sizes its Ray cluster from these and
 then forks Ray's processes, and a process whose JAX backend has started must not fork (its
@@ -9,9 +10,11 @@ thread pools do not survive it; JAX warns on every fork).
 from __future__ import annotations
 
 import os
+import platform
 from typing import Optional
 
-__all__ = ["usable_cores", "host_memory_available"]
+__all__ = ["usable_cores", "host_memory_available", "cpu_model", "process_memory",
+           "reset_peak_memory"]
 
 
 def usable_cores() -> list[int]:
@@ -33,3 +36,42 @@ def host_memory_available() -> Optional[int]:
     except OSError:
         pass
     return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or the platform's processor name where
+    that file does not say; for naming the machine a figure was measured on."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def process_memory(field: str = "VmRSS", pid: int | str = "self") -> Optional[int]:
+    """Bytes of a ``/proc/PID/status`` memory field: ``VmRSS`` (resident now) or ``VmHWM``
+    (its peak since the start, or since :func:`reset_peak_memory`). None where the process
+    is gone or the platform has no such file; ValueError for a field it does not list."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            lines = fh.readlines()
+    except OSError:
+        return None
+    for line in lines:
+        name, _, value = line.partition(":")
+        if name == field:
+            number, unit = value.split()
+            if unit != "kB":
+                raise ValueError(f"/proc/{pid}/status gives {field} in {unit!r}, not kB")
+            return int(number) * 1024
+    raise ValueError(f"/proc/{pid}/status has no field {field!r}")
+
+
+def reset_peak_memory() -> None:
+    """Set this process's peak resident memory (``VmHWM``) to its resident memory now, so
+    that the next peak measured is a stage's own (Linux's ``/proc/self/clear_refs``, 5)."""
+    with open("/proc/self/clear_refs", "w") as fh:
+        fh.write("5")

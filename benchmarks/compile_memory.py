@@ -16,19 +16,16 @@ and times them, so that a flag's cost in speed is measured beside its memory.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import os
 import time
 
+from agents.machine import process_memory, reset_peak_memory
+
 
 def _status(name: str) -> float:
     """A ``/proc/self/status`` memory field, in GiB."""
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith(name + ":"):
-                return int(line.split()[1]) / 2**20
-    return float("nan")
+    return process_memory(name) / 2**30
 
 
 def main() -> None:
@@ -40,13 +37,13 @@ def main() -> None:
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     os.environ.setdefault("JAXSTL_XLA_CACHE", "")
-    libc = ctypes.CDLL("libc.so.6")
     from jaxstl import xla_cpu
 
     xla_cpu.apply()   # the trainer's XLA settings, unless XLA_FLAGS names them
     import jax
 
     from agents.config import config_from
+    from agents.program import return_freed_memory
     from agents.train import prepare
     from jaxstl import SEMANTICS, compile_cache
 
@@ -63,12 +60,11 @@ def main() -> None:
         stage resets the peak to what the process then holds) and what it leaves."""
         result[name] = {"seconds": seconds, "peak_gib": _status("VmHWM"),
                         "rss_gib": _status("VmRSS")}
-        libc.malloc_trim(0)
+        return_freed_memory()
         result[name]["rss_after_trim_gib"] = _status("VmRSS")
         print(name, json.dumps(result[name]), flush=True)
         try:
-            with open("/proc/self/clear_refs", "w") as fh:
-                fh.write("5")            # VmHWM := VmRSS, so that the next peak is its own
+            reset_peak_memory()          # so that the next stage's peak is its own
         except OSError:
             result[name]["peak_not_reset"] = True
 

@@ -295,16 +295,9 @@ def run_faults(work_dir: str, kills: int, seed: int = 0, log=print) -> dict:
 
 
 def _machine() -> str:
-    import platform
+    from agents.machine import cpu_model
 
-    model = ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            model = next((line.split(":", 1)[1].strip() for line in fh
-                          if line.startswith("model name")), "")
-    except OSError:
-        pass
-    return f"{os.cpu_count()}-core {model or platform.processor()}, {time.strftime('%Y-%m-%d')}"
+    return f"{os.cpu_count()}-core {cpu_model()}, {time.strftime('%Y-%m-%d')}"
 
 
 def summary_text(f: dict) -> str:

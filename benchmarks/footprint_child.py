@@ -40,6 +40,9 @@ class _Stop(Exception):
 
 
 def _rss_kib(field: str) -> int:
+    """A ``/proc/self/status`` memory field in KiB. Read here rather than with
+    ``agents.machine.process_memory``: this child also runs against older checkouts
+    (``--baseline``), which lack that module."""
     with open("/proc/self/status") as fh:
         for line in fh:
             if line.startswith(field + ":"):

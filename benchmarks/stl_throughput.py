@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
-import platform
 import re
 import time
 
@@ -33,6 +32,7 @@ import numpy as np
 import jaxstl
 from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
+from agents.machine import cpu_model
 from jaxstl.online import SLIDING_MIN_STREAMS
 
 HOPPER = "eventually[0,15](v > 0.5) and always[0,20]((z > 0.7) and (abs(a) < 1))"
@@ -44,14 +44,7 @@ OFFLINE_BATCH = 64
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((line.split(":", 1)[1].strip() for line in fh
-                        if line.startswith("model name")), cpu)
-    except OSError:
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores, jax {jax.__version__} "
+    return (f"{cpu_model()}, {os.cpu_count()} cores, jax {jax.__version__} "
             f"({jax.devices()[0].platform})")
 
 

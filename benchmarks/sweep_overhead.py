@@ -32,6 +32,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from agents.machine import cpu_model, process_memory  # noqa: E402
 from agents.sweep import cell_name  # noqa: E402
 from benchmarks._common import write_readme_section  # noqa: E402
 from jaxstl.atomic import write_json  # noqa: E402
@@ -61,12 +62,7 @@ def by_hand(env: str, seeds, flags, cores, work: str) -> float:
 
 def _rss(pid: int) -> int:
     """Resident bytes of process ``pid`` now (0 once it is gone)."""
-    try:
-        with open(f"/proc/{pid}/status") as fh:
-            return next(int(line.split()[1]) * 1024 for line in fh
-                        if line.startswith("VmRSS:"))
-    except (OSError, StopIteration):
-        return 0
+    return process_memory("VmRSS", pid) or 0
 
 
 def by_sweep(env: str, seeds, flags, work: str) -> dict:
@@ -93,17 +89,6 @@ def by_sweep(env: str, seeds, flags, work: str) -> dict:
     first, last = min(r["started"] for r in records), max(r["ended"] for r in records)
     return {"wall_s": took, "to_first_cell_s": first - launched, "cells_s": last - first,
             "after_last_cell_s": ended - last, "driver_peak_rss_bytes": peak}
-
-
-def _cpu_name() -> str:
-    import platform
-
-    try:
-        with open("/proc/cpuinfo") as fh:
-            return next(line.split(":", 1)[1].strip() for line in fh
-                        if line.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def main(argv=None) -> int:
@@ -149,7 +134,7 @@ def main(argv=None) -> int:
 
     result = {"env": args.env, "seeds": seeds, "cores": cores, "flags": flags,
               "warm_cell_s": warm, "by_hand_s": hand, "sweep_s": walls, "sweep_runs": swept,
-              "ratio": sum(walls) / sum(hand), "machine": _cpu_name(), "cpus": os.cpu_count(),
+              "ratio": sum(walls) / sum(hand), "machine": cpu_model(), "cpus": os.cpu_count(),
               "date": time.strftime("%Y-%m-%d %H:%M")}
     write_json(args.out, result)
     table = "\n".join([

@@ -23,12 +23,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 
 from _common import ROOT, write_readme_section
+from agents.machine import cpu_model
 from jaxstl.atomic import write_text
 
 RESULTS = ROOT / "benchmarks" / "results" / "trainer_footprint.json"
@@ -39,17 +39,6 @@ MEASUREMENTS = (*(f"cell {env}" for env in CELL_ENVS), "first-update hopper",
 # issue 31's targets: a Humanoid cell within 4 GB, every other env's within 3 GB
 PEAK_TARGET_GB = {"humanoid": 4.0}
 DEFAULT_PEAK_TARGET_GB = 3.0
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.machine()
 
 
 def _commit(path: str) -> str:

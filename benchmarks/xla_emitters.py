@@ -25,6 +25,7 @@ import tempfile
 import time
 
 from _common import ROOT, write_readme_section
+from agents.machine import cpu_model
 from jaxstl.atomic import write_json
 
 RESULTS = ROOT / "benchmarks" / "results" / "xla_emitters.json"
@@ -75,9 +76,7 @@ def main(argv=None) -> int:
     parser.add_argument("--semantics", default="all", help="comma-separated, or all")
     parser.add_argument("--no-docs", action="store_true", help="leave docs/benchmarks.md")
     args = parser.parse_args(argv)
-    with open("/proc/cpuinfo") as fh:
-        cpu = next((line.split(":", 1)[1].strip() for line in fh
-                    if line.startswith("model name")), "unknown CPU")
+    cpu = cpu_model()
     # kept between invocations: each adds or replaces its programs' rows
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     results.setdefault("programs", {})

@@ -42,6 +42,7 @@ class Wide(PointMass):
 envs.register("wide-point", Wide, POINT_SPEC, point_signals, ("x", "v", "u"),
               safety=POINT_SAFETY)
 from agents.config import config_from
+from agents.machine import process_memory, reset_peak_memory
 from agents.program import return_freed_memory
 from agents.train import memory_needed, prepare, train
 
@@ -56,13 +57,10 @@ config = config_from("crossq", "wide-point", semantics=("sss", "classical"),
 trainer = prepare(config)
 trainer.compile(trainer.abstract_runs())     # train() finds it compiled; the compile's
 return_freed_memory()                         # memory goes back before the peak is reset
-with open("/proc/self/clear_refs", "w") as fh:
-    fh.write("5")                             # VmHWM := VmRSS
-status = lambda key: [int(l.split()[1]) * 1024 for l in open("/proc/self/status")
-                      if l.startswith(key)][0]
-before = status("VmRSS")
+reset_peak_memory()                           # VmHWM := VmRSS
+before = process_memory("VmRSS")
 train(config, os.path.join(tempfile.mkdtemp(), "run"), progress=False, trainer=trainer)
-print(json.dumps({"peak": status("VmHWM") - before,
+print(json.dumps({"peak": process_memory("VmHWM") - before,
                   "need": memory_needed(config, trainer.obs_size, trainer.action_size)}))
 """
 
@@ -87,11 +85,10 @@ def test_memory_needed_covers_the_measured_peak_of_the_buffers():
 
 _TRIM = """
 import json
+from agents.machine import process_memory
 from agents.program import return_freed_memory
 
-def rss():
-    with open("/proc/self/status") as fh:
-        return next(int(l.split()[1]) for l in fh if l.startswith("VmRSS")) * 1024
+rss = process_memory
 
 blocks = [bytearray(8192) for _ in range(40_000)]   # 320 MB in small (arena) allocations
 keep = bytearray(8192)                                 # pins the heap's top: no automatic trim
