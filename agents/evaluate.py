@@ -44,7 +44,7 @@ from agents.policies import load_policy
 from agents.rundir import evaluation_dir
 from agents.config import SACConfig, input_errors, with_solver
 
-__all__ = ["episode_metrics", "rollout", "evaluate", "METRICS", "summarise_metrics",
+__all__ = ["episode_metrics", "rollout", "evaluate", "scored_on", "METRICS", "summarise_metrics",
            "evaluation_key", "selection_key"]
 
 METRICS = EPISODE_METRICS
@@ -265,6 +265,23 @@ def _trained_steps(meta: dict, label: str) -> int:
     return int(chosen["env_steps"]) if chosen else int(meta["env_steps"])
 
 
+def scored_on(config, spec=None, safety=None, signal_names=None):
+    """``config`` set to score its episodes on ``spec`` (default the run's own) and its
+    safety part ``safety`` (default that spec's always part), as written; checked against
+    the env's signals (``signal_names``, default the env's) before anything is built.
+    Both None: ``config`` unchanged."""
+    if spec is None and safety is None:
+        return config
+    from envs.specs import resolve_spec
+
+    if signal_names is None:
+        signal_names = envs.signal_names(config.env)
+    spec = spec if spec is not None else envs.spec_texts(config.env, config.spec or None)[0]
+    config = config.replace(spec=spec, safety=safety or "", spec_form="as-written")
+    resolve_spec(config.env, "classical", spec, safety, signal_names=signal_names)
+    return config
+
+
 def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, seed: int = 0,
              out: Optional[str] = None, random_baseline: bool = True,
              which: str = "last", terminate_when_unhealthy: Optional[bool] = False,
@@ -293,14 +310,7 @@ def evaluate(run_dir: str, episodes: int = 100, deterministic: bool = False, see
     # that is not the input's fault, and keeps its traceback
     with input_errors():
         signal_names = envs.signal_names(config.env)   # imports a module:function env
-        if score_spec is not None or score_safety is not None:
-            from envs.specs import resolve_spec
-
-            spec = score_spec if score_spec is not None else \
-                envs.spec_texts(config.env, config.spec or None)[0]
-            config = config.replace(spec=spec, safety=score_safety or "",
-                                    spec_form="as-written")
-            resolve_spec(config.env, "classical", spec, score_safety, signal_names=signal_names)
+        config = scored_on(config, score_spec, score_safety, signal_names)
         if terminate_when_unhealthy is not None:   # evaluate under another termination rule
             config = config.replace(terminate_when_unhealthy=terminate_when_unhealthy)
         if solver:                                 # ... or other physics solver settings

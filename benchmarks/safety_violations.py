@@ -6,11 +6,13 @@ random stream, ``agents.evaluate.EVAL_STREAM``, so the SAT count is the same), u
 run's own MJX solver or another (``--solver-iterations``, ``--ls-iterations``). On Ant it
 tells a launch from the reset pose (a violation in the first steps) from a gait that
 bounces the torso past 1 m later on. ``--zero-action`` rolls out the run's env with every
-action 0 instead (how often the reset states alone break the safety part).
+action 0 instead (how often the reset states alone break the safety part). ``--spec`` (and
+``--safety``) score the episodes on another spec, as ``jaxstl evaluate --spec`` does: which
+part of a user's spec a trained controller breaks, and where.
 
     python benchmarks/safety_violations.py RUN [--policy last|best] [--semantics sss]
         [--episodes 100] [--solver-iterations N --ls-iterations M] [--zero-action]
-        [--json OUT]
+        [--spec TEXT [--safety TEXT]] [--json OUT]
 
 Prints a Markdown summary; ``--json`` keeps every episode's first violation and values.
 """
@@ -25,7 +27,7 @@ import numpy as np
 import envs
 import jaxstl
 from agents.config import solver_options, with_solver
-from agents.evaluate import evaluation_key, rollout
+from agents.evaluate import evaluation_key, rollout, scored_on
 from agents.policies import load_policy
 from jaxstl.atomic import write_json
 
@@ -35,9 +37,11 @@ transient, the early gait, the rest."""
 
 
 def first_violations(run: str, policy: str, semantics: str, episodes: int, solver: dict,
-                     seed: int = 0, zero_action: bool = False) -> dict:
+                     seed: int = 0, zero_action: bool = False, spec=None,
+                     safety=None) -> dict:
     config, meta, params = load_policy(run, policy)
     config = with_solver(config.replace(terminate_when_unhealthy=False), solver)
+    config = scored_on(config, spec, safety)
     safety_text = envs.spec_texts(config.env, config.spec or None, config.safety or None)[1]
     if safety_text is None:
         raise SystemExit(f"{config.env}'s spec has no safety part to break")
@@ -91,11 +95,13 @@ def main(argv=None) -> int:
     parser.add_argument("--ls-iterations", type=int)
     parser.add_argument("--zero-action", action="store_true",
                         help="act 0 at every step instead of the policy")
+    parser.add_argument("--spec", help="score on this spec instead of the run's")
+    parser.add_argument("--safety", help="... and this safety part (default its always part)")
     parser.add_argument("--json", help="write every episode's first violation here")
     args = parser.parse_args(argv)
     solver = solver_options(args.solver_iterations, args.ls_iterations)
     result = first_violations(args.run, args.policy, args.semantics, args.episodes, solver,
-                              args.seed, args.zero_action)
+                              args.seed, args.zero_action, args.spec, args.safety)
     print(summary(result))
     if args.json:
         write_json(args.json, result)

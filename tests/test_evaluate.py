@@ -268,6 +268,14 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     assert f"SAT {found['SAT']}/4" in census(found)
     still = first_violations(run, "last", "sss", 4, {}, zero_action=True)
     assert still["policy"] == "zero action" and "(zero action)" in census(still)
+    # ... and on another spec, as evaluate --spec: a safety part no state meets breaks at
+    # the first step of every episode
+    unmet = first_violations(run, "last", "sss", 4, {},
+                             spec="eventually[0,5](v > -1000) and always[0,5](x > 1000)")
+    assert "(x > 1000" in unmet["safety"] and unmet["SAT"] == 0
+    assert [v["step"] for v in unmet["violations"]] == [0, 0, 0, 0]
+    with pytest.raises(Exception, match="nope"):
+        first_violations(run, "last", "sss", 4, {}, spec="always[0,5](nope > 0)")
     # the point mass has no MJX solver to set: refused by name, before any rollout
     assert main(["evaluate", run, "--solver-iterations", "4", "--out",
                  str(tmp_path / "solver")]) == 2
