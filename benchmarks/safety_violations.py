@@ -1,10 +1,13 @@
 """Where and how a trained policy breaks its spec's safety part: for each episode, the first
 step whose safety robustness is not positive, and the safety signals' values there.
 
-The episodes are the ones ``jaxstl evaluate RUN`` rolls out (the same
-random stream, ``agents.evaluate.EVAL_STREAM``, so the SAT count is the same), under the
-run's own MJX solver or another (``--solver-iterations``, ``--ls-iterations``). On Ant it
-tells a launch from the reset pose (a violation in the first steps) from a gait that
+The episodes are the ones ``jaxstl evaluate RUN`` rolls out, so the SAT count is the same:
+the same random stream (``agents.evaluate.EVAL_STREAM``) and the same XLA settings
+(:mod:`jaxstl.xla_cpu`). Under another compiler setting the float rounding differs and so
+do the episodes: Hopper's LSE controller of results/table4/hopper, scored on a held-out spec
+near its edge, satisfied it in 3 of 20 episodes under XLA's default settings and in 0 of 20
+under ours, as evaluate counts. They are rolled out under the run's own MJX solver or
+another (``--solver-iterations``, ``--ls-iterations``). On Ant it tells a launch from the reset pose (a violation in the first steps) from a gait that
 bounces the torso past 1 m later on. ``--zero-action`` rolls out the run's env with every
 action 0 instead (how often the reset states alone break the safety part). ``--spec`` (and
 ``--safety``) score the episodes on another spec, as ``jaxstl evaluate --spec`` does: which
@@ -29,6 +32,7 @@ import jaxstl
 from agents.config import solver_options, with_solver
 from agents.evaluate import evaluation_key, rollout, scored_on
 from agents.policies import load_policy
+from jaxstl import xla_cpu
 from jaxstl.atomic import write_json
 
 STEP_BINS = (0, 50, 200, 1_000_000)
@@ -99,6 +103,7 @@ def main(argv=None) -> int:
     parser.add_argument("--safety", help="... and this safety part (default its always part)")
     parser.add_argument("--json", help="write every episode's first violation here")
     args = parser.parse_args(argv)
+    xla_cpu.apply()          # as jaxstl evaluate compiles its rollouts: the same episodes
     solver = solver_options(args.solver_iterations, args.ls_iterations)
     result = first_violations(args.run, args.policy, args.semantics, args.episodes, solver,
                               args.seed, args.zero_action, args.spec, args.safety)
