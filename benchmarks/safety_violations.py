@@ -7,8 +7,9 @@ the same random stream (``agents.evaluate.EVAL_STREAM``) and the same XLA settin
 do the episodes: Hopper's LSE controller of results/table4/hopper, scored on a held-out spec
 near its edge, satisfied it in 3 of 20 episodes under XLA's default settings and in 0 of 20
 under ours, as evaluate counts. They are rolled out under the run's own MJX solver or
-another (``--solver-iterations``, ``--ls-iterations``). On Ant it tells a launch from the reset pose (a violation in the first steps) from a gait that
-bounces the torso past 1 m later on. ``--zero-action`` rolls out the run's env with every
+another (``--solver-iterations``, ``--ls-iterations``). On Ant it tells a launch from the
+reset pose (a violation in the first steps) from a gait that bounces the torso past 1 m
+later on. ``--zero-action`` rolls out the run's env with every
 action 0 instead (how often the reset states alone break the safety part). ``--spec`` (and
 ``--safety``) score the episodes on another spec, as ``jaxstl evaluate --spec`` does: which
 part of a user's spec a trained controller breaks, and where.
