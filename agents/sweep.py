@@ -47,12 +47,12 @@ __all__ = ["Cell", "parse_seeds", "grid", "check_envs", "EnvChecks", "run_cell",
            "read_sweep", "sweep", "COMPILE_MEMORY", "CellCrashed"]
 
 # What a cell holds beside its replay buffers (agents.train.memory_needed): XLA's compile of
-# the chunk program, the runtime and the evaluation programs. docs/benchmarks.md measured a
-# five-semantics cell's peak RSS at 2.32 GiB (Hopper, 0.08 GiB of buffers) and 3.23 GiB
-# (Humanoid, 1.22 GiB of buffers) with XLA's older fusion emitters (jaxstl/xla_cpu.py):
-# 2.0-2.3 GiB beside the buffers. The other envs' cells are not measured: this leaves them
-# a margin. Ray schedules a cell only where this much memory is free (--memory-per-cell
-# replaces it).
+# the chunk program, the runtime and the evaluation programs. docs/benchmarks.md measured
+# every env's five-semantics cell with XLA's older fusion emitters (jaxstl/xla_cpu.py):
+# peaks of 1.50 GiB (Swimmer) to 3.23 GiB (Humanoid, 1.22 GiB of buffers), 1.44-2.24 GiB
+# beside the buffers (Hopper the most). 3 GiB leaves a margin of 0.76 GiB or more, for
+# cells of other configs and robots. Ray schedules a cell only where this much memory is
+# free (--memory-per-cell replaces it).
 COMPILE_MEMORY = int(3.0 * 2**30)
 
 # flags of `jaxstl compare` that the sweep sets for each cell itself
