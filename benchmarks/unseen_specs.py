@@ -37,6 +37,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from typing import Optional
 
 from _common import ROOT, write_readme_section
 from jaxstl.atomic import write_json, write_text
@@ -130,6 +131,72 @@ def _first_at_90(rows, steps_key, sat_of) -> tuple:
         if sat is not None and sat >= 0.9:
             return float(row["wall_s"]), int(float(row[steps_key]))
     return None, None
+
+
+def _ours_curve(run_dir: str) -> dict:
+    """Ours' evaluations during training (10 episodes each): minutes, SAT fraction, DC."""
+    with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r.get("eval_SAT")]
+    return {"minutes": [float(r["wall_s"]) / 60 for r in rows],
+            "SAT": [float(r["eval_SAT"]) for r in rows],
+            "DC": [float(r["eval_DC"]) for r in rows]}
+
+
+def _peer_curve(out_dir: str) -> dict:
+    """The peer's evaluations during training, in the same units."""
+    with open(os.path.join(out_dir, "metrics.csv"), newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return {"minutes": [float(r["wall_s"]) / 60 for r in rows],
+            "SAT": [int(r["SAT"]) / int(r["episodes"]) for r in rows],
+            "DC": [float(r["DC"]) for r in rows]}
+
+
+def plot_curves(suite: list, out: str, path: str) -> Optional[str]:
+    """One panel per finished spec: both learners' SAT (solid, left axis) and DC (dashed,
+    right axis) at their evaluations during training, against wall-clock minutes; written
+    atomically to ``path``. None (and nothing written) where no spec has finished."""
+    done = [e for e in suite if finished(os.path.join(out, e["name"]))]
+    if not done:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxstl.atomic import atomic_write
+
+    columns = min(4, len(done))
+    rows = -(-len(done) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 3.3 * rows),
+                             squeeze=False)
+    for ax in axes.flat[len(done):]:
+        ax.set_visible(False)
+    legend = []                        # the first panel's lines, for the figure's legend
+    for ax, entry in zip(axes.flat, done):
+        where = os.path.join(out, entry["name"])
+        dc_axis = ax.twinx()
+        for learner, curve, colour in (
+                ("ours", _ours_curve(os.path.join(where, "ours")), "tab:blue"),
+                ("sbx CrossQ", _peer_curve(os.path.join(where, "peer")), "tab:orange")):
+            sat = ax.plot(curve["minutes"], curve["SAT"], "-o", ms=2.5, color=colour,
+                          label=f"{learner} SAT")
+            dc = dc_axis.plot(curve["minutes"], curve["DC"], "--", color=colour, alpha=0.6,
+                              label=f"{learner} DC")
+            if entry is done[0]:
+                legend += sat + dc
+        ax.axhline(0.9, color="grey", lw=0.6, ls=":")
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_title(f"{entry['name']} ({entry['env']})", fontsize=9)
+        ax.set_xlabel("wall-clock (min)")
+        ax.set_ylabel("SAT (10 episodes)")
+        dc_axis.set_ylabel("DC (m)")
+    fig.legend(legend, [line.get_label() for line in legend], loc="lower center", ncol=4,
+               fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=100)
+    plt.close(fig)
+    return path
 
 
 def read_ours(run_dir: str) -> dict:
@@ -245,6 +312,10 @@ def main(argv=None) -> int:
                "The suite: `benchmarks/specs/unseen.toml`. The benchmark: "
                "`benchmarks/unseen_specs.py` (its docstring says how each learner runs "
                "and is scored).\n\n" + text + "\n")
+    curves = plot_curves(suite, args.out, os.path.join(args.out, "curves.png"))
+    if curves:
+        text += ("\n\nCurves (SAT of the evaluations during training, 10 episodes each, and "
+                 f"their DC, against wall-clock): `{os.path.relpath(curves, ROOT)}`.")
     if not args.no_docs:
         write_readme_section("unseen-specs", text)
     print(text)

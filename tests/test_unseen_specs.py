@@ -76,3 +76,65 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
     with pytest.raises(SystemExit) as err:
         load_suite(path)
     assert "s's spec: " in str(err.value) and "^" in str(err.value)   # the parser's caret
+
+
+def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat):
+    """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
+    evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
+    peer's metrics.csv and result.json."""
+    import csv
+    import json
+
+    ours, peer = where / "ours", where / "peer"
+    for which, sat in (("best", best_sat), ("last", last_sat)):
+        (ours / f"eval-{which}").mkdir(parents=True)
+        (ours / f"eval-{which}" / "evaluation.json").write_text(json.dumps({"results": {
+            "sss/seed0": {"SAT": {"count": sat}, "DC": {"mean": 3.5}, "MoS": {"mean": 0.1},
+                          "env_steps": 9000}, "random": {}}}))
+    with open(ours / "metrics.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["env_steps", "eval_SAT", "eval_DC", "wall_s"])
+        for i, sat in enumerate(ours_sat):
+            writer.writerow([1000 * (i + 1), "", "", 60 * i + 30])     # a training row
+            writer.writerow([1000 * (i + 1), sat, 2.0 * i, 60 * (i + 1)])
+    peer.mkdir()
+    with open(peer / "metrics.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["env_steps", "wall_s", "SAT", "episodes", "DC", "MoS"])
+        for i, sat in enumerate(peer_sat):
+            writer.writerow([2000 * (i + 1), 90 * (i + 1), sat, 10, 1.0 * i, 0.0])
+    final = {w: {"SAT": s, "DC": {"mean": 1.5}, "MoS": {"mean": 0.0}, "policy_steps": 4000}
+             for w, s in (("best", 40), ("last", 30))}
+    (peer / "result.json").write_text(json.dumps({"env_steps": 8000, "trained_s": 1800.0,
+                                                  "final": final}))
+
+
+def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
+    from unseen_specs import finished, plot_curves, read_ours, read_peer, table
+
+    suite = load_suite()
+    first, second = suite[0]["name"], suite[1]["name"]
+    _fake_pair(tmp_path / first, ours_sat=[0.2, 0.9, 1.0], peer_sat=[1, 8, 9, 10],
+               best_sat=97, last_sat=90)
+    (tmp_path / second / "ours").mkdir(parents=True)            # cut off: not finished
+    assert finished(str(tmp_path / first)) and not finished(str(tmp_path / second))
+    ours = read_ours(str(tmp_path / first / "ours"))
+    # the first evaluation at SAT >= 0.9 is the second (wall 120 s, 2000 env steps)
+    assert (ours["to_sat90_s"], ours["to_sat90_steps"]) == (120.0, 2000)
+    assert ours["best"]["SAT"] == 97 and ours["last"]["SAT"] == 90
+    assert ours["env_steps"] == 3000
+    peer = read_peer(str(tmp_path / first / "peer"))
+    assert (peer["to_sat90_s"], peer["to_sat90_steps"]) == (270.0, 6000)
+    text = table(suite, str(tmp_path), 30, 100)
+    rows = [line for line in text.splitlines() if line.startswith(f"| {first} |")]
+    assert rows[0] == (f"| {first} | {suite[0]['env']} | ours (default preset) | 3,000 | "
+                       "97 / 3.5 | 90 / 3.5 | no | 2.0 |")
+    assert rows[1] == (f"| {first} | {suite[0]['env']} | sbx CrossQ | 8,000 | 40 / 1.5 | "
+                       "30 / 1.5 | no | 4.5 |")
+    assert f"| {second} | {suite[1]['env']} | not run yet |" in text
+    assert f"1 of {len(suite)} specs run." in text
+    path = plot_curves(suite, str(tmp_path), str(tmp_path / "curves.png"))
+    assert path and (tmp_path / "curves.png").stat().st_size > 10_000
+    # nothing finished: no figure, nothing written
+    assert plot_curves(suite, str(tmp_path / second), str(tmp_path / "none.png")) is None
+    assert not (tmp_path / "none.png").exists()
