@@ -128,7 +128,8 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
 def _first_at_90(rows, steps_key, sat_of) -> tuple:
     for row in rows:
         sat = sat_of(row)
-        if sat is not None and sat >= 0.9:
+        # ours logs the fraction in float32: 9 of 10 is 0.8999999761581421 there
+        if sat is not None and sat >= 0.9 - 1e-6:
             return float(row["wall_s"]), int(float(row[steps_key]))
     return None, None
 

@@ -114,7 +114,8 @@ def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
 
     suite = load_suite()
     first, second = suite[0]["name"], suite[1]["name"]
-    _fake_pair(tmp_path / first, ours_sat=[0.2, 0.9, 1.0], peer_sat=[1, 8, 9, 10],
+    # 9 of 10 as ours' metrics.csv holds it (a float32 fraction) counts as 90%
+    _fake_pair(tmp_path / first, ours_sat=[0.2, 0.8999999761581421, 1.0], peer_sat=[1, 8, 9, 10],
                best_sat=97, last_sat=90)
     (tmp_path / second / "ours").mkdir(parents=True)            # cut off: not finished
     assert finished(str(tmp_path / first)) and not finished(str(tmp_path / second))
