@@ -403,6 +403,33 @@ DEFAULT_TUNING_SEEDS = (0,)
 """An env the preset was not tuned on (a user's) counts seed 0 as its tuning seed."""
 
 
+MEASURED = {
+    "ant": (
+        ("Our Ant is Brax's model, not gymnasium's Ant-v5: it starts the torso at 0.55 m with "
+         "the ankles bent (Ant-v5: 0.75 m, every joint at 0), and only its four feet touch the "
+         "floor. Standing still breaks the safety part within 50 steps in 128-135 of 1000 "
+         "resets (the torso sinks through the floor), against 0 of 1000 in Ant-v5 and in "
+         "gymnasium's model under MJX (`gym:ant`). Whether that explains our Ant's SAT below "
+         "the paper's is not measured: no controller has been trained on `gym:ant` yet",
+         "benchmarks/results/reset_states.json"),
+    ),
+}
+"""Per env, what has been measured that bears on its rows' differences from the paper:
+``(sentence, the committed file that measures it)``. A sentence that is not here is "not
+measured"; each file must exist (checked when the report is written)."""
+
+
+def measured_lines(env: str) -> list:
+    """The env's :data:`MEASURED` sentences, each naming its file; SystemExit for a file
+    that is not there (a sentence may not outlive its measurement)."""
+    lines = []
+    for sentence, path in MEASURED.get(env, ()):
+        if not os.path.isfile(os.path.join(ROOT, path)):
+            raise SystemExit(f"table4.MEASURED[{env!r}] cites {path}, which does not exist")
+        lines.append(f"- Measured: {sentence} (`{path}`).")
+    return lines + [""] if lines else []
+
+
 def tuning_seeds(env: str) -> tuple:
     return TUNING_SEEDS.get(env, (DEFAULT_TUNING_SEEDS, ""))[0]
 
@@ -494,6 +521,7 @@ def env_section(configs: list, out_dir: str) -> tuple:
     comparison = paper_comparison(env, last, config.total_steps)
     if comparison:
         lines += comparison + [""]
+    lines += measured_lines(env)
     if tuning:
         lines += [f"Seed(s) {_seed_list(tuned_here)}, on which the preset was tuned, apart:",
                   ""]

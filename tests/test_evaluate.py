@@ -461,6 +461,27 @@ def test_table4_sets_our_rows_beside_the_papers_with_intervals_and_no_cause_by_r
     assert "| MoS | 1.00 [1.00, 1.00] |" in table and "| SAT | 0.50 [0.50, 0.50] |" in table
 
 
+def test_table4s_measured_sentences_name_committed_files(monkeypatch):
+    """Each MEASURED sentence names a file of the repository, which git tracks; one whose
+    file is gone stops the report, naming it; an env without any says nothing."""
+    import subprocess
+
+    from benchmarks import table4
+
+    tracked = set(subprocess.run(["git", "ls-files"], cwd=table4.ROOT, capture_output=True,
+                                 text=True, check=True).stdout.split())
+    for env, entries in table4.MEASURED.items():
+        for sentence, path in entries:
+            assert path in tracked, (env, path)
+        lines = table4.measured_lines(env)
+        assert len(lines) == len(entries) + 1 and all(
+            line.startswith("- Measured: ") and line.endswith("`).") for line in lines[:-1])
+    assert table4.measured_lines("walker2d") == []
+    monkeypatch.setitem(table4.MEASURED, "walker2d", (("a claim", "no/such/file.json"),))
+    with pytest.raises(SystemExit, match="cites no/such/file.json"):
+        table4.measured_lines("walker2d")
+
+
 def test_one_vocabulary_and_the_old_names_for_one_release(capsys):
     """The same name means the same thing in every command; an older name still parses to
     its new meaning and says which name to use (issue 33)."""
