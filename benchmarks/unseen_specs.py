@@ -125,29 +125,34 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
             log.close()
 
 
-def _first_at_90(rows, steps_key, sat_of) -> tuple:
-    for row in rows:
-        sat = sat_of(row)
+def _first_at_90(curve: dict) -> tuple:
+    """Wall-clock seconds and env steps of a curve's first evaluation at SAT >= 90%."""
+    for wall_s, steps, sat in zip(curve["wall_s"], curve["env_steps"], curve["SAT"]):
         # ours logs the fraction in float32: 9 of 10 is 0.8999999761581421 there
-        if sat is not None and sat >= 0.9 - 1e-6:
-            return float(row["wall_s"]), int(float(row[steps_key]))
+        if sat >= 0.9 - 1e-6:
+            return wall_s, steps
     return None, None
 
 
 def _ours_curve(run_dir: str) -> dict:
-    """Ours' evaluations during training (10 episodes each): minutes, SAT fraction, DC."""
+    """Ours' evaluations during training (10 episodes each), from its metrics.csv: wall
+    seconds, env steps, SAT fraction, DC; and the run's last row's steps and seconds."""
     with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
-        rows = [r for r in csv.DictReader(fh) if r.get("eval_SAT")]
-    return {"minutes": [float(r["wall_s"]) / 60 for r in rows],
-            "SAT": [float(r["eval_SAT"]) for r in rows],
-            "DC": [float(r["eval_DC"]) for r in rows]}
+        rows = list(csv.DictReader(fh))
+    evals = [r for r in rows if r.get("eval_SAT")]
+    return {"wall_s": [float(r["wall_s"]) for r in evals],
+            "env_steps": [int(float(r["env_steps"])) for r in evals],
+            "SAT": [float(r["eval_SAT"]) for r in evals],
+            "DC": [float(r["eval_DC"]) for r in evals],
+            "end": (int(rows[-1]["env_steps"]), float(rows[-1]["wall_s"]))}
 
 
 def _peer_curve(out_dir: str) -> dict:
     """The peer's evaluations during training, in the same units."""
     with open(os.path.join(out_dir, "metrics.csv"), newline="") as fh:
         rows = list(csv.DictReader(fh))
-    return {"minutes": [float(r["wall_s"]) / 60 for r in rows],
+    return {"wall_s": [float(r["wall_s"]) for r in rows],
+            "env_steps": [int(r["env_steps"]) for r in rows],
             "SAT": [int(r["SAT"]) / int(r["episodes"]) for r in rows],
             "DC": [float(r["DC"]) for r in rows]}
 
@@ -179,9 +184,10 @@ def plot_curves(suite: list, out: str, path: str) -> Optional[str]:
         for learner, curve, colour in (
                 ("ours", _ours_curve(os.path.join(where, "ours")), "tab:blue"),
                 ("sbx CrossQ", _peer_curve(os.path.join(where, "peer")), "tab:orange")):
-            sat = ax.plot(curve["minutes"], curve["SAT"], "-o", ms=2.5, color=colour,
+            minutes = [s / 60 for s in curve["wall_s"]]
+            sat = ax.plot(minutes, curve["SAT"], "-o", ms=2.5, color=colour,
                           label=f"{learner} SAT")
-            dc = dc_axis.plot(curve["minutes"], curve["DC"], "--", color=colour, alpha=0.6,
+            dc = dc_axis.plot(minutes, curve["DC"], "--", color=colour, alpha=0.6,
                               label=f"{learner} DC")
             if entry is done[0]:
                 legend += sat + dc
@@ -203,11 +209,9 @@ def plot_curves(suite: list, out: str, path: str) -> Optional[str]:
 def read_ours(run_dir: str) -> dict:
     from agents.rundir import evaluation_file
 
-    with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    out = {"env_steps": int(rows[-1]["env_steps"]), "wall_s": float(rows[-1]["wall_s"])}
-    out["to_sat90_s"], out["to_sat90_steps"] = _first_at_90(
-        rows, "env_steps", lambda r: float(r["eval_SAT"]) if r.get("eval_SAT") else None)
+    curve = _ours_curve(run_dir)
+    out = dict(zip(("env_steps", "wall_s"), curve["end"]))
+    out["to_sat90_s"], out["to_sat90_steps"] = _first_at_90(curve)
     for which in ("best", "last"):
         with open(evaluation_file(run_dir, which, "evaluation.json")) as fh:
             results = json.load(fh)["results"]
@@ -220,11 +224,8 @@ def read_ours(run_dir: str) -> dict:
 def read_peer(out_dir: str) -> dict:
     with open(os.path.join(out_dir, "result.json")) as fh:
         result = json.load(fh)
-    with open(os.path.join(out_dir, "metrics.csv"), newline="") as fh:
-        rows = list(csv.DictReader(fh))
     out = {"env_steps": result["env_steps"], "wall_s": result["trained_s"]}
-    out["to_sat90_s"], out["to_sat90_steps"] = _first_at_90(
-        rows, "env_steps", lambda r: int(r["SAT"]) / int(r["episodes"]))
+    out["to_sat90_s"], out["to_sat90_steps"] = _first_at_90(_peer_curve(out_dir))
     for which in ("best", "last"):
         r = result["final"].get(which)
         out[which] = None if r is None else {"SAT": r["SAT"], "DC": r["DC"]["mean"],
@@ -308,15 +309,15 @@ def main(argv=None) -> int:
                 "date": time.strftime("%Y-%m-%d %H:%M")})
     text = table(suite, args.out, args.minutes, args.episodes)
     os.makedirs(args.out, exist_ok=True)
+    curves = plot_curves(suite, args.out, os.path.join(args.out, "curves.png"))
+    if curves:
+        text += ("\n\nCurves (SAT of the evaluations during training, 10 episodes each, and "
+                 f"their DC, against wall-clock): `{os.path.relpath(curves, ROOT)}`.")
     write_text(os.path.join(args.out, "README.md"),
                "# Specs no one tuned to: ours against sbx's CrossQ\n\n"
                "The suite: `benchmarks/specs/unseen.toml`. The benchmark: "
                "`benchmarks/unseen_specs.py` (its docstring says how each learner runs "
                "and is scored).\n\n" + text + "\n")
-    curves = plot_curves(suite, args.out, os.path.join(args.out, "curves.png"))
-    if curves:
-        text += ("\n\nCurves (SAT of the evaluations during training, 10 episodes each, and "
-                 f"their DC, against wall-clock): `{os.path.relpath(curves, ROOT)}`.")
     if not args.no_docs:
         write_readme_section("unseen-specs", text)
     print(text)
