@@ -81,12 +81,11 @@ def ours(env: str, resets: int, settle: int, solver=None) -> dict:
 
 
 def gymnasium_resets(env: str, resets: int, settle: int) -> dict:
-    from envs.gym import make_stl_env
-    from envs.specs import get_spec
+    from peer_sbx import make_env
 
-    kwargs = {} if env in ("halfcheetah", "swimmer") else {"terminate_when_unhealthy": False}
-    # in our gymnasium wrapper, whose info["stl_safety"] is the spec's safety part (classical)
-    gym_env = make_stl_env(get_spec(env).gym_id, semantics="classical", **kwargs)
+    # gymnasium's env as the peer benchmark scores it (termination off, in our wrapper,
+    # whose info["stl_safety"] is the paper's safety part under classical semantics)
+    gym_env = make_env(env, "classical", None, None)
     qpos, qvel, settled, heights, broken = [], [], [], [], []
     zero = np.zeros(gym_env.action_space.shape)
     h = HEIGHT_INDEX[env]
