@@ -24,14 +24,27 @@ with the same command, at the first spec it had not finished); a spec that was c
 started again from scratch for both learners, since their wall-clocks must run side by side.
 ``--table`` only rewrites the table (``OUT/README.md`` and docs/benchmarks.md) from what is
 there.
+
+**Tuning candidates** (``--candidate NAME --flags "..." --why "..."``): a setting tried for
+the default preset runs ours alone, with ``--flags`` added to its ``jaxstl train`` command,
+under ``OUT/candidates/NAME/SPEC/``, two specs at once, one core each (as ours ran beside the
+peer: one core each, both busy), and scored as above. ``OUT/candidates/NAME/README.md``
+then sets each spec's result beside the default's. The flags are checked as ``jaxstl
+train`` would check them before anything runs, and kept in ``candidate.json``: a candidate
+resumed with other flags is refused, so that all of its specs ran one setting.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
+import contextlib
 import csv
+import io
 import json
 import os
+import queue
+import shlex
 import shutil
 import subprocess
 import sys
@@ -88,6 +101,17 @@ def _spec_flags(entry: dict) -> list[str]:
     return flags
 
 
+def _train_ours(entry: dict, minutes: float, run_dir: str, extra=()) -> list[str]:
+    """Ours' train command for a spec: the default preset as a user runs it, plus a tuning
+    candidate's ``extra`` flags."""
+    return [*JAXSTL, "train", "--env", entry["env"], *_spec_flags(entry), "--time-budget-min",
+            str(minutes), "--run-dir", run_dir, "--no-progress", *extra]
+
+
+def _evaluate_ours(run_dir: str, which: str, episodes: int) -> list[str]:
+    return [*JAXSTL, "evaluate", run_dir, "--policy", which, "--episodes", str(episodes)]
+
+
 def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> None:
     """Both learners on one spec at once, one core each; then ours evaluated."""
     ours, peer = os.path.join(where, "ours"), os.path.join(where, "peer")
@@ -98,9 +122,8 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
     try:
         procs = {
             "ours": subprocess.Popen(
-                ["taskset", "-c", str(cores[0]), *JAXSTL, "train", "--env", entry["env"],
-                 *_spec_flags(entry), "--time-budget-min", str(minutes), "--run-dir", ours,
-                 "--no-progress"], stdout=logs["ours"], stderr=subprocess.STDOUT, cwd=ROOT),
+                ["taskset", "-c", str(cores[0]), *_train_ours(entry, minutes, ours)],
+                stdout=logs["ours"], stderr=subprocess.STDOUT, cwd=ROOT),
             "peer": subprocess.Popen(
                 ["taskset", "-c", str(cores[1]), sys.executable,
                  str(ROOT / "benchmarks" / "peer_sbx.py"), "--env", entry["env"],
@@ -112,8 +135,8 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
                 raise SystemExit(f"{entry['name']}: {name} failed (exit {proc.returncode}); "
                                  f"see {logs[name].name}")
         # ours: its best and its last policy, one core each
-        evals = [subprocess.Popen(["taskset", "-c", str(core), *JAXSTL, "evaluate", ours,
-                                   "--policy", which, "--episodes", str(episodes)],
+        evals = [subprocess.Popen(["taskset", "-c", str(core),
+                                   *_evaluate_ours(ours, which, episodes)],
                                   stdout=logs["ours"], stderr=subprocess.STDOUT, cwd=ROOT)
                  for which, core in zip(("best", "last"), cores)]
         for proc in evals:
@@ -123,6 +146,145 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
     finally:
         for log in logs.values():
             log.close()
+
+
+# ---- tuning candidates: ours alone, with a setting added ----------------------------------
+_SET_BY_THE_BENCHMARK = {"--env", "--xml", "--spec", "--safety", "--time-budget-min",
+                         "--run-dir", "--resume", "--resume-or-start"}
+
+
+def check_flags(suite: list, flags: list[str]) -> None:
+    """A candidate's ``jaxstl train`` flags, checked on every spec of ``suite`` as ``jaxstl
+    train`` checks them before it compiles (the parser, then the config); SystemExit
+    naming the flag or the spec otherwise. Flags the benchmark sets itself are refused."""
+    from agents.cli import build_parser, config_from_args
+    from agents.config import ConfigError
+
+    taken = sorted({f.split("=")[0] for f in flags} & _SET_BY_THE_BENCHMARK)
+    if taken:
+        raise SystemExit(f"--flags: {', '.join(taken)} is set by the benchmark for each spec")
+    parser = build_parser()
+    for entry in suite:
+        argv = _train_ours(entry, 30, os.devnull, flags)[len(JAXSTL):]
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit:
+            raise SystemExit(f"--flags {shlex.join(flags)!r}: jaxstl train refuses them "
+                             "(its message is above)") from None
+        args.argv = argv
+        try:
+            with contextlib.redirect_stderr(io.StringIO()):   # (its notes on --spec, per spec)
+                config_from_args(args)
+        except ConfigError as err:
+            raise SystemExit(f"--flags on {entry['name']}: {err}") from None
+
+
+def candidate_dir(out: str, name: str) -> str:
+    return os.path.join(out, "candidates", name)
+
+
+def open_candidate(out: str, name: str, flags: list[str], why: str) -> str:
+    """The candidate's directory, its ``candidate.json`` written on first use; SystemExit
+    where it exists with other flags."""
+    if not name or os.sep in name or name in (".", ".."):
+        raise SystemExit(f"--candidate {name!r}: a name of one path component")
+    where = candidate_dir(out, name)
+    record = os.path.join(where, "candidate.json")
+    if os.path.isfile(record):
+        with open(record) as fh:
+            kept = json.load(fh)
+        if kept["flags"] != flags:
+            raise SystemExit(f"--candidate {name}: its runs were made with --flags "
+                             f"{shlex.join(kept['flags'])!r}, not {shlex.join(flags)!r}; "
+                             "name another candidate")
+        return where
+    if not why:
+        raise SystemExit(f"--candidate {name}: say with --why why it is tried")
+    os.makedirs(where, exist_ok=True)
+    write_json(record, {"name": name, "flags": flags, "why": why,
+                        "date": time.strftime("%Y-%m-%d %H:%M")})
+    return where
+
+
+def ours_finished(run_dir: str) -> bool:
+    from agents.rundir import evaluation_file
+
+    return all(os.path.isfile(evaluation_file(run_dir, w, "evaluation.json"))
+               for w in ("best", "last"))
+
+
+def run_ours_alone(entry: dict, minutes: float, episodes: int, where: str, core: int,
+                   flags: list[str]) -> None:
+    """Ours on one spec, on one core: trained with ``flags``, then its best and its last
+    policy scored."""
+    ours = os.path.join(where, "ours")
+    shutil.rmtree(ours, ignore_errors=True)
+    os.makedirs(where, exist_ok=True)
+    start = time.perf_counter()
+    with open(os.path.join(where, "ours.log"), "w") as log:
+        for command in (_train_ours(entry, minutes, ours, flags),
+                        _evaluate_ours(ours, "best", episodes),
+                        _evaluate_ours(ours, "last", episodes)):
+            if subprocess.run(["taskset", "-c", str(core), *command], stdout=log,
+                              stderr=subprocess.STDOUT, cwd=ROOT).returncode != 0:
+                raise SystemExit(f"{entry['name']}: {shlex.join(command[2:4])} failed; see "
+                                 f"{log.name}")
+    write_json(os.path.join(where, "spec.json"), {
+        **entry, "minutes": minutes, "episodes": episodes, "flags": flags, "core": core,
+        "took_s": time.perf_counter() - start, "date": time.strftime("%Y-%m-%d %H:%M")})
+
+
+def run_candidate(todo: list, minutes: float, episodes: int, where: str, cores,
+                  flags: list[str]) -> None:
+    """The candidate's specs ``todo``, as many at once as ``cores``, one core each."""
+    free = queue.Queue()
+    for core in cores:
+        free.put(core)
+
+    def one(entry):
+        core = free.get()
+        try:
+            print(f"{entry['name']} (core {core}): {entry['env']}: {entry['spec']}",
+                  file=sys.stderr, flush=True)
+            run_ours_alone(entry, minutes, episodes, os.path.join(where, entry["name"]), core,
+                           flags)
+        finally:
+            free.put(core)
+
+    with concurrent.futures.ThreadPoolExecutor(len(cores)) as pool:
+        for done in concurrent.futures.as_completed([pool.submit(one, e) for e in todo]):
+            done.result()                  # a failed spec stops the benchmark, naming it
+
+
+def candidate_table(suite: list, out: str, name: str) -> str:
+    """Each spec's default (the main table's ours) beside the candidate's run."""
+    where = candidate_dir(out, name)
+    with open(os.path.join(where, "candidate.json")) as fh:
+        record = json.load(fh)
+    lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
+             f"Why: {record['why']}", "",
+             "| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
+             "of best | to SAT >= 90% (min) |", "|---|---|---|---:|---|---|---|---:|"]
+    counts = {"default": [0, 0], name: [0, 0]}      # specs run, specs at SAT >= 90 (best)
+    for entry in suite:
+        runs = (("default", os.path.join(out, entry["name"], "ours")),
+                (name, os.path.join(where, entry["name"], "ours")))
+        for label, run_dir in runs:
+            if not ours_finished(run_dir):
+                lines.append(f"| {entry['name']} | {entry['env']} | {label} | not run yet "
+                             "| | | | |")
+                continue
+            result = read_ours(run_dir)
+            best, last = result["best"], result["last"]
+            counts[label][0] += 1
+            counts[label][1] += best["SAT"] >= 90
+            holds = "yes" if best["SAT"] - last["SAT"] <= 5 else "no"
+            lines.append(f"| {entry['name']} | {entry['env']} | {label} | "
+                         f"{result['env_steps']:,} | {_cell(best)} | {_cell(last)} | {holds} | "
+                         f"{_minutes(result['to_sat90_s'])} |")
+    lines += ["", "; ".join(f"{label}: SAT >= 90 (best policy) on {n90} of {n} specs run"
+                            for label, (n, n90) in counts.items()) + "."]
+    return "\n".join(lines)
 
 
 def _first_at_90(curve: dict) -> tuple:
@@ -285,6 +447,13 @@ def main(argv=None) -> int:
     parser.add_argument("--cores", default="0,1", help="ours, then the peer")
     parser.add_argument("--table", action="store_true", help="only rewrite the table")
     parser.add_argument("--no-docs", action="store_true", help="leave docs/benchmarks.md")
+    parser.add_argument("--candidate", metavar="NAME",
+                        help="a tuning candidate: ours alone with --flags, two specs at once "
+                             "(one core each), under OUT/candidates/NAME")
+    parser.add_argument("--flags", default="",
+                        help="with --candidate: the jaxstl train flags it adds, e.g. "
+                             "'--steps 1000000'")
+    parser.add_argument("--why", default="", help="with --candidate: why it is tried (kept)")
     args = parser.parse_args(argv)
     suite = load_suite()
     if args.only:
@@ -294,6 +463,10 @@ def main(argv=None) -> int:
     cores = [int(c) for c in args.cores.split(",")]
     if len(cores) != 2:
         raise SystemExit(f"--cores takes two cores (ours, the peer), got {args.cores!r}")
+    if args.candidate is not None:
+        return main_candidate(args, suite, cores)
+    if args.flags or args.why:
+        raise SystemExit("--flags and --why describe a --candidate")
     if not args.table:
         for entry in suite:
             where = os.path.join(args.out, entry["name"])
@@ -320,6 +493,25 @@ def main(argv=None) -> int:
                "and is scored).\n\n" + text + "\n")
     if not args.no_docs:
         write_readme_section("unseen-specs", text)
+    print(text)
+    return 0
+
+
+def main_candidate(args, suite: list, cores) -> int:
+    flags = shlex.split(args.flags)
+    check_flags(suite, flags)
+    where = open_candidate(args.out, args.candidate, flags, args.why)
+    if not args.table:
+        todo = [e for e in suite if (not args.only or e["name"] in args.only)
+                and not ours_finished(os.path.join(where, e["name"], "ours"))]
+        run_candidate(todo, args.minutes, args.episodes, where, cores, flags)
+    text = candidate_table(suite, args.out, args.candidate)
+    write_text(os.path.join(where, "README.md"),
+               f"# Tuning candidate {args.candidate}: the default preset with a setting "
+               "changed, on the held-out specs\n\n`python benchmarks/unseen_specs.py "
+               f"--candidate {args.candidate}` (its docstring says how it runs); the default's "
+               "rows are the main table's, `results/unseen-specs/README.md`.\n\n"
+               + text + "\n")
     print(text)
     return 0
 

@@ -139,3 +139,89 @@ def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
     # nothing finished: no figure, nothing written
     assert plot_curves(suite, str(tmp_path / second), str(tmp_path / "none.png")) is None
     assert not (tmp_path / "none.png").exists()
+
+
+@pytest.mark.parametrize("flags, says", [
+    (["--spec", "v > 1"], "--spec is set by the benchmark"),
+    (["--run-dir=elsewhere"], "--run-dir is set by the benchmark"),
+    (["--steps", "1000001"], "multiple of log_every"),        # the config's own check
+    (["--no-such-flag"], "jaxstl train refuses them"),         # the parser's
+])
+def test_a_candidates_flags_are_checked_as_train_checks_them(flags, says):
+    from unseen_specs import check_flags
+
+    with pytest.raises(SystemExit) as err:
+        check_flags(load_suite(), flags)
+    assert says in str(err.value)
+
+
+def test_a_candidate_keeps_its_flags_and_refuses_others(tmp_path):
+    from unseen_specs import candidate_dir, open_candidate
+
+    with pytest.raises(SystemExit, match="--why"):
+        open_candidate(str(tmp_path), "budget", ["--steps", "1000000"], "")
+    assert not (tmp_path / "candidates").exists()            # nothing left behind
+    for bad in ("", "..", "a/b"):
+        with pytest.raises(SystemExit, match="one path component"):
+            open_candidate(str(tmp_path), bad, [], "why")
+    where = open_candidate(str(tmp_path), "budget", ["--steps", "1000000"], "use the budget")
+    assert where == candidate_dir(str(tmp_path), "budget")
+    # the same flags resume it (no --why needed); other flags are another candidate
+    assert open_candidate(str(tmp_path), "budget", ["--steps", "1000000"], "") == where
+    with pytest.raises(SystemExit, match="name another candidate"):
+        open_candidate(str(tmp_path), "budget", ["--steps", "500000"], "why")
+
+
+def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
+    import shutil
+
+    from unseen_specs import candidate_dir, candidate_table, open_candidate
+
+    suite = load_suite()
+    first, second = suite[0]["name"], suite[1]["name"]
+    _fake_pair(tmp_path / first, ours_sat=[0.2, 1.0], peer_sat=[1], best_sat=80, last_sat=70)
+    _fake_pair(tmp_path / second, ours_sat=[0.2], peer_sat=[1], best_sat=95, last_sat=93)
+    where = open_candidate(str(tmp_path), "budget", ["--steps", "1000000"], "use the budget")
+    _fake_pair(tmp_path / "scratch", ours_sat=[0.0, 0.5, 1.0], peer_sat=[1], best_sat=99,
+               last_sat=92)
+    shutil.copytree(tmp_path / "scratch" / "ours", tmp_path / where / first / "ours")
+    text = candidate_table(suite, str(tmp_path), "budget")
+    assert "`jaxstl train ... --steps 1000000`. Why: use the budget" in text
+    rows = [line for line in text.splitlines() if line.startswith(f"| {first} |")]
+    assert rows == [f"| {first} | {suite[0]['env']} | default | 2,000 | 80 / 3.5 | 70 / 3.5 | "
+                    "no | 2.0 |",
+                    f"| {first} | {suite[0]['env']} | budget | 3,000 | 99 / 3.5 | 92 / 3.5 | "
+                    "no | 3.0 |"]
+    assert f"| {second} | {suite[1]['env']} | budget | not run yet |" in text
+    assert (f"default: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
+            "(best policy) on 1 of 1 specs run.") in text
+    assert candidate_dir(str(tmp_path), "budget") == where
+
+
+def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
+    import threading
+    import time
+
+    import unseen_specs
+
+    busy, seen, lock = set(), [], threading.Lock()
+
+    def fake_run(entry, minutes, episodes, where, core, flags):
+        with lock:
+            assert core not in busy                  # never two specs on one core
+            busy.add(core)
+            seen.append((entry["name"], core, len(busy)))
+        time.sleep(0.05)
+        with lock:
+            busy.discard(core)
+        if entry["name"] == "boom":
+            raise SystemExit("boom failed")
+
+    monkeypatch.setattr(unseen_specs, "run_ours_alone", fake_run)
+    todo = [{"name": f"s{i}", "env": "hopper", "spec": "v > 0"} for i in range(5)]
+    unseen_specs.run_candidate(todo, 1, 1, "unused", [0, 1], [])
+    assert sorted(name for name, _, _ in seen) == [e["name"] for e in todo]
+    assert max(at_once for _, _, at_once in seen) == 2
+    with pytest.raises(SystemExit, match="boom failed"):
+        unseen_specs.run_candidate([{"name": "boom", "env": "hopper", "spec": "v > 0"}], 1, 1,
+                                   "unused", [0, 1], [])
