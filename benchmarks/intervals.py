@@ -11,6 +11,12 @@ replacement, then, for each drawn seed, its episodes with replacement (a two-sta
 stratified bootstrap). With one seed only the episodes vary, and the interval says
 nothing about another seed.
 
+Checked in tests/test_intervals.py against an exact enumeration of the bootstrap, hand-computed
+probabilities of improvement and, where rliable is installed, rliable itself (with one
+episode per seed, where the two bootstraps are the same). rliable is not a dependency: on
+this project's pins it pulls pandas 3, under which the arch 7.2 it imports fails; rliable
+1.2.0 with pandas 2.3 in a virtual environment of its own agreed.
+
 The caller passes ``per_seed``: a list with one 1-D array per seed, that seed's per-episode
 values (SAT as 0/1, MoS, DC).
 """

@@ -110,3 +110,35 @@ def test_the_improvement_interval_is_certain_only_where_every_resample_agrees():
 def test_bad_inputs_are_refused_naming_the_seed(per_seed, says):
     with pytest.raises(ValueError, match=says):
         bootstrap_interval(per_seed)
+
+
+def test_ours_agrees_with_rliable_where_it_is_installed():
+    """With one episode per seed, the two-stage bootstrap is a bootstrap over runs, which is
+    rliable's (one task, so its stratification is trivial): the point estimates agree
+    exactly, the percentile intervals of the mean to Monte-Carlo error at 20,000 resamples
+    (about 0.002 here, so 0.01 is five times that). The probability of improvement agrees
+    exactly, and its interval to one step of its grid: over 7 x 5 pairs of runs it takes
+    only multiples of 1/35, and a percentile near a step falls on either side of it."""
+    pytest.importorskip("rliable")
+    from rliable import library, metrics
+
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(0.6, 0.2, 7), rng.normal(0.45, 0.2, 5)
+    sat_x, sat_y = np.array([1.0, 0.9, 0.9, 0.4]), np.array([0.9, 0.5, 0.0])   # with ties
+    for a, b in ((x, y), (sat_x, sat_y), (y, x)):
+        assert probability_of_improvement(a, b) == pytest.approx(
+            metrics.probability_of_improvement(a[:, None], b[:, None]), abs=1e-12)
+    reps = 20_000
+    points, intervals = library.get_interval_estimates(
+        {"x": x[:, None]}, lambda scores: np.array([scores.mean()]), reps=reps)
+    mean, low, high = bootstrap_interval([np.array([v]) for v in x], reps=reps)
+    assert mean == pytest.approx(points["x"][0], abs=1e-12)
+    assert (low, high) == pytest.approx((intervals["x"][0, 0], intervals["x"][1, 0]), abs=0.01)
+    points, intervals = library.get_interval_estimates(
+        {"x,y": (x[:, None], y[:, None])},
+        lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=reps)
+    p, low, high = improvement_interval([np.array([v]) for v in x],
+                                        [np.array([v]) for v in y], reps=reps)
+    assert p == pytest.approx(points["x,y"][0], abs=1e-12)
+    assert (low, high) == pytest.approx((intervals["x,y"][0, 0], intervals["x,y"][1, 0]),
+                                        abs=1.01 / (x.size * y.size))
