@@ -26,7 +26,11 @@ writes, per env:
 - the paper's figures that lie outside our intervals, with no cause put to them ("not
   measured"), and the other evaluations found in the run directories (the same policies
   under another setting), by file;
-- the learning curves (``<env>-curves.png``).
+- the learning curves (``<env>-curves.png``);
+
+and, across the envs, each semantics' SAT of the last policies averaged over envs, with
+its interval from a bootstrap stratified by env (rliable's, with envs as its tasks), in a
+table and a figure (``aggregate-sat.png``).
 
 Nothing is typed in by hand: rerun it after any run changes.
 """
@@ -49,7 +53,8 @@ from agents.compare import PAPER_TABLE4  # noqa: E402
 from agents.config import config_from, describe_training  # noqa: E402
 from agents.metrics import TABLE4_METRICS  # noqa: E402
 from agents.rundir import RunDirError, evaluation_file, load_config  # noqa: E402
-from benchmarks.intervals import bootstrap_interval, improvement_interval, separated  # noqa: E402
+from benchmarks.intervals import (LEVEL, REPS, bootstrap_interval,  # noqa: E402
+                                  improvement_interval, resampled_seed_means, separated)
 from jaxstl.atomic import write_text  # noqa: E402
 
 PRETTY = {"classical": "Classical", "agm": "AGM", "lse": "LSE", "softmax": "SoftMax",
@@ -531,7 +536,95 @@ def env_section(configs: list, out_dir: str) -> tuple:
                         {s: summarise(v) for s, v in tuning.items()}, {}) + [""]
     lines += other_evaluations(runs)
     lines += [f"![{env} curves]({os.path.relpath(curves, out_dir)})", ""]
-    return "\n".join(lines), overview_row(env, last)
+    return "\n".join(lines), overview_row(env, last), last
+
+
+def envs_with_sat(per_env: dict) -> list:
+    """The envs of ``{env: {semantics: summarise(...)}}`` whose spec has a safety part
+    (SAT; HalfCheetah's has none), in their order."""
+    return [env for env in per_env
+            if any(stat.get("SAT") is not None for stat in per_env[env].values())]
+
+
+def aggregate_sat(per_env: dict, reps: int = REPS, seed: int = 0,
+                  level: float = LEVEL) -> dict:
+    """``{semantics: (mean, low, high)}`` for each semantics that every env of ``per_env``
+    (``{env: {semantics: summarise(...)}}``, the last policies) with a SAT
+    (:func:`envs_with_sat`) has: the mean over those envs of
+    each env's SAT (its mean over seeds), with the percentile interval of a bootstrap
+    stratified by env. Each resample draws, in every env independently, its seeds and then
+    their episodes (benchmarks/intervals.py) and averages the envs' resampled means: the
+    stratified bootstrap of rliable with envs as its tasks, each with its episodes drawn
+    too."""
+    envs = envs_with_sat(per_env)
+    common = set.intersection(*(set(per_env[env]) for env in envs)) if envs else set()
+    out = {}
+    for sem in sorted(common):
+        stats = [per_env[env][sem]["SAT"] for env in envs]
+        if any(stat is None for stat in stats):
+            continue
+        draws = np.mean([resampled_seed_means(stat["values"], reps, seed + i).mean(axis=1)
+                         for i, stat in enumerate(stats)], axis=0)
+        tail = 100 * (1 - level) / 2
+        low, high = np.percentile(draws, [tail, 100 - tail])
+        out[sem] = (float(np.mean([stat["mean"] for stat in stats])), float(low), float(high))
+    return out
+
+
+def aggregate_lines(aggregate: dict, envs, figure: str, one_seed=()) -> list:
+    """The across-envs section: a table of :func:`aggregate_sat`, the leader sentence (and
+    which of ``envs`` have ``one_seed`` only), the figure."""
+    if not aggregate:
+        return []
+    order = sorted(aggregate, key=lambda sem: -aggregate[sem][0])
+    top = order[0]
+    ties = [sem for sem in order[1:] if not separated(aggregate[top], aggregate[sem])]
+    said = (f"{PRETTY.get(top, top)} leads (its interval lies above every other's)"
+            if not ties else
+            f"tie within the interval of {PRETTY.get(top, top)} (highest mean), "
+            + ", ".join(PRETTY.get(sem, sem) for sem in ties))
+    lines = ["## Across envs: SAT per semantics", "",
+             f"The last policies' SAT averaged over the {len(envs)} envs "
+             f"({', '.join(envs)}; per env, the seeds of its table's statistics), with its "
+             f"{LEVEL:.0%} interval from a bootstrap stratified by env (each env's seeds, then "
+             "their episodes, drawn independently in every env; `benchmarks/table4.py`, "
+             "`aggregate_sat`).", "",
+             "| semantics | mean SAT over envs | interval |", "|---|---|---|"]
+    lines += [f"| {PRETTY.get(sem, sem)} | {aggregate[sem][0]:.0%} | "
+              f"[{aggregate[sem][1]:.0%}, {aggregate[sem][2]:.0%}] |" for sem in order]
+    caveat = (f" {', '.join(one_seed)}: one seed each, so their part of the interval is over "
+              "episodes only and says nothing about another seed." if one_seed else "")
+    lines += ["", f"Across envs: {said}.{caveat}", "", f"![SAT across envs]({figure})", ""]
+    return lines
+
+
+def aggregate_figure(aggregate: dict, path: str) -> str:
+    """rliable's interval-estimate plot of :func:`aggregate_sat`: per semantics, its mean
+    and interval; written atomically to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxstl.atomic import atomic_write
+
+    order = [sem for sem in PRETTY if sem in aggregate] + sorted(set(aggregate) - set(PRETTY))
+    fig, ax = plt.subplots(figsize=(4.5, 0.45 * len(order) + 1.0))
+    for row, sem in enumerate(order):
+        mean, low, high = aggregate[sem]
+        ax.barh(row, 100 * (high - low), left=100 * low, height=0.6, alpha=0.6,
+                color="tab:blue" if sem == "sss" else "tab:grey")
+        ax.plot([100 * mean] * 2, [row - 0.3, row + 0.3], color="black", lw=1.5)
+    ax.set_yticks(range(len(order)), [PRETTY.get(sem, sem) for sem in order])
+    ax.invert_yaxis()                            # the paper's order, top to bottom
+    ax.set_xlim(0, 100)
+    ax.set_xlabel(f"SAT of the last policies (%):\nmean over envs, {LEVEL:.0%} interval",
+                  fontsize=9)
+    fig.tight_layout()
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=100)
+    plt.close(fig)
+    return path
 
 
 def main(argv=None) -> int:
@@ -544,8 +637,8 @@ def main(argv=None) -> int:
     os.makedirs(out_dir, exist_ok=True)
     try:
         groups = group_by_env(expand_sweeps(args.runs))
-        sections, overview = zip(*(env_section(groups[env], out_dir)
-                                   for env in paper_order(groups)))
+        envs = paper_order(groups)
+        sections, overview, lasts = zip(*(env_section(groups[env], out_dir) for env in envs))
     except RunDirError as err:
         raise SystemExit(f"table4: {err}") from None
     head = ["# Table 4, ours beside the paper's", "",
@@ -580,6 +673,14 @@ def main(argv=None) -> int:
             "",
             "| env | SAT leader | MoS leader | DC leader | SSS SAT | SSS DC (m) |",
             "|---|---|---|---|---|---|", *overview, ""]
+    aggregate = aggregate_sat(dict(zip(envs, lasts)))
+    if aggregate:
+        figure = aggregate_figure(aggregate, os.path.join(out_dir, "aggregate-sat.png"))
+        with_sat = envs_with_sat(dict(zip(envs, lasts)))
+        one_seed = [env for env, last in zip(envs, lasts) if env in with_sat and all(
+            len(stat["SAT"]["seed_means"]) == 1 for stat in last.values() if stat["SAT"])]
+        head += aggregate_lines(aggregate, with_sat, os.path.relpath(figure, out_dir),
+                                one_seed)
     write_text(args.out, "\n".join(head + list(sections)))
     print(f"wrote {args.out}")
     return 0

@@ -461,6 +461,41 @@ def test_table4_sets_our_rows_beside_the_papers_with_intervals_and_no_cause_by_r
     assert "| MoS | 1.00 [1.00, 1.00] |" in table and "| SAT | 0.50 [0.50, 0.50] |" in table
 
 
+def test_table4s_aggregate_is_a_bootstrap_stratified_by_env(tmp_path):
+    """Across envs: a semantics some env lacks is left out; the interval is that of the mean
+    over envs when every env's seeds and episodes are drawn on their own, checked against
+    its distribution by hand; the sentence says a lead only beyond the interval."""
+    from benchmarks.table4 import (aggregate_figure, aggregate_lines, aggregate_sat,
+                                   envs_with_sat, summarise)
+
+    def cell(*seeds):
+        return summarise({k: {"SAT": np.asarray(v, float), "MoS": np.zeros(len(v)),
+                              "DC": np.zeros(len(v)), "nonfinite": np.zeros(len(v))}
+                          for k, v in enumerate(seeds)})
+
+    per_env = {"hopper": {"sss": cell([0, 1]), "lse": cell([0, 0]), "agm": cell([1, 1])},
+               "ant": {"sss": cell([1, 1]), "lse": cell([0, 0])},
+               "halfcheetah": {"sss": cell([np.nan, np.nan])}}      # no safety part: no SAT
+    assert envs_with_sat(per_env) == ["hopper", "ant"]
+    aggregate = aggregate_sat(per_env, reps=4000)
+    assert set(aggregate) == {"sss", "lse"}                  # AGM: Ant has none
+    # SSS: Hopper's one seed resamples to a mean of 0, 1/2 or 1 (probability 1/4, 1/2,
+    # 1/4), Ant's is always 1; so the mean over envs is 1/2, 3/4 or 1, whose 2.5% and
+    # 97.5% percentiles are 1/2 and 1
+    assert aggregate["sss"] == (0.75, 0.5, 1.0)
+    assert aggregate["lse"] == (0.0, 0.0, 0.0)
+    lines = aggregate_lines(aggregate, ["hopper", "ant"], "aggregate-sat.png")
+    assert "| SSS | 75% | [50%, 100%] |" in lines and "| LSE | 0% | [0%, 0%] |" in lines
+    assert "Across envs: SSS leads (its interval lies above every other's)." in lines
+    tie = aggregate_lines({"sss": (0.6, 0.4, 0.8), "lse": (0.5, 0.3, 0.7)}, ["a", "b"], "f.png",
+                          one_seed=["b"])
+    assert ("Across envs: tie within the interval of SSS (highest mean), LSE. b: one seed "
+            "each, so their part of the interval is over episodes only") in tie[-4]
+    assert aggregate_lines({}, [], "f.png") == []
+    path = aggregate_figure(aggregate, str(tmp_path / "aggregate.png"))
+    assert os.path.getsize(path) > 5_000
+
+
 def test_table4s_measured_sentences_name_committed_files(monkeypatch):
     """Each MEASURED sentence names a file of the repository, which git tracks; one whose
     file is gone stops the report, naming it; an env without any says nothing."""
