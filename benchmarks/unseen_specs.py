@@ -179,6 +179,11 @@ def check_flags(suite: list, flags: list[str]) -> None:
             raise SystemExit(f"--flags on {entry['name']}: {err}") from None
 
 
+def _record(where: str) -> dict:
+    with open(os.path.join(where, "candidate.json")) as fh:
+        return json.load(fh)
+
+
 def candidate_dir(out: str, name: str) -> str:
     return os.path.join(out, "candidates", name)
 
@@ -191,8 +196,7 @@ def open_candidate(out: str, name: str, flags: list[str], why: str) -> str:
     where = candidate_dir(out, name)
     record = os.path.join(where, "candidate.json")
     if os.path.isfile(record):
-        with open(record) as fh:
-            kept = json.load(fh)
+        kept = _record(where)
         if kept["flags"] != flags:
             raise SystemExit(f"--candidate {name}: its runs were made with --flags "
                              f"{shlex.join(kept['flags'])!r}, not {shlex.join(flags)!r}; "
@@ -258,9 +262,8 @@ def run_candidate(todo: list, minutes: float, episodes: int, where: str, cores,
 
 def candidate_table(suite: list, out: str, name: str) -> str:
     """Each spec's default (the main table's ours) beside the candidate's run."""
+    record = _record(candidate_dir(out, name))
     where = candidate_dir(out, name)
-    with open(os.path.join(where, "candidate.json")) as fh:
-        record = json.load(fh)
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
              f"Why: {record['why']}", "",
              "| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
@@ -285,6 +288,22 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     lines += ["", "; ".join(f"{label}: SAT >= 90 (best policy) on {n90} of {n} specs run"
                             for label, (n, n90) in counts.items()) + "."]
     return "\n".join(lines)
+
+
+def every_candidate(suite: list, out: str) -> str:
+    """Every candidate under ``OUT/candidates``, in the order they were first run: each
+    one's table beside the default's (docs/benchmarks.md)."""
+    root = os.path.join(out, "candidates")
+    names = sorted((n for n in (os.listdir(root) if os.path.isdir(root) else ())
+                    if os.path.isfile(os.path.join(root, n, "candidate.json"))),
+                   key=lambda n: (_record(os.path.join(root, n))["date"], n))
+    if not names:
+        return "No candidate run yet."
+    parts = [f"### {name}\n\n{candidate_table(suite, out, name)}" for name in names]
+    return ("\n\n".join(parts) + "\n\nEach candidate run: ours alone, two specs at once, one "
+            "core each; the default's rows are the table above. `python "
+            "benchmarks/unseen_specs.py --candidate NAME`; the runs are under "
+            "`results/unseen-specs/candidates/`.")
 
 
 def _first_at_90(curve: dict) -> tuple:
@@ -506,6 +525,8 @@ def main_candidate(args, suite: list, cores) -> int:
                 and not ours_finished(os.path.join(where, e["name"], "ours"))]
         run_candidate(todo, args.minutes, args.episodes, where, cores, flags)
     text = candidate_table(suite, args.out, args.candidate)
+    if not args.no_docs:
+        write_readme_section("unseen-candidates", every_candidate(suite, args.out))
     write_text(os.path.join(where, "README.md"),
                f"# Tuning candidate {args.candidate}: the default preset with a setting "
                "changed, on the held-out specs\n\n`python benchmarks/unseen_specs.py "

@@ -173,9 +173,10 @@ def test_a_candidate_keeps_its_flags_and_refuses_others(tmp_path):
 
 
 def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
+    import json
     import shutil
 
-    from unseen_specs import candidate_dir, candidate_table, open_candidate
+    from unseen_specs import candidate_dir, candidate_table, every_candidate, open_candidate
 
     suite = load_suite()
     first, second = suite[0]["name"], suite[1]["name"]
@@ -196,6 +197,13 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     assert (f"default: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
             "(best policy) on 1 of 1 specs run.") in text
     assert candidate_dir(str(tmp_path), "budget") == where
+    # the docs' section: every candidate in the order first run
+    later = open_candidate(str(tmp_path), "another", ["--n-step", "1"], "shorter returns")
+    record = json.loads((tmp_path / later / "candidate.json").read_text())
+    (tmp_path / later / "candidate.json").write_text(json.dumps({**record, "date": "2999-01-01"}))
+    every = every_candidate(suite, str(tmp_path))
+    assert every.index("### budget") < every.index("### another")
+    assert every_candidate(suite, str(tmp_path / "none")) == "No candidate run yet."
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
