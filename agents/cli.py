@@ -126,7 +126,7 @@ def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) 
 _CHOICES = {"algorithm": "{sac,crossq}", "driver": "{scan,loop}",
             "spec_form": "{as-written,as-coded}", "backend": "{auto,mjx,generalized,...}",
             "semantics": "NAME[,NAME...]", "hidden_sizes": "N,N",
-            "critic_hidden_sizes": "N,N"}
+            "critic_hidden_sizes": "N,N", "ant_model": "{brax,gym-start}"}
 
 
 def _metavar(field: dataclasses.Field) -> str:

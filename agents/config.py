@@ -145,6 +145,9 @@ class SACConfig:
               "and qvel (negative: the default, 0.005; gym's models: gym's).")
     keyframe: str = _field(
         "", "An MJCF env's keyframe that episodes start from (empty: the model's qpos0).")
+    ant_model: str = _field(
+        "brax", "Ant's model: 'brax' (Brax's ant.xml: torso from 0.55 m, only the feet touch "
+                "the floor) or 'gym-start' (the same with Ant-v5's start and floor contacts).")
     log_every: int = _field(
         5_000, "Env steps between host syncs (metrics, progress bar); a multiple of num_envs.")
     checkpoint_every: int = _field(
@@ -204,6 +207,13 @@ class SACConfig:
                                   ("reset_noise_scale", self.reset_noise_scale),
                                   ("keyframe", self.keyframe))
                 if v != getattr(SACConfig, k)}
+
+    @property
+    def env_options(self) -> dict:
+        """The model options for envs.make: an MJCF env's (:attr:`model_options`), Ant's
+        model where it is not Brax's."""
+        ant = {"ant_model": self.ant_model} if self.ant_model != SACConfig.ant_model else {}
+        return {**self.model_options, **ant}
 
     @property
     def env_backend(self):
@@ -388,7 +398,8 @@ FIELD_GROUPS = {
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
-            "solver_iterations", "ls_iterations", "frame_skip", "reset_noise_scale", "keyframe"),
+            "solver_iterations", "ls_iterations", "frame_skip", "reset_noise_scale", "keyframe",
+            "ant_model"),
     "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
@@ -502,6 +513,13 @@ def validate(config: SACConfig) -> SACConfig:
         _fail("spec_form", config.spec_form, "'as-coded' is how the paper's code read the "
               "paper's specs; a spec of your own (--spec) is trained as written")
 
+    from envs.specs import ANT_MODELS   # here, not at import: the CLI parses before the rl check
+
+    if config.ant_model not in ANT_MODELS:
+        _fail("ant_model", config.ant_model, f"must be one of {', '.join(ANT_MODELS)}")
+    if config.ant_model != SACConfig.ant_model and config.env != "ant":
+        _fail("ant_model", config.ant_model, f"is a model of the ant benchmark, and "
+              f"{config.env} is not it")
     if config.model_options and not _is_mjcf(config.env):
         name = next(iter(config.model_options))
         _fail(name, getattr(config, name), f"is an option of an MJCF env (--xml FILE), and "

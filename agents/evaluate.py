@@ -143,7 +143,7 @@ def rollout_program(config: SACConfig, semantics, episodes: int, steps: int,
     names = tuple(semantics) if several else (semantics,)
     env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
-                    solver=config.solver or None, **config.env_spec, **config.model_options)
+                    solver=config.solver or None, **config.env_spec, **config.env_options)
     owns = [jaxstl.Monitor(scored_formula(config, name), name) for name in names]
     has_safety = env.safety_monitor is not None
     nets = sac.make_networks(config, env.action_size)

@@ -80,7 +80,7 @@ def _episode_program(config, steps: int, deterministic: bool):
 
     env = envs.make(config.env, semantics="classical", backend=config.env_backend,
                     terminate_when_unhealthy=config.terminate_when_unhealthy,
-                    solver=config.solver or None, **config.env_spec, **config.model_options)
+                    solver=config.solver or None, **config.env_spec, **config.env_options)
     nets = sac.make_networks(config, env.action_size)
 
     @jax.jit

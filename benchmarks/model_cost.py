@@ -8,6 +8,12 @@ A third row runs gym's model with the solver set to the port's 4 iterations, so 
 two causes can be told apart.
 
     python benchmarks/model_cost.py [--envs hopper,walker2d] [--out FILE]
+    python benchmarks/model_cost.py --ant-models brax,gym-start [--out FILE]
+
+``--ant-models`` times Ant's models (``envs.specs.ANT_MODELS``) instead, each under the
+solver the crossq preset trains Ant with, relative to the first: ``gym-start`` lets every
+geom touch the floor, where Brax's model lets only the feet, and MJX computes every pair's
+contact at every step (``benchmarks/results/ant_models.json``).
 """
 
 from __future__ import annotations
@@ -23,8 +29,8 @@ from _common import ROOT, best_time
 from jaxstl.atomic import write_json
 
 
-def steps_per_second(name: str, num_envs: int, steps: int, solver=None) -> dict:
-    env = envs.make(name, semantics="sss", solver=solver)
+def steps_per_second(name: str, num_envs: int, steps: int, solver=None, **options) -> dict:
+    env = envs.make(name, semantics="sss", solver=solver, **options)
     keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
     state = jax.block_until_ready(jax.jit(jax.vmap(env.reset))(keys))
     action = jnp.zeros((num_envs, env.action_size))
@@ -36,7 +42,8 @@ def steps_per_second(name: str, num_envs: int, steps: int, solver=None) -> dict:
     return {"env": name, "solver": solver or {}, "integrator": int(model.opt.integrator),
             "iterations": int(model.opt.iterations),
             "timestep": float(model.opt.timestep), "control_period": float(env.dt),
-            "steps_per_s": num_envs / seconds}
+            "colliding_geoms": int((model.geom_contype != 0).sum()),
+            "steps_per_s": num_envs / seconds, **options}
 
 
 def main() -> None:
@@ -44,9 +51,14 @@ def main() -> None:
     parser.add_argument("--envs", default="hopper,walker2d")
     parser.add_argument("--num-envs", type=int, default=2)
     parser.add_argument("--steps", type=int, default=50, help="scan length per timing")
-    parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" /
-                                             "model_cost.json"))
+    parser.add_argument("--out", default=None,
+                        help="default benchmarks/results/model_cost.json (ant_models.json)")
+    parser.add_argument("--ant-models", default="",
+                        help="Ant's models to time instead, e.g. brax,gym-start")
     args = parser.parse_args()
+    if args.ant_models:
+        return ant_models(args)
+    args.out = args.out or str(ROOT / "benchmarks" / "results" / "model_cost.json")
     rows = []
     for name in args.envs.split(","):
         port = steps_per_second(name, args.num_envs, args.steps)
@@ -66,6 +78,31 @@ def main() -> None:
               f"| {r['timestep']:g} | {r['control_period']:g} | {r['steps_per_s']:,.0f} "
               f"| {r['relative_to_port']:.2f}x |")
     write_json(args.out, {"num_envs": args.num_envs, "steps": args.steps, "rows": rows})
+
+
+def ant_models(args) -> None:
+    from agents.config import config_from
+    from envs.specs import ANT_MODELS
+
+    models = args.ant_models.split(",")
+    unknown = sorted(set(models) - set(ANT_MODELS))
+    if unknown:
+        raise SystemExit(f"--ant-models: unknown {unknown}; choose from {', '.join(ANT_MODELS)}")
+    from jaxstl import xla_cpu
+
+    xla_cpu.apply()                     # as the trainer compiles its programs
+    solver = config_from("crossq", "ant").solver
+    rows = [steps_per_second("ant", args.num_envs, args.steps, solver, ant_model=model)
+            for model in models]
+    for r in rows:
+        r["relative_to_first"] = r["steps_per_s"] / rows[0]["steps_per_s"]
+    print(f"ant, {args.num_envs} envs, solver {solver}, "
+          f"{platform.processor() or platform.machine()}, jax {jax.__version__}")
+    print("| Ant model | env steps/s | vs the first |\n|---|---:|---:|")
+    for r in rows:
+        print(f"| {r['ant_model']} | {r['steps_per_s']:,.0f} | {r['relative_to_first']:.2f}x |")
+    write_json(args.out or str(ROOT / "benchmarks" / "results" / "ant_models.json"),
+               {"num_envs": args.num_envs, "steps": args.steps, "solver": solver, "rows": rows})
 
 
 if __name__ == "__main__":

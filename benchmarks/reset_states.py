@@ -2,14 +2,15 @@
 gymnasium's ``ENV-v5`` (C MuJoCo), the benchmark the paper trained on.
 
     python benchmarks/reset_states.py [--env ant ...] [--resets 1000] [--settle 50]
-        [--solver-iterations N --ls-iterations M] [--no-docs]
+        [--solver-iterations N --ls-iterations M] [--ant-model gym-start] [--no-docs]
 
 For each env, ``--resets`` seeded resets of each: the torso height and the joint angles
 (``qpos``, mean and spread over the resets), the speeds (``qvel``), and the torso height
 over the first ``--settle`` steps of zero action (where the reset pose comes to rest, and
 how far it falls or bounces on its way: the lowest and highest height of each episode).
 Ours under the env's own MJX solver, or under ``--solver-iterations`` / ``--ls-iterations``
-(the Table 4 preset trains Ant under 4 and 20). The figures go to
+(the Table 4 preset trains Ant under 4 and 20), and Ant's model under ``--ant-model``
+(``envs.specs.ANT_MODELS``; default Brax's). The figures go to
 ``benchmarks/results/reset_states.json`` (kept between invocations: each adds or replaces
 its env and solver's entry), the overview table to docs/benchmarks.md ("Where an episode
 starts"), and each env's full table is printed.
@@ -46,7 +47,7 @@ def base_env(env: str) -> str:
     return env.split(":", 1)[-1]
 
 
-def ours(env: str, resets: int, settle: int, solver=None) -> dict:
+def ours(env: str, resets: int, settle: int, solver=None, ant_model: str = "brax") -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -54,7 +55,8 @@ def ours(env: str, resets: int, settle: int, solver=None) -> dict:
     from jaxstl import xla_cpu
 
     xla_cpu.apply()                     # as the trainer compiles its programs
-    stl_env = envs.make(env, terminate_when_unhealthy=False, solver=solver or None)
+    model = {} if ant_model == "brax" else {"ant_model": ant_model}
+    stl_env = envs.make(env, terminate_when_unhealthy=False, solver=solver or None, **model)
     keys = jax.random.split(jax.random.PRNGKey(0), resets)
     h = HEIGHT_INDEX[base_env(env)]
 
@@ -112,14 +114,15 @@ def _spread(values) -> dict:
     return dict(zip(("min", "p5", "median", "p95", "max"), map(float, q)))
 
 
-def compare(env: str, resets: int, settle: int, solver=None) -> dict:
+def compare(env: str, resets: int, settle: int, solver=None, ant_model: str = "brax") -> dict:
     """Per-coordinate mean and std of both envs' reset states; the spread of each
     episode's lowest and highest torso height while it settles."""
     if settle < 1:
         raise SystemExit("--settle takes 1 or more")
-    mine = ours(env, resets, settle, solver)
+    mine = ours(env, resets, settle, solver, ant_model)
     theirs = gymnasium_resets(base_env(env), resets, settle)
-    out = {"env": env, "resets": resets, "settle_steps": settle,
+    out = {"env": env if ant_model == "brax" else f"{env} ({ant_model})", "resets": resets,
+           "settle_steps": settle,
            "solver": describe_solver(solver) if solver else "the env's own",
            "safety_broken": {"ours": int(mine["broken"].sum()),
                              "gymnasium": int(theirs["broken"].sum())}}
@@ -146,7 +149,7 @@ def summary(result: dict) -> str:
         a, b = result[field]["ours"], result[field]["gymnasium"]
         for i, (ma, sa, mb, sb) in enumerate(zip(a["mean"], a["std"], b["mean"], b["std"])):
             lines.append(f"| {field}[{i}] | {ma:+.3f} ± {sa:.3f} | {mb:+.3f} ± {sb:.3f} |")
-    h = HEIGHT_INDEX[base_env(env)]
+    h = HEIGHT_INDEX[base_env(env.split(" ")[0])]
     if h is not None:
         a, b = result["qpos_settled"]["ours"], result["qpos_settled"]["gymnasium"]
         lines.append(f"| torso height after {result['settle_steps']} zero-action steps | "
@@ -173,7 +176,7 @@ def overview(kept: dict) -> str:
              "episodes breaking the safety part: ours / gymnasium |",
              "|---|---|---:|---|---|---|"]
     for result in kept.values():
-        h = HEIGHT_INDEX[base_env(result["env"])]
+        h = HEIGHT_INDEX[base_env(result["env"].split(" ")[0])]
         if h is None:
             start = low = "-"
         else:
@@ -188,7 +191,8 @@ def overview(kept: dict) -> str:
     lines += ["", f"Each row: `python benchmarks/reset_states.py --env ENV` (seeded resets of "
               f"each env, then {', '.join(map(str, sorted(steps)))} steps of zero action); "
               "ours is the env `jaxstl train --env ENV` trains on (Brax's model under MJX, "
-              "`gym:ENV`: gymnasium's model under MJX), gymnasium's is `ENV-v5` in C MuJoCo. "
+              "`gym:ENV`: gymnasium's model under MJX; `ant (gym-start)`: `--ant-model "
+              "gym-start`), gymnasium's is `ENV-v5` in C MuJoCo. "
               "Every coordinate's figures: `benchmarks/results/reset_states.json`."]
     return "\n".join(lines)
 
@@ -200,15 +204,23 @@ def main(argv=None) -> int:
     parser.add_argument("--settle", type=int, default=50)
     parser.add_argument("--solver-iterations", type=int)
     parser.add_argument("--ls-iterations", type=int)
+    parser.add_argument("--ant-model", default="brax",
+                        help="Ant's model (envs.specs.ANT_MODELS; the ant env only)")
     parser.add_argument("--no-docs", action="store_true", help="leave docs/benchmarks.md")
     args = parser.parse_args(argv)
+    from envs.specs import ANT_MODELS
+
+    if args.ant_model not in ANT_MODELS:
+        raise SystemExit(f"--ant-model: choose one of {', '.join(ANT_MODELS)}")
+    if args.ant_model != "brax" and args.env != ["ant"]:
+        raise SystemExit("--ant-model is a model of the ant env: --env ant only")
     if args.resets < 2:
         raise SystemExit("--resets takes 2 or more")
     from agents.config import solver_options
 
     solver = solver_options(args.solver_iterations, args.ls_iterations)
     for env in args.env:
-        result = compare(env, args.resets, args.settle, solver)
+        result = compare(env, args.resets, args.settle, solver, args.ant_model)
         result.update(machine=f"{cpu_model()}, {os.cpu_count()} cores",
                       date=time.strftime("%Y-%m-%d"))
         print(summary(result), end="\n\n", flush=True)

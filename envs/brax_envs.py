@@ -30,9 +30,11 @@ import jax.numpy as jnp
 
 import jaxstl
 from envs import mjcf, quiet
-from envs.specs import EnvSpec, check_unsafe_termination, get_spec, resolve_spec
+from envs.specs import (ANT_MODELS, EnvSpec, check_unsafe_termination, get_spec,
+                        resolve_spec)
 
-__all__ = ["make", "register", "default_formula", "STLEnv", "BatchedSTLEnv", "BACKENDS"]
+__all__ = ["make", "register", "default_formula", "STLEnv", "BatchedSTLEnv", "BACKENDS",
+           "ANT_MODELS"]
 
 BACKENDS = ("mjx", "generalized", "positional", "spring")
 _REGISTERED: dict[str, tuple] = {}
@@ -43,6 +45,29 @@ def _coordinates(pipeline_state):
     if hasattr(pipeline_state, "qpos"):
         return pipeline_state.qpos, pipeline_state.qvel
     return pipeline_state.q, pipeline_state.qd
+
+
+def gym_start_ant_system(system):
+    """Brax's Ant ``system`` (as its env built it, MJX solver settings included) rebuilt from
+    its ``ant.xml`` with gymnasium Ant-v5's start pose and floor contacts (``ANT_MODELS``)."""
+    import xml.etree.ElementTree as ElementTree
+
+    from brax.io import mjcf as brax_mjcf
+    from etils import epath
+
+    path = epath.resource_path("brax") / "envs/assets/ant.xml"
+    root = ElementTree.fromstring(path.read_text())
+    start = root.find("./custom/numeric[@name='init_qpos']")
+    # gymnasium's init_qpos: the free joint at (0, 0, 0.75) with the identity orientation,
+    # the eight hinges at 0 (MuJoCo's qpos0 of gymnasium's file)
+    start.set("data", " ".join(["0", "0", "0.75", "1"] + ["0"] * 11))
+    for geom in root.iter("geom"):
+        if geom.get("contype") == "0":
+            geom.set("contype", "1")   # with the floor's conaffinity 1: touches the floor
+    rebuilt = brax_mjcf.loads(ElementTree.tostring(root, encoding="unicode"),
+                              asset_path=path.parent)
+    # the MJX options Brax's Ant set on its own system (solver, iterations, flags)
+    return rebuilt.replace(opt=system.opt)
 
 
 def benchmark_signals(spec: EnvSpec, env) -> Callable:
@@ -303,7 +328,8 @@ def register(name: str, factory: Callable, spec: str, signals: Callable,
 def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
          num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
          terminate_when_unhealthy: bool = True, solver: Optional[dict] = None,
-         spec_form: str = "as-written", terminate_when_unsafe: bool = False, **options):
+         spec_form: str = "as-written", terminate_when_unsafe: bool = False,
+         ant_model: str = "brax", **options):
     """One of the six benchmarks (or a registered env) with the STL reward.
 
     ``backend``: the Brax physics backend (default: the env's own, MJX; Swimmer:
@@ -314,8 +340,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     ``{"iterations": 1, "ls_iterations": 4}`` (what Brax itself uses for Ant and Humanoid;
     ``benchmarks/mjx_solver.py`` measures speed and drift). ``terminate_when_unsafe``: end an
     episode at the first step whose safety part has negative classical robustness (the
-    spec's safety part as the health check; ValueError without one). ``options`` go to the
-    Brax env's constructor."""
+    spec's safety part as the health check; ValueError without one). ``ant_model``: Ant's
+    model, one of ``ANT_MODELS``. ``options`` go to the Brax env's constructor."""
     sem = jaxstl.semantics(semantics)
     robot = _robot(name)
     entry = None if robot is not None else _registered(name)
@@ -349,6 +375,12 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     if isinstance(episode_length, bool) or not isinstance(episode_length, int) \
             or episode_length < 1:
         raise ValueError(f"episode_length must be a positive integer, got {episode_length!r}")
+
+    if ant_model not in ANT_MODELS:
+        raise ValueError(f"unknown Ant model {ant_model!r}; choose one of {', '.join(ANT_MODELS)}")
+    if ant_model != "brax" and (bench is None or bench.name != "ant" or backend != "mjx"):
+        raise ValueError(f"ant_model {ant_model!r} is a model of the ant benchmark on "
+                         f"backend='mjx' (got {name!r} on {backend!r})")
 
     solver = dict(solver or {})
     unknown = sorted(set(solver) - {"iterations", "ls_iterations"})
@@ -388,6 +420,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
         if "terminate_when_unhealthy" in accepted:
             options = {"terminate_when_unhealthy": terminate_when_unhealthy, **options}
         env = brax_envs.get_environment(bench.brax_name, backend=backend, **options)
+        if ant_model == "gym-start":
+            env.sys = gym_start_ant_system(env.sys)
         signals = benchmark_signals(bench, env)
     if solver and robot is None:
         env.sys = env.sys.tree_replace({f"opt.{k}": v for k, v in solver.items()})

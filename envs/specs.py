@@ -24,7 +24,7 @@ from jaxstl.online import OnlineFormula
 from jaxstl import syntax as S
 from jaxstl.semantics import AGM
 
-__all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS",
+__all__ = ["EnvSpec", "ENV_SPECS", "get_spec", "normalised_for_agm", "SPEC_FORMS", "ANT_MODELS",
            "ResolvedSpec", "resolve_spec", "always_part"]
 
 SPEC_FORMS = ("as-written", "as-coded")
@@ -32,6 +32,13 @@ SPEC_FORMS = ("as-written", "as-coded")
 (a top-level conjunction, our grammar's reading); or as the paper's code trained on it:
 RTAMT's grammar binds ``and`` tighter than ``eventually``, so its monitors computed
 ``eventually[0,a]((live) and always[0,b](safe))`` (docs/paper.md)."""
+ANT_MODELS = ("brax", "gym-start")
+"""Ant's model: ``brax``, Brax's ``ant.xml`` as it is (the torso starts at 0.55 m with the
+ankles bent to +-1 rad, and only the four foot spheres touch the floor, so a collapsing Ant
+sinks through it); ``gym-start``, the same file with gymnasium Ant-v5's start and floor:
+the torso at 0.75 m with every joint at 0, and every geom touching the floor (gymnasium's
+``ant.xml`` leaves ``contype`` at MuJoCo's default of 1). docs/benchmarks.md, "Where an
+episode starts", measures both beside Ant-v5."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -154,6 +154,16 @@ def test_config_errors_name_the_field(field, value, words):
         config_from("quick", "point", **{**SMALL, field: value})
 
 
+def test_ants_model_is_checked_and_reaches_envs_make_only_where_it_is_not_brax():
+    with pytest.raises(ConfigError, match="'ant_model' = 'gym': must be one of brax, gym-start"):
+        config_from("crossq", "ant", ant_model="gym")
+    with pytest.raises(ConfigError, match="is a model of the ant benchmark, and hopper is not"):
+        config_from("crossq", "hopper", ant_model="gym-start")
+    assert config_from("crossq", "ant").env_options == {}
+    assert config_from("crossq", "ant", ant_model="gym-start").env_options == {
+        "ant_model": "gym-start"}
+
+
 def test_presets():
     paper = config_from("paper", "swimmer")
     assert (paper.gamma, paper.batch_size, paper.buffer_size, paper.hidden_sizes) == \

@@ -337,3 +337,27 @@ def test_terminate_when_unsafe_ends_the_episode_at_the_first_violation():
         assert t == 0 or abs(term_obs[t - 1, i, 0]) <= 1.5   # ... and the first one does
     with pytest.raises(ValueError, match="needs a safety part"):
         envs.make("point", spec="eventually[0,3](v > 0.2)", terminate_when_unsafe=True)
+
+
+def test_the_gym_start_ant_is_brax_ant_with_ant_v5s_start_and_floor():
+    """``ant_model="gym-start"``: the same file and solver as Brax's Ant, with gymnasium's
+    qpos0 (torso at 0.75 m, every hinge at 0) and every geom colliding with the floor; the
+    option is refused on any other env, and an unknown model is named."""
+    import numpy as np
+
+    brax_ant, gym_start = (envs.make("ant", ant_model=m) for m in ("brax", "gym-start"))
+    before, after = (e.env.sys for e in (brax_ant, gym_start))
+    assert np.asarray(before.init_q)[2] == pytest.approx(0.55)
+    np.testing.assert_array_equal(np.asarray(after.init_q),
+                                  [0, 0, 0.75, 1, 0, 0, 0] + [0] * 8)
+    assert int((np.asarray(before.geom_contype) != 0).sum()) == 4          # the feet
+    assert np.all(np.asarray(after.geom_contype) == 1)
+    assert np.array_equal(np.asarray(before.geom_conaffinity),
+                          np.asarray(after.geom_conaffinity))                # the floor's 1
+    assert (after.opt.iterations, after.opt.ls_iterations, after.opt.solver) == (
+        before.opt.iterations, before.opt.ls_iterations, before.opt.solver)
+    assert after.nbody == before.nbody and after.nq == before.nq
+    with pytest.raises(ValueError, match="unknown Ant model 'gym'"):
+        envs.make("ant", ant_model="gym")
+    with pytest.raises(ValueError, match="a model of the ant benchmark"):
+        envs.make("hopper", ant_model="gym-start")

@@ -48,6 +48,10 @@ def test_bad_arguments_are_refused_before_anything_is_built():
         reset_states.main(["--env", "nope", "--no-docs"])
     with pytest.raises(SystemExit, match="--settle takes 1 or more"):
         reset_states.compare("hopper", 4, 0)
+    with pytest.raises(SystemExit, match="--ant-model: choose one of brax, gym-start"):
+        reset_states.main(["--env", "ant", "--ant-model", "nope", "--no-docs"])
+    with pytest.raises(SystemExit, match="--env ant only"):
+        reset_states.main(["--env", "hopper", "--ant-model", "gym-start", "--no-docs"])
 
 
 @pytest.mark.slow
@@ -61,3 +65,18 @@ def test_gymnasiums_hopper_under_mjx_starts_where_hopper_v5_does():
     spread = np.array(result["qpos"]["ours"]["std"])
     assert np.all((spread > 0.002) & (spread < 0.0040))                 # uniform: 0.0029
     assert result["safety_broken"] == {"ours": 0, "gymnasium": 0}
+
+
+@pytest.mark.slow
+def test_the_gym_start_ant_starts_where_ant_v5_does_and_stands():
+    """``ant_model="gym-start"``: Brax's Ant with Ant-v5's start pose and floor contacts
+    starts where Ant-v5 does (every position drawn within 0.1 of the same qpos0: the means
+    of 64 draws agree within a few standard errors, 0.058 / 8 each) and, standing still, keeps
+    the paper's safety part, as Ant-v5 does; Brax's own start is 0.2 m lower."""
+    result = reset_states.compare("ant", 64, 30, ant_model="gym-start")
+    assert result["env"] == "ant (gym-start)"
+    ours, theirs = (np.array(result["qpos"][w]["mean"]) for w in ("ours", "gymnasium"))
+    assert np.max(np.abs(ours - theirs)) < 0.04
+    assert abs(ours[2] - 0.75) < 0.03
+    assert result["safety_broken"] == {"ours": 0, "gymnasium": 0}
+    assert result["settle_heights"]["ours"]["lowest"]["min"] > 0.2
