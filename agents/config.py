@@ -436,7 +436,7 @@ def describe_solver(solver: dict) -> str:
 def describe_training(config: SACConfig) -> str:
     """How a run trained, in words, for the tables of results/: the learner, its reward
     spec and the settings that differ from the plain defaults (gamma, termination, the MJX
-    solver, shorter training episodes, a time budget)."""
+    solver, Ant's model, shorter training episodes, a time budget)."""
     parts = [f"{config.algorithm} {list(config.hidden_sizes)} n={config.n_step}",
              f"UTD {config.utd:g}", f"reward spec {config.spec_form}"]
     if config.gamma != 0.99:
@@ -445,6 +445,8 @@ def describe_training(config: SACConfig) -> str:
         parts.append("gym's termination on in training")
     if config.solver:
         parts.append(f"MJX solver {describe_solver(config.solver)}")
+    if config.ant_model != SACConfig.ant_model:
+        parts.append(f"Ant model {config.ant_model}")
     if config.terminate_when_unsafe:
         parts.append("episodes ended at a safety violation in training"
                      + (f" from {config.terminate_when_unsafe_from:,} env steps on"

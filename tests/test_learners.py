@@ -284,10 +284,10 @@ def test_describe_training_names_what_differs_from_the_defaults():
                        "episodes ended at a safety violation in training from 140,000 env "
                        "steps on, 20-min budget")
     ant = describe_training(config_from("crossq", "ant", episode_length=200,
-                                        eval_episode_length=1000))
+                                        eval_episode_length=1000, ant_model="gym-start"))
     assert ant.endswith("gym's termination on in training, MJX solver 4 iterations, 20 "
-                        "line-search steps, training episodes of 200 steps, scored ones of "
-                        "1,000")
+                        "line-search steps, Ant model gym-start, training episodes of 200 "
+                        "steps, scored ones of 1,000")
 
 
 def test_crossq_preset():
