@@ -226,7 +226,7 @@ def main(argv=None) -> int:
         print(summary(result), end="\n\n", flush=True)
         # read again before writing: another invocation may have added an entry
         kept = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
-        kept[f"{env} | solver {result['solver']}"] = result
+        kept[f"{result['env']} | solver {result['solver']}"] = result
         write_json(RESULTS, kept)
         if not args.no_docs:
             write_readme_section("reset-states", overview(kept))

@@ -414,9 +414,15 @@ MEASURED = {
          "the ankles bent (Ant-v5: 0.75 m, every joint at 0), and only its four feet touch the "
          "floor. Standing still breaks the safety part within 50 steps in 128-135 of 1000 "
          "resets (the torso sinks through the floor), against 0 of 1000 in Ant-v5 and in "
-         "gymnasium's model under MJX (`gym:ant`). Whether that explains our Ant's SAT below "
-         "the paper's is not measured: no controller has been trained on `gym:ant` yet",
+         "gymnasium's model under MJX (`gym:ant`)",
          "benchmarks/results/reset_states.json"),
+        ("Trained on Brax's Ant file with Ant-v5's start pose and floor contacts (`--ant-model "
+         "gym-start`), the SSS seed-0 run of the preset (30 minutes, 195k env steps) "
+         "satisfied the paper's spec in 100 (best) and 98 (last) of 100 episodes, with no "
+         "violation in the first 50 steps, where the same command on Brax's model had 16 of "
+         "its 17 (results/satisfy/README.md, Ant). So the start explains most of our Ant's "
+         "SAT below the paper's for SSS; the other semantics have not been trained on it",
+         "results/satisfy/ant-gym-start/violations-last.json"),
     ),
 }
 """Per env, what has been measured that bears on its rows' differences from the paper:

@@ -25,7 +25,8 @@ started again from scratch for both learners, since their wall-clocks must run s
 ``--table`` only rewrites the table (``OUT/README.md`` and docs/benchmarks.md) from what is
 there.
 
-**Tuning candidates** (``--candidate NAME --flags "..." --why "..."``): a setting tried for
+**Tuning candidates** (``--candidate NAME --flags="..." --why "..."``; the ``=`` lets the
+flags start with ``--``): a setting tried for
 the default preset runs ours alone, with ``--flags`` added to its ``jaxstl train`` command,
 under ``OUT/candidates/NAME/SPEC/``, two specs at once, one core each (as ours ran beside the
 peer: one core each, both busy), and scored as above. ``OUT/candidates/NAME/README.md``
@@ -470,8 +471,8 @@ def main(argv=None) -> int:
                         help="a tuning candidate: ours alone with --flags, two specs at once "
                              "(one core each), under OUT/candidates/NAME")
     parser.add_argument("--flags", default="",
-                        help="with --candidate: the jaxstl train flags it adds, e.g. "
-                             "'--steps 1000000'")
+                        help="with --candidate: the jaxstl train flags it adds, given with "
+                             "'=' as they start with '--', e.g. --flags='--steps 1000000'")
     parser.add_argument("--why", default="", help="with --candidate: why it is tried (kept)")
     args = parser.parse_args(argv)
     suite = load_suite()

@@ -351,7 +351,12 @@ class PaperSoftMax(SoftMax):
         correct = super()._aggregate(r, mask, n, low, axis)
         low = jax.lax.stop_gradient(low)
         high = jax.lax.stop_gradient(jnp.max(jnp.where(mask, r, low), axis=axis, keepdims=True))
-        positive = low >= np.sqrt(np.finfo(r.dtype).tiny)   # as SoftMax: below, it gives 0
+        # every positive window, however small its least entry: its exponents (r - high) /
+        # low are <= 0 and at most overflow to -inf, a weight of 0, so no floor is needed
+        # (SoftMax's floor is for its backward pass, and this one is never differentiated;
+        # with the floor, a window such as (1, 6e-29) read as SoftMax's 0 in float32 and
+        # as the bug's 1 on the host)
+        positive = low > 0
         safe_low = jnp.where(positive, low, 1.0)
         # exp(s) / sum exp(s) = exp(s - s_max) / sum ...: with s - s_max = (r - high) / low
         # <= 0 no weight overflows, and the largest entry's is exactly 1 (den >= 1)
@@ -362,7 +367,7 @@ class PaperSoftMax(SoftMax):
 
     def _aggregate_floats(self, values, total):
         low, high = min(values), max(values)
-        if low < _SQRT_TINY_FLOAT64:
+        if low <= 0:
             return super()._aggregate_floats(values, total)
         weights = [math.exp((v - high) / low) for v in values]
         return sum([w * v for w, v in zip(weights, values)]) / sum(weights)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 import jaxstl
 from jaxstl import Monitor, robustness, semantics, to_past
@@ -60,6 +60,7 @@ finite = st.floats(-1e30, 1e30, allow_nan=False).map(lambda v: float(np.float32(
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(finite, min_size=1, max_size=8))
+@example([1.0, 6.056670507640056e-29])   # a positive window below float32's sqrt(tiny)
 def test_finite_for_finite_input_and_the_host_path_agrees(values):
     x = np.array(values, np.float32)
     for sem in (PAPER_AGM, PAPER_SOFTMAX):
