@@ -43,8 +43,9 @@ ENVS = (*HEIGHT_INDEX, *(f"gym:{name}" for name in HEIGHT_INDEX if name != "huma
 
 
 def base_env(env: str) -> str:
-    """The benchmark an env name stands for (``gym:ant`` -> ``ant``)."""
-    return env.split(":", 1)[-1]
+    """The benchmark an env name or label stands for (``gym:ant``, ``ant (gym-start)`` ->
+    ``ant``)."""
+    return env.split(" ")[0].split(":", 1)[-1]
 
 
 def ours(env: str, resets: int, settle: int, solver=None, ant_model: str = "brax") -> dict:
@@ -149,7 +150,7 @@ def summary(result: dict) -> str:
         a, b = result[field]["ours"], result[field]["gymnasium"]
         for i, (ma, sa, mb, sb) in enumerate(zip(a["mean"], a["std"], b["mean"], b["std"])):
             lines.append(f"| {field}[{i}] | {ma:+.3f} ± {sa:.3f} | {mb:+.3f} ± {sb:.3f} |")
-    h = HEIGHT_INDEX[base_env(env.split(" ")[0])]
+    h = HEIGHT_INDEX[base_env(env)]
     if h is not None:
         a, b = result["qpos_settled"]["ours"], result["qpos_settled"]["gymnasium"]
         lines.append(f"| torso height after {result['settle_steps']} zero-action steps | "
@@ -176,7 +177,7 @@ def overview(kept: dict) -> str:
              "episodes breaking the safety part: ours / gymnasium |",
              "|---|---|---:|---|---|---|"]
     for result in kept.values():
-        h = HEIGHT_INDEX[base_env(result["env"].split(" ")[0])]
+        h = HEIGHT_INDEX[base_env(result["env"])]
         if h is None:
             start = low = "-"
         else:

@@ -263,8 +263,8 @@ def run_candidate(todo: list, minutes: float, episodes: int, where: str, cores,
 
 def candidate_table(suite: list, out: str, name: str) -> str:
     """Each spec's default (the main table's ours) beside the candidate's run."""
-    record = _record(candidate_dir(out, name))
     where = candidate_dir(out, name)
+    record = _record(where)
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
              f"Why: {record['why']}", "",
              "| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
@@ -417,12 +417,8 @@ def read_peer(out_dir: str) -> dict:
 
 
 def finished(where: str) -> bool:
-    from agents.rundir import evaluation_file
-
-    ours = os.path.join(where, "ours")
     return (os.path.isfile(os.path.join(where, "peer", "result.json"))
-            and all(os.path.isfile(evaluation_file(ours, w, "evaluation.json"))
-                    for w in ("best", "last")))
+            and ours_finished(os.path.join(where, "ours")))
 
 
 def _cell(policy) -> str:

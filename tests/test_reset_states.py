@@ -30,6 +30,7 @@ def _fabricated(env: str, ours_height: float, broken: int) -> dict:
 
 def test_the_report_names_each_env_and_its_broken_starts():
     assert reset_states.base_env("gym:ant") == "ant" and reset_states.base_env("ant") == "ant"
+    assert reset_states.base_env("ant (gym-start)") == "ant"
     kept = {"ant": _fabricated("ant", 0.55, 3), "gym:ant": _fabricated("gym:ant", 0.75, 0)}
     text = reset_states.overview(kept)
     assert "| ant | the env's own | 10 | 0.550 ± 0.050 / 0.750 ± 0.050 | 0.200, 0.500 / " \
