@@ -126,7 +126,8 @@ def add_train_arguments(parser: argparse.ArgumentParser, compare: bool = False) 
 _CHOICES = {"algorithm": "{sac,crossq}", "driver": "{scan,loop}",
             "spec_form": "{as-written,as-coded}", "backend": "{auto,mjx,generalized,...}",
             "semantics": "NAME[,NAME...]", "hidden_sizes": "N,N",
-            "critic_hidden_sizes": "N,N", "ant_model": "{brax,gym-start}"}
+            "critic_hidden_sizes": "N,N", "ant_model": "{brax,gym-start}",
+            "termination_value": "{zero,absorbing}"}
 
 
 def _metavar(field: dataclasses.Field) -> str:

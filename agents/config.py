@@ -39,6 +39,9 @@ __all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAME
 SEMANTICS_NAMES = SEMANTICS
 """The semantics a run may train on: jaxstl's own list."""
 
+TERMINATION_VALUES = ("zero", "absorbing")
+"""What a terminated episode bootstraps from (``SACConfig.termination_value``)."""
+
 
 def _field(default, help: str):
     """A config field with its one-line help, which the CLI shows for its flag."""
@@ -134,6 +137,10 @@ class SACConfig:
     terminate_when_unsafe_from: int = _field(
         0, "With terminate_when_unsafe: env steps of training before it takes effect (0: from "
         "the first), so that a run can find a gait before violations end its episodes.")
+    termination_value: str = _field(
+        "zero", "What a terminated training episode bootstraps from: 'zero', or 'absorbing' "
+                "(its last reward, where negative, held for ever), so that ending early never "
+                "pays where rewards are negative (agents/nstep.py).")
     solver_iterations: int = _field(
         0, "MJX solver iterations (0: the env's own; benchmarks/mjx_solver.py measures 1).")
     ls_iterations: int = _field(0, "MJX solver line-search iterations (0: the env's own).")
@@ -147,7 +154,8 @@ class SACConfig:
         "", "An MJCF env's keyframe that episodes start from (empty: the model's qpos0).")
     ant_model: str = _field(
         "brax", "Ant's model: 'brax' (Brax's ant.xml: torso from 0.55 m, only the feet touch "
-                "the floor) or 'gym-start' (the same with Ant-v5's start and floor contacts).")
+                "the floor) or 'gym-start' (the same with Ant-v5's start and floor contacts; "
+                "the crossq preset's).")
     log_every: int = _field(
         5_000, "Env steps between host syncs (metrics, progress bar); a multiple of num_envs.")
     checkpoint_every: int = _field(
@@ -374,7 +382,17 @@ def _crossq(env: str) -> dict:
     # seed 0 walked from 90k steps (against 130k) and its last policy went 72 m with SAT
     # 83/100, against 34 m and 66/100, in the same 30 minutes on one core; seed 1: 67 m,
     # 77/100 (results/satisfy/README.md, Ant).
-    ant = dict(solver_iterations=4, ls_iterations=20) if env == "ant" else {}
+    # Its model: Brax's ant.xml with gymnasium Ant-v5's start (torso at 0.75 m, hinges at
+    # 0) and floor contacts (every geom), the benchmark the paper trained on. From Brax's
+    # start (torso from 0.55 m, feet alone touching the floor) standing still broke the
+    # safety part in 128 of 1000 resets, from Ant-v5's in 0 (benchmarks/reset_states.py);
+    # seed 0's SSS run (30 minutes, one core) reached SAT 100 best / 98 last against 74 / 83,
+    # the census of first violations in steps 0-49 went from 16 to 0, and its last policy
+    # went 46 m against 72 (results/satisfy/README.md, Ant). Its physics costs 2x per env
+    # step (benchmarks/model_cost.py): 195k env steps in the 30 minutes, against 335k (the
+    # two runs on different machines; the seed was the tuning seed of the other settings).
+    ant = dict(solver_iterations=4, ls_iterations=20,
+               ant_model="gym-start") if env == "ant" else {}
     return dict(_quick(env), **swimmer, **ant, terminate_when_unhealthy=_health_is_safety(env),
                 algorithm="crossq", n_step=3, total_steps=_CROSSQ_STEPS.get(env, 200_000),
                 num_envs=2,
@@ -398,7 +416,7 @@ FIELD_GROUPS = {
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
-            "solver_iterations", "ls_iterations", "frame_skip", "reset_noise_scale", "keyframe",
+            "termination_value", "solver_iterations", "ls_iterations", "frame_skip", "reset_noise_scale", "keyframe",
             "ant_model"),
     "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band"),
 }
@@ -451,6 +469,8 @@ def describe_training(config: SACConfig) -> str:
         parts.append("episodes ended at a safety violation in training"
                      + (f" from {config.terminate_when_unsafe_from:,} env steps on"
                         if config.terminate_when_unsafe_from else ""))
+    if config.termination_value != SACConfig.termination_value:
+        parts.append(f"termination value {config.termination_value}")
     if config.scored_steps != config.episode_length:
         parts.append(f"training episodes of {config.episode_length:,} steps, scored ones "
                      f"of {config.scored_steps:,}")
@@ -506,6 +526,9 @@ def validate(config: SACConfig) -> SACConfig:
         value = getattr(config, name)
         if not isinstance(value, (int, float)) or not 0 <= value < 1:
             _fail(name, value, "must lie in [0, 1)")
+    if config.termination_value not in TERMINATION_VALUES:
+        _fail("termination_value", config.termination_value,
+              f"choose one of {', '.join(map(repr, TERMINATION_VALUES))}")
     if config.spec_form not in ("as-written", "as-coded"):
         _fail("spec_form", config.spec_form, "choose 'as-written' or 'as-coded'")
     for name in ("spec", "safety"):
@@ -522,6 +545,9 @@ def validate(config: SACConfig) -> SACConfig:
     if config.ant_model != SACConfig.ant_model and config.env != "ant":
         _fail("ant_model", config.ant_model, f"is a model of the ant benchmark, and "
               f"{config.env} is not it")
+    if config.ant_model != SACConfig.ant_model and config.backend not in ("auto", "mjx"):
+        _fail("ant_model", config.ant_model, f"is a model for MJX, and the backend is "
+              f"{config.backend!r} (--ant-model brax, or --backend mjx)")
     if config.model_options and not _is_mjcf(config.env):
         name = next(iter(config.model_options))
         _fail(name, getattr(config, name), f"is an option of an MJCF env (--xml FILE), and "
@@ -595,6 +621,8 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
         # 950 steps of a hanging pole per episode and never balanced it: docs/your-robot.md)
         values["terminate_when_unsafe"] = _model_spec_has_safety(env, values.get("spec"),
                                                                  values.get("safety"))
+    if values.get("backend", "auto") not in ("auto", "mjx") and "ant_model" not in overrides:
+        values["ant_model"] = "brax"   # the preset's Ant-v5 start is a model for MJX alone
     if not values.get("terminate_when_unsafe") and "terminate_when_unsafe_from" not in overrides:
         values["terminate_when_unsafe_from"] = 0  # the preset's delay of a check now off
     if isinstance(values.get("semantics"), str):

@@ -10,6 +10,12 @@ appends one; then
   the return up to the end, the terminal observation and ``gamma^m (1 - terminated)``
   (``m`` steps to the end): returns never cross an episode boundary, a truncation still
   bootstraps and a termination does not;
+- with ``absorbing``, a termination is read as an absorbing state that repeats the
+  terminal step's reward ``r_T`` for ever where it is negative: each transition that ends
+  there gains ``gamma^m min(r_T, 0) / (1 - gamma)``. With a zero terminal value and
+  negative rewards (a reach goal not yet met, a spec being violated), ending an episode
+  early pays better than living; this removes that pull, and it never makes ending pay
+  more than the zero value does;
 - a step into non-finite physics is not appended; the pending ones leave as at a
   truncation after the last finite step (the env restarts that episode).
 
@@ -50,7 +56,7 @@ def init(n: int, obs_size, action_size: int) -> Pending:
 
 def push(pending: Pending, obs: chex.Array, action: chex.Array, reward: chex.Array,
          terminated: chex.Array, next_obs: chex.Array, done: chex.Array, valid: chex.Array,
-         gamma: float):
+         gamma: float, absorbing: bool = False):
     """Append one step of one env; returns ``(pending, out, mask)``: ``out`` holds ``n``
     candidate transitions (``discount`` = bootstrap weight) and ``mask[j]`` says whether
     the ``j``-th is complete and to be written."""
@@ -76,7 +82,11 @@ def push(pending: Pending, obs: chex.Array, action: chex.Array, reward: chex.Arr
     returns = weights @ pend.reward
     at_last = jnp.clip(last, 0, n - 1)
     steps = (last - j + 1).astype(jnp.float32)
-    bootstrap = gamma ** steps * (1.0 - pend.terminated[at_last])
+    ended_here = pend.terminated[at_last]
+    bootstrap = gamma ** steps * (1.0 - ended_here)
+    if absorbing:
+        held = jnp.minimum(pend.reward[at_last], 0.0) / (1.0 - gamma)
+        returns = returns + ended_here * jnp.where(j <= last, gamma ** steps, 0.0) * held
     out = Transition(obs=pend.obs, action=pend.action, reward=returns, discount=bootstrap,
                      next_obs=jnp.broadcast_to(pend.next_obs[at_last], pend.obs.shape))
     full = last == n - 1

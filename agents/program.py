@@ -139,7 +139,8 @@ class Trainer:
         obs_ref, next_ref = replay.refs(buf, ended)
         # n-step transitions leave the per-env queues as they complete (agents/nstep.py)
         pending, out, mask = jax.vmap(
-            lambda p, *x: nstep.push(p, *x, gamma=cfg.gamma))(
+            lambda p, *x: nstep.push(p, *x, gamma=cfg.gamma,
+                                     absorbing=cfg.termination_value == "absorbing"))(
                 run.pending, obs_ref, action, nxt.reward, terminated.astype(jnp.float32),
                 next_ref, done, valid)
         flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), out)

@@ -180,6 +180,23 @@ def check_flags(suite: list, flags: list[str]) -> None:
             raise SystemExit(f"--flags on {entry['name']}: {err}") from None
 
 
+def _machine() -> str:
+    """The CPU a spec ran on, kept beside its result: wall-clock budgets reach further on a
+    faster machine, so rows from different machines compare only within themselves."""
+    from agents.machine import cpu_model
+
+    return f"{os.cpu_count()}-core {cpu_model()}"
+
+
+def machine_of(where: str) -> str:
+    """The machine a spec's run under ``where`` ran on, from its ``spec.json``."""
+    path = os.path.join(where, "spec.json")
+    if not os.path.isfile(path):
+        return "not recorded"
+    with open(path) as fh:
+        return json.load(fh).get("machine", "not recorded")
+
+
 def _record(where: str) -> dict:
     with open(os.path.join(where, "candidate.json")) as fh:
         return json.load(fh)
@@ -236,7 +253,8 @@ def run_ours_alone(entry: dict, minutes: float, episodes: int, where: str, core:
                                  f"{log.name}")
     write_json(os.path.join(where, "spec.json"), {
         **entry, "minutes": minutes, "episodes": episodes, "flags": flags, "core": core,
-        "took_s": time.perf_counter() - start, "date": time.strftime("%Y-%m-%d %H:%M")})
+        "machine": _machine(), "took_s": time.perf_counter() - start,
+        "date": time.strftime("%Y-%m-%d %H:%M")})
 
 
 def run_candidate(todo: list, minutes: float, episodes: int, where: str, cores,
@@ -268,7 +286,7 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
              f"Why: {record['why']}", "",
              "| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
-             "of best | to SAT >= 90% (min) |", "|---|---|---|---:|---|---|---|---:|"]
+             "of best | to SAT >= 90% (min) | machine |", "|---|---|---|---:|---|---|---|---:|---|"]
     counts = {"default": [0, 0], name: [0, 0]}      # specs run, specs at SAT >= 90 (best)
     for entry in suite:
         runs = (("default", os.path.join(out, entry["name"], "ours")),
@@ -276,7 +294,7 @@ def candidate_table(suite: list, out: str, name: str) -> str:
         for label, run_dir in runs:
             if not ours_finished(run_dir):
                 lines.append(f"| {entry['name']} | {entry['env']} | {label} | not run yet "
-                             "| | | | |")
+                             "| | | | | |")
                 continue
             result = read_ours(run_dir)
             best, last = result["best"], result["last"]
@@ -285,7 +303,8 @@ def candidate_table(suite: list, out: str, name: str) -> str:
             holds = "yes" if best["SAT"] - last["SAT"] <= 5 else "no"
             lines.append(f"| {entry['name']} | {entry['env']} | {label} | "
                          f"{result['env_steps']:,} | {_cell(best)} | {_cell(last)} | {holds} | "
-                         f"{_minutes(result['to_sat90_s'])} |")
+                         f"{_minutes(result['to_sat90_s'])} | "
+                         f"{machine_of(os.path.dirname(run_dir))} |")
     lines += ["", "; ".join(f"{label}: SAT >= 90 (best policy) on {n90} of {n} specs run"
                             for label, (n, n90) in counts.items()) + "."]
     return "\n".join(lines)
@@ -388,6 +407,14 @@ def plot_curves(suite: list, out: str, path: str) -> Optional[str]:
     return path
 
 
+def _ant_model(run_dir: str) -> str:
+    """', Ant model NAME' for a run on Ant (the preset's model changed between runs of the
+    suite), else ''."""
+    with open(os.path.join(run_dir, "config.json")) as fh:
+        config = json.load(fh)
+    return f", Ant model {config.get('ant_model', 'brax')}" if config.get("env") == "ant" else ""
+
+
 def read_ours(run_dir: str) -> dict:
     from agents.rundir import evaluation_file
 
@@ -431,21 +458,23 @@ def _minutes(seconds) -> str:
 
 def table(suite: list, out: str, minutes: float, episodes: int) -> str:
     lines = ["| spec | env | learner | env steps | SAT / DC best | SAT / DC last | last within "
-             "5 of best | to SAT >= 90% (min) |", "|---|---|---|---:|---|---|---|---:|"]
+             "5 of best | to SAT >= 90% (min) | machine |",
+             "|---|---|---|---:|---|---|---|---:|---|"]
     done = 0
     for entry in suite:
         where = os.path.join(out, entry["name"])
         if not finished(where):
-            lines.append(f"| {entry['name']} | {entry['env']} | not run yet | | | | | |")
+            lines.append(f"| {entry['name']} | {entry['env']} | not run yet | | | | | | |")
             continue
         done += 1
-        for learner, result in (("ours (default preset)", read_ours(os.path.join(where, "ours"))),
+        ours = os.path.join(where, "ours")
+        for learner, result in ((f"ours (default preset{_ant_model(ours)})", read_ours(ours)),
                                 ("sbx CrossQ", read_peer(os.path.join(where, "peer")))):
             best, last = result["best"], result["last"]
             holds = "-" if best is None else ("yes" if best["SAT"] - last["SAT"] <= 5 else "no")
             lines.append(f"| {entry['name']} | {entry['env']} | {learner} | "
                          f"{result['env_steps']:,} | {_cell(best)} | {_cell(last)} | {holds} | "
-                         f"{_minutes(result['to_sat90_s'])} |")
+                         f"{_minutes(result['to_sat90_s'])} | {machine_of(where)} |")
     lines += ["", f"{done} of {len(suite)} specs run. Each row: {minutes:g} minutes of "
               f"wall-clock, one core each, both learners at the same time; SAT out of "
               f"{episodes} stochastic episodes with gym's termination off, DC in metres. "
@@ -494,7 +523,7 @@ def main(argv=None) -> int:
             run_pair(entry, args.minutes, args.episodes, where, cores)
             write_json(os.path.join(where, "spec.json"), {
                 **entry, "minutes": args.minutes, "episodes": args.episodes,
-                "took_s": time.perf_counter() - start,
+                "machine": _machine(), "took_s": time.perf_counter() - start,
                 "date": time.strftime("%Y-%m-%d %H:%M")})
     text = table(suite, args.out, args.minutes, args.episodes)
     os.makedirs(args.out, exist_ok=True)

@@ -159,9 +159,14 @@ def test_ants_model_is_checked_and_reaches_envs_make_only_where_it_is_not_brax()
         config_from("crossq", "ant", ant_model="gym")
     with pytest.raises(ConfigError, match="is a model of the ant benchmark, and hopper is not"):
         config_from("crossq", "hopper", ant_model="gym-start")
-    assert config_from("crossq", "ant").env_options == {}
-    assert config_from("crossq", "ant", ant_model="gym-start").env_options == {
-        "ant_model": "gym-start"}
+    # the crossq preset trains on Ant-v5's start; the others, and a run on Brax's own
+    # backend (the model is for MJX), on Brax's file as it is
+    assert config_from("crossq", "ant").env_options == {"ant_model": "gym-start"}
+    assert config_from("crossq", "ant", ant_model="brax").env_options == {}
+    assert config_from("paper", "ant").env_options == {} == config_from("quick", "ant").env_options
+    assert config_from("crossq", "ant", backend="generalized").ant_model == "brax"
+    with pytest.raises(ConfigError, match="ant_model"):
+        config_from("crossq", "ant", backend="generalized", ant_model="gym-start")
 
 
 def test_presets():

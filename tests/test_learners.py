@@ -88,15 +88,19 @@ def test_batch_renorm_corrections_carry_no_gradient():
 
 
 # ---- n-step returns ------------------------------------------------------------------------------
-def _nstep_reference(steps, n, gamma):
+def _nstep_reference(steps, n, gamma, absorbing=False):
     """Every written transition, from whole episodes: a plain loop. ``steps`` is a list of
-    (reward, terminated, truncated, valid); returns (start, reward, discount, boot_index)."""
+    (reward, terminated, truncated, valid); returns (start, reward, discount, boot_index).
+    With ``absorbing`` a terminated episode's trace goes on after its end, its last reward
+    (where negative) repeated, summed over 400 steps (0.9^400 < 1e-18)."""
     out, episode = [], []
 
     def flush(episode, bootstrap_from, terminated):
         for j in range(len(episode)):
             ret = sum(gamma ** (k - j) * episode[k][1] for k in range(j, len(episode)))
             m = len(episode) - j
+            if absorbing and terminated:
+                ret += sum(gamma ** (m + k) * min(episode[-1][1], 0.0) for k in range(400))
             out.append((episode[j][0], ret, gamma ** m * (1 - terminated), bootstrap_from))
 
     for t, (reward, terminated, truncated, valid) in enumerate(steps):
@@ -119,13 +123,14 @@ def _nstep_reference(steps, n, gamma):
 
 @settings(max_examples=60, deadline=None)
 @given(st.integers(1, 4), st.lists(st.tuples(st.floats(-5, 5), st.booleans(), st.booleans(),
-                                            st.booleans()), min_size=1, max_size=25))
-def test_nstep_matches_whole_episode_loop(n, raw):
+                                            st.booleans()), min_size=1, max_size=25),
+       st.booleans())
+def test_nstep_matches_whole_episode_loop(n, raw, absorbing):
     gamma = 0.9
     steps = [(r, term and u % 3 == 0, trunc and u % 4 == 0, not (valid is False and u % 5 == 0))
              for u, (r, term, trunc, valid) in enumerate(raw)]
-    want = _nstep_reference(steps, n, gamma)
-    push = jax.jit(lambda p, *x: nstep.push(p, *x, gamma=gamma))
+    want = _nstep_reference(steps, n, gamma, absorbing)
+    push = jax.jit(lambda p, *x: nstep.push(p, *x, gamma=gamma, absorbing=absorbing))
     pending = nstep.init(n, 1, 1)
     got = []
     for t, (reward, terminated, truncated, valid) in enumerate(steps):
@@ -158,6 +163,32 @@ def test_nstep_by_hand():
                        (1.0, 2 + 2 + 2, 0.0, 4.0),       # 2 + 0.5*4 + 0.25*8, terminated
                        (2.0, 4 + 4, 0.0, 4.0), (3.0, 8.0, 0.0, 4.0)]
     assert int(pending.count) == 0
+
+
+def test_absorbing_termination_by_hand():
+    """gamma = 0.5, n = 2: r = 1, then -3 at a termination. The absorbing state repeats -3:
+    -3 (0.5 + 0.25 + ...) = -3 after the last step; a positive last reward adds nothing."""
+    push = jax.jit(lambda p, *x: nstep.push(p, *x, gamma=0.5, absorbing=True))
+
+    def written(rewards):
+        pending, rows = nstep.init(2, 1, 1), []
+        for t, r in enumerate(rewards):
+            term = t == len(rewards) - 1
+            pending, out, mask = push(pending, jnp.array([float(t)]), jnp.zeros(1),
+                                      jnp.float32(r), jnp.float32(term), jnp.array([t + 1.0]),
+                                      jnp.asarray(term), jnp.asarray(True))
+            rows += [(float(out.reward[j]), float(out.discount[j]))
+                     for j in np.flatnonzero(np.asarray(mask))]
+        return rows
+
+    # from step 0: 1 + 0.5 (-3) + 0.25 (-3 / 0.5) = -2; from step 1: -3 + 0.5 (-3 / 0.5) = -6
+    assert written([1.0, -3.0]) == [(-2.0, 0.0), (-6.0, 0.0)]
+    assert written([1.0, 2.0]) == [(2.0, 0.0), (2.0, 0.0)]     # as with the zero value
+    # the flag is the config's termination_value; any other word is refused by name
+    assert config_from("crossq", "hopper", termination_value="absorbing").termination_value \
+        == "absorbing"
+    with pytest.raises(ConfigError, match="termination_value"):
+        config_from("crossq", "hopper", termination_value="none")
 
 
 # ---- CrossQ ----------------------------------------------------------------------------------------

@@ -5,6 +5,7 @@ suite is refused naming the spec and the culprit."""
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 
@@ -78,12 +79,11 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
     assert "s's spec: " in str(err.value) and "^" in str(err.value)   # the parser's caret
 
 
-def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat):
+def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None):
     """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
     evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
     peer's metrics.csv and result.json."""
     import csv
-    import json
 
     ours, peer = where / "ours", where / "peer"
     for which, sat in (("best", best_sat), ("last", last_sat)):
@@ -91,6 +91,7 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat):
         (ours / f"eval-{which}" / "evaluation.json").write_text(json.dumps({"results": {
             "sss/seed0": {"SAT": {"count": sat}, "DC": {"mean": 3.5}, "MoS": {"mean": 0.1},
                           "env_steps": 9000}, "random": {}}}))
+    (ours / "config.json").write_text(json.dumps(config or {"env": "hopper"}))
     with open(ours / "metrics.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["env_steps", "eval_SAT", "eval_DC", "wall_s"])
@@ -126,14 +127,22 @@ def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
     assert ours["env_steps"] == 3000
     peer = read_peer(str(tmp_path / first / "peer"))
     assert (peer["to_sat90_s"], peer["to_sat90_steps"]) == (270.0, 6000)
+    # the machine it ran on, from the spec's record (wall-clocks compare only on one)
+    (tmp_path / first / "spec.json").write_text(json.dumps({"machine": "2-core Box"}))
     text = table(suite, str(tmp_path), 30, 100)
     rows = [line for line in text.splitlines() if line.startswith(f"| {first} |")]
     assert rows[0] == (f"| {first} | {suite[0]['env']} | ours (default preset) | 3,000 | "
-                       "97 / 3.5 | 90 / 3.5 | no | 2.0 |")
+                       "97 / 3.5 | 90 / 3.5 | no | 2.0 | 2-core Box |")
     assert rows[1] == (f"| {first} | {suite[0]['env']} | sbx CrossQ | 8,000 | 40 / 1.5 | "
-                       "30 / 1.5 | no | 4.5 |")
+                       "30 / 1.5 | no | 4.5 | 2-core Box |")
     assert f"| {second} | {suite[1]['env']} | not run yet |" in text
     assert f"1 of {len(suite)} specs run." in text
+    # an Ant row names the model it trained on (the preset's changed between the suite's runs)
+    ant = next(e for e in suite if e["env"] == "ant")
+    _fake_pair(tmp_path / ant["name"], ours_sat=[1.0], peer_sat=[1], best_sat=9, last_sat=9,
+               config={"env": "ant"})
+    assert (f"| {ant['name']} | ant | ours (default preset, Ant model brax) | "
+            in table(suite, str(tmp_path), 30, 100))
     path = plot_curves(suite, str(tmp_path), str(tmp_path / "curves.png"))
     assert path and (tmp_path / "curves.png").stat().st_size > 10_000
     # nothing finished: no figure, nothing written
@@ -173,7 +182,6 @@ def test_a_candidate_keeps_its_flags_and_refuses_others(tmp_path):
 
 
 def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
-    import json
     import shutil
 
     from unseen_specs import candidate_dir, candidate_table, every_candidate, open_candidate
@@ -190,11 +198,11 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     assert "`jaxstl train ... --steps 1000000`. Why: use the budget" in text
     rows = [line for line in text.splitlines() if line.startswith(f"| {first} |")]
     assert rows == [f"| {first} | {suite[0]['env']} | default | 2,000 | 80 / 3.5 | 70 / 3.5 | "
-                    "no | 2.0 |",
+                    "no | 2.0 | not recorded |",
                     f"| {first} | {suite[0]['env']} | budget | 3,000 | 99 / 3.5 | 92 / 3.5 | "
-                    "no | 3.0 |"]
+                    "no | 3.0 | not recorded |"]
     assert f"| {second} | {suite[1]['env']} | budget | not run yet |" in text
-    assert (f"default: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
+    assert ("default: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
             "(best policy) on 1 of 1 specs run.") in text
     assert candidate_dir(str(tmp_path), "budget") == where
     # the docs' section: every candidate in the order first run

@@ -63,8 +63,8 @@ def render() -> str:
                     "fires exactly when the safety part's state formula is violated"
                     if spec.health_is_safety else "is not the safety part"),
                 *([f"- models (`--ant-model`): {', '.join(f'`{m}`' for m in ANT_MODELS)}: "
-                   "Brax's file as it is (the default), or with Ant-v5's start pose and "
-                   "floor contacts (`envs.specs.ANT_MODELS`; docs/benchmarks.md, \"Where "
+                   "Brax's file as it is, or with Ant-v5's start pose and floor contacts (the "
+                   "crossq preset's: `envs.specs.ANT_MODELS`; docs/benchmarks.md, \"Where "
                    "an episode starts\")"] if name == "ant" else []),
                 "", "| signal | meaning |", "|---|---|"]
         out += [f"| `{signal}` | {meaning} |" for signal, meaning in spec.signal_doc.items()]
