@@ -113,6 +113,32 @@ def cell_memory(env: str, preset: str, fields: dict) -> int:
     return memory_needed(config, trainer.obs_size, trainer.action_size) + COMPILE_MEMORY
 
 
+def config_drift(cell_dir: str, env: str, seed: int, preset: str, fields: dict) -> list[str]:
+    """The settings a cell's run directory was made with that the grid's flags no longer
+    give (the preset or a default changed since it started), each as ``field: VALUE in the
+    cell, VALUE now``; [] for a cell not started or not readable. The sweep keeps such a
+    cell as it is (finished, it is not trained again; stopped, it resumes with its own
+    settings), so that a grid never mixes settings unsaid."""
+    from agents.config import SEMANTICS_NAMES, canonical_env, config_from
+    from agents.rundir import RunDirError, load_config
+
+    if not os.path.isfile(os.path.join(cell_dir, "config.json")):
+        return []
+    try:
+        was = load_config(cell_dir).to_dict()
+    except RunDirError:
+        return []
+    given = {k: v for k, v in fields.items() if k not in ("env", "seed", "seeds")}
+    semantics = given.pop("semantics", SEMANTICS_NAMES)
+    try:
+        now = config_from(preset, canonical_env(env), semantics=tuple(semantics), seed=seed,
+                          **given).to_dict()
+    except ConfigError:
+        return []                  # (the env checks refuse it, with the message)
+    return [f"{name}: {was[name]!r} in the cell, {now[name]!r} now" for name in now
+            if name not in ("seeds",) and was.get(name) != now[name]]
+
+
 def grid(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]) -> list[Cell]:
     """The grid's cells, env by env (their memory not yet known)."""
     return [Cell(env, seed, cell_name(env, seed), ("--env", env, "--seed", str(seed),
@@ -522,6 +548,12 @@ def sweep(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]
                 for c in cells]
 
     todo = [c for c, row in zip(cells, rows()) if row["state"] != "done"]
+    for c in cells:
+        drift = config_drift(os.path.join(run_dir, c.name), c.env, c.seed, preset, fields or {})
+        if drift:
+            print(f"note: {c.name} keeps the settings it was started with ({'; '.join(drift)});"
+                  f" move {os.path.join(run_dir, c.name)} away to train it with today's",
+                  file=sys.stderr)
     _record_grid(run_dir, cells, refused, command)
     shown = Progress(progress)
     try:

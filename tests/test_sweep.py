@@ -89,6 +89,27 @@ def test_bad_sweeps_are_refused_in_one_line_before_ray_starts(tmp_path, flags, s
 CELL_FIELDS = _cell_flags(CELL_FLAGS)[1]
 
 
+def test_a_cell_started_under_other_settings_is_named_with_each_setting(tmp_path):
+    """A preset changed since a cell started (here gamma, by a flag the grid no longer
+    gives): the sweep names each setting, the cell's and today's; a cell not started, one
+    that matches and a damaged one name none."""
+    from agents.config import SEMANTICS_NAMES, config_from
+    from agents.sweep import config_drift
+
+    spec = "eventually[0,3](v > 0.2) and always[0,5](abs(x) < 1.5)"
+    cell = tmp_path / "point-seed1"
+    cell.mkdir()
+    assert config_drift(str(cell), POINT, 1, "crossq", {"spec": spec}) == []   # not started
+    started = config_from("crossq", POINT, spec=spec, seed=1, gamma=0.9,   # (compare's: all)
+                          semantics=tuple(SEMANTICS_NAMES))
+    (cell / "config.json").write_text(json.dumps(started.to_dict()))
+    assert config_drift(str(cell), POINT, 1, "crossq", {"spec": spec}) == [
+        "gamma: 0.9 in the cell, 0.99 now"]
+    assert config_drift(str(cell), POINT, 1, "crossq", {"spec": spec, "gamma": 0.9}) == []
+    (cell / "config.json").write_text("{")
+    assert config_drift(str(cell), POINT, 1, "crossq", {"spec": spec}) == []
+
+
 def test_env_checks_in_a_child_process_answer_as_in_this_one(monkeypatch, tmp_path):
     """EnvChecks runs check_envs in a child process (the sweep's own process never starts
     JAX): its answer, the bytes a cell needs and compare's message for the refused env, is
