@@ -42,6 +42,9 @@ SEMANTICS_NAMES = SEMANTICS
 TERMINATION_VALUES = ("zero", "absorbing")
 """What a terminated episode bootstraps from (``SACConfig.termination_value``)."""
 
+_MJX_BACKENDS = ("auto", "mjx")
+"""The backends under which Ant's models other than Brax's own file exist (MJX's)."""
+
 
 def _field(default, help: str):
     """A config field with its one-line help, which the CLI shows for its flag."""
@@ -416,8 +419,8 @@ FIELD_GROUPS = {
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
-            "termination_value", "solver_iterations", "ls_iterations", "frame_skip", "reset_noise_scale", "keyframe",
-            "ant_model"),
+            "termination_value", "solver_iterations", "ls_iterations", "frame_skip",
+            "reset_noise_scale", "keyframe", "ant_model"),
     "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
@@ -545,7 +548,7 @@ def validate(config: SACConfig) -> SACConfig:
     if config.ant_model != SACConfig.ant_model and config.env != "ant":
         _fail("ant_model", config.ant_model, f"is a model of the ant benchmark, and "
               f"{config.env} is not it")
-    if config.ant_model != SACConfig.ant_model and config.backend not in ("auto", "mjx"):
+    if config.ant_model != SACConfig.ant_model and config.backend not in _MJX_BACKENDS:
         _fail("ant_model", config.ant_model, f"is a model for MJX, and the backend is "
               f"{config.backend!r} (--ant-model brax, or --backend mjx)")
     if config.model_options and not _is_mjcf(config.env):
@@ -621,7 +624,7 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
         # 950 steps of a hanging pole per episode and never balanced it: docs/your-robot.md)
         values["terminate_when_unsafe"] = _model_spec_has_safety(env, values.get("spec"),
                                                                  values.get("safety"))
-    if values.get("backend", "auto") not in ("auto", "mjx") and "ant_model" not in overrides:
+    if values.get("backend", "auto") not in _MJX_BACKENDS and "ant_model" not in overrides:
         values["ant_model"] = "brax"   # the preset's Ant-v5 start is a model for MJX alone
     if not values.get("terminate_when_unsafe") and "terminate_when_unsafe_from" not in overrides:
         values["terminate_when_unsafe_from"] = 0  # the preset's delay of a check now off

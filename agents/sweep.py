@@ -136,7 +136,7 @@ def config_drift(cell_dir: str, env: str, seed: int, preset: str, fields: dict) 
     except ConfigError:
         return []                  # (the env checks refuse it, with the message)
     return [f"{name}: {was[name]!r} in the cell, {now[name]!r} now" for name in now
-            if name not in ("seeds",) and was.get(name) != now[name]]
+            if name != "seeds" and was[name] != now[name]]
 
 
 def grid(envs: Sequence[str], seeds: Sequence[int], compare_args: Sequence[str]) -> list[Cell]:
