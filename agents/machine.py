@@ -9,12 +9,13 @@ thread pools do not survive it; JAX warns on every fork).
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 import platform
 from typing import Optional
 
-__all__ = ["usable_cores", "host_memory_available", "cpu_model", "process_memory",
-           "reset_peak_memory"]
+__all__ = ["usable_cores", "host_memory_available", "cpu_model", "machine_name",
+           "process_memory", "reset_peak_memory"]
 
 
 def usable_cores() -> list[int]:
@@ -49,6 +50,19 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def machine_name(with_jax: bool = False) -> str:
+    """The machine a figure was measured on, in the one form every benchmark writes: its
+    core count and CPU (``2-core AMD EPYC 7B13``), and with ``with_jax`` the installed JAX
+    version, read from the package metadata so that JAX need not start."""
+    name = f"{os.cpu_count()}-core {cpu_model()}"
+    if with_jax:
+        try:
+            name += f", jax {importlib.metadata.version('jax')}"
+        except importlib.metadata.PackageNotFoundError:
+            name += ", jax not installed"
+    return name
 
 
 def process_memory(field: str = "VmRSS", pid: int | str = "self") -> Optional[int]:

@@ -295,9 +295,9 @@ def run_faults(work_dir: str, kills: int, seed: int = 0, log=print) -> dict:
 
 
 def _machine() -> str:
-    from agents.machine import cpu_model
+    from agents.machine import machine_name
 
-    return f"{os.cpu_count()}-core {cpu_model()}, {time.strftime('%Y-%m-%d')}"
+    return f"{machine_name()}, {time.strftime('%Y-%m-%d')}"
 
 
 def summary_text(f: dict) -> str:

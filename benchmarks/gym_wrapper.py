@@ -18,11 +18,11 @@ them that part is skipped and says so. Default torch and XLA settings throughout
 from __future__ import annotations
 
 import argparse
-import platform
 import time
 import warnings
 
 
+from agents.machine import machine_name
 from jaxstl.atomic import write_json
 from _common import ROOT, write_readme_section
 
@@ -234,8 +234,8 @@ def main(argv=None):
     import jax
 
     loop_steps, rounds = (300, 1) if args.quick else (3000, 3)
-    result = {"machine": f"{platform.machine()} CPU, {jax.device_count()} device(s) "
-                         f"({jax.devices()[0].platform}), jax {jax.__version__}"}
+    result = {"machine": f"{machine_name(with_jax=True)}, {jax.device_count()} device(s) "
+                         f"({jax.devices()[0].platform})"}
     print("per call ...", flush=True)
     result["per_call_us"] = per_call_costs(2000 if args.quick else 20000)
     print(result["per_call_us"])

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 import warnings
 
@@ -22,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
+from agents.machine import machine_name
 from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
 
@@ -89,7 +89,7 @@ def main() -> None:
         }
         print(name, json.dumps(results[name]), flush=True)
     device = jax.devices()[0]
-    out = {"machine": f"{device.platform} ({os.cpu_count()} cores), jax {jax.__version__}",
+    out = {"machine": f"{machine_name(with_jax=True)} ({device.platform})",
            "num_envs": args.num_envs, "horizon": args.horizon, "results": results}
     write_json(args.json, out)
     text = render(out)

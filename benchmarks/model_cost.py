@@ -19,13 +19,13 @@ contact at every step (``benchmarks/results/ant_models.json``).
 from __future__ import annotations
 
 import argparse
-import platform
 
 import jax
 import jax.numpy as jnp
 
 import envs
 from _common import ROOT, best_time
+from agents.machine import machine_name
 from jaxstl.atomic import write_json
 
 
@@ -68,8 +68,7 @@ def main() -> None:
         for r in rows[-3:]:
             r["relative_to_port"] = r["steps_per_s"] / port["steps_per_s"]
     names = {0: "Euler", 1: "RK4", 2: "implicit", 3: "implicitfast"}
-    print(f"{args.num_envs} envs, {platform.processor() or platform.machine()}, "
-          f"jax {jax.__version__}")
+    print(f"{args.num_envs} envs, {machine_name(with_jax=True)}")
     print("| env | integrator | solver iterations | physics step (s) | control step (s) "
           "| env steps/s | vs Brax's port |")
     print("|---|---|---:|---:|---:|---:|---:|")
@@ -97,7 +96,7 @@ def ant_models(args) -> None:
     for r in rows:
         r["relative_to_first"] = r["steps_per_s"] / rows[0]["steps_per_s"]
     print(f"ant, {args.num_envs} envs, solver {solver}, "
-          f"{platform.processor() or platform.machine()}, jax {jax.__version__}")
+          f"{machine_name(with_jax=True)}")
     print("| Ant model | env steps/s | vs the first |\n|---|---:|---:|")
     for r in rows:
         print(f"| {r['ant_model']} | {r['steps_per_s']:,.0f} | {r['relative_to_first']:.2f}x |")

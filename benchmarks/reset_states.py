@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
@@ -28,7 +27,7 @@ import numpy as np
 
 from _common import ROOT, write_readme_section
 from agents.config import describe_solver
-from agents.machine import cpu_model
+from agents.machine import machine_name
 from jaxstl.atomic import write_json
 
 RESULTS = ROOT / "benchmarks" / "results" / "reset_states.json"
@@ -222,7 +221,7 @@ def main(argv=None) -> int:
     solver = solver_options(args.solver_iterations, args.ls_iterations)
     for env in args.env:
         result = compare(env, args.resets, args.settle, solver, args.ant_model)
-        result.update(machine=f"{cpu_model()}, {os.cpu_count()} cores",
+        result.update(machine=machine_name(),
                       date=time.strftime("%Y-%m-%d"))
         print(summary(result), end="\n\n", flush=True)
         # read again before writing: another invocation may have added an entry

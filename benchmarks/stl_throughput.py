@@ -20,7 +20,6 @@ Needs the ``bench`` extra (``pip install -e ".[bench]"``).
 from __future__ import annotations
 
 import argparse
-import os
 import pathlib
 import re
 import time
@@ -32,7 +31,7 @@ import numpy as np
 import jaxstl
 from jaxstl.atomic import write_json
 from _common import ROOT, best_time, write_readme_section
-from agents.machine import cpu_model
+from agents.machine import machine_name
 from jaxstl.online import SLIDING_MIN_STREAMS
 
 HOPPER = "eventually[0,15](v > 0.5) and always[0,20]((z > 0.7) and (abs(a) < 1))"
@@ -44,8 +43,7 @@ OFFLINE_BATCH = 64
 
 
 def machine() -> str:
-    return (f"{cpu_model()}, {os.cpu_count()} cores, jax {jax.__version__} "
-            f"({jax.devices()[0].platform})")
+    return f"{machine_name(with_jax=True)} ({jax.devices()[0].platform})"
 
 
 def hopper_inputs(n: int, steps: int, seed: int = 0) -> dict:

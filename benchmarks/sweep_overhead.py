@@ -32,7 +32,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from agents.machine import cpu_model, process_memory  # noqa: E402
+from agents.machine import machine_name, process_memory  # noqa: E402
 from agents.sweep import cell_name  # noqa: E402
 from benchmarks._common import write_readme_section  # noqa: E402
 from jaxstl.atomic import write_json  # noqa: E402
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
 
     result = {"env": args.env, "seeds": seeds, "cores": cores, "flags": flags,
               "warm_cell_s": warm, "by_hand_s": hand, "sweep_s": walls, "sweep_runs": swept,
-              "ratio": sum(walls) / sum(hand), "machine": cpu_model(), "cpus": os.cpu_count(),
+              "ratio": sum(walls) / sum(hand), "machine": machine_name(),
               "date": time.strftime("%Y-%m-%d %H:%M")}
     write_json(args.out, result)
     table = "\n".join([
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
         f"{args.steps:,} env steps, semantics {args.semantics}, {args.episodes} final "
         f"episodes; {len(hand)} run(s) of each arm, alternating; one untimed cell first "
         f"warmed the compile cache, {warm:.0f} s). Measured on {result['machine']}, "
-        f"{result['cpus']} cores, {result['date']}; raw figures in "
+        f"{result['date']}; raw figures in "
         "`benchmarks/results/sweep_overhead.json`. The sweep's own process peaked at "
         f"{max(run['driver_peak_rss_bytes'] for run in swept) / 2**30:.2f} GiB resident "
         "(sampled every 0.2 s; Ray's processes and the cells apart).",

@@ -20,9 +20,10 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
-import platform
 
 import numpy as np
+
+from agents.machine import machine_name
 
 AMPLITUDES = (0.4, 0.6, 0.8)
 """Rotor-angle amplitudes of the target wave (rad); the spec bounds every angle by 1."""
@@ -75,7 +76,7 @@ def table(episodes: int, semantics: str, spec_form: str) -> str:
     scored.sort(key=lambda item: -item[1]["reward"])
     still = score(None, episodes, semantics, spec_form)
     lines = [f"`python benchmarks/swimmer_gaits.py --episodes {episodes}` ({semantics} reward, "
-             f"spec {spec_form}; gymnasium `Swimmer-v5`, {platform.machine()}): {len(gaits)} "
+             f"spec {spec_form}; gymnasium `Swimmer-v5`, {machine_name()}): {len(gaits)} "
              f"PD-tracked travelling waves (kp {KP}, kd {KD}) against standing still, "
              f"{episodes} episodes of 1000 steps each.", "",
              "| gait (A rad, period steps, phase) | reward per step | SAT | MoS | DC (m) |",

@@ -28,7 +28,7 @@ import sys
 import tempfile
 
 from _common import ROOT, write_readme_section
-from agents.machine import cpu_model
+from agents.machine import machine_name
 from jaxstl.atomic import write_text
 
 RESULTS = ROOT / "benchmarks" / "results" / "trainer_footprint.json"
@@ -225,7 +225,7 @@ def main(argv=None) -> None:
         for version, result in got.items():
             result["commit"] = _commit(codes[version])
             results[f"{version} {measurement}"] = result
-        results["machine"] = f"{cpu_model()}, {os.cpu_count()} cores"
+        results["machine"] = machine_name()
         results["baseline"] = args.baseline
         write_text(RESULTS, json.dumps(results, indent=1) + "\n")
     text = table(results, args.baseline)

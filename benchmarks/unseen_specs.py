@@ -183,9 +183,9 @@ def check_flags(suite: list, flags: list[str]) -> None:
 def _machine() -> str:
     """The CPU a spec ran on, kept beside its result: wall-clock budgets reach further on a
     faster machine, so rows from different machines compare only within themselves."""
-    from agents.machine import cpu_model
+    from agents.machine import machine_name
 
-    return f"{os.cpu_count()}-core {cpu_model()}"
+    return machine_name()
 
 
 def machine_of(where: str) -> str:

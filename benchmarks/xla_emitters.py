@@ -25,7 +25,7 @@ import tempfile
 import time
 
 from _common import ROOT, write_readme_section
-from agents.machine import cpu_model
+from agents.machine import machine_name
 from jaxstl.atomic import write_json
 
 RESULTS = ROOT / "benchmarks" / "results" / "xla_emitters.json"
@@ -76,12 +76,11 @@ def main(argv=None) -> int:
     parser.add_argument("--semantics", default="all", help="comma-separated, or all")
     parser.add_argument("--no-docs", action="store_true", help="leave docs/benchmarks.md")
     args = parser.parse_args(argv)
-    cpu = cpu_model()
     # kept between invocations: each adds or replaces its programs' rows
     results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
     results.setdefault("programs", {})
     results.setdefault("commands", [])
-    results["machine"] = f"{cpu}, {os.cpu_count()} cores"
+    results["machine"] = machine_name()
     what = "five semantics" if args.semantics == "all" else args.semantics
     for env in args.env:
         program = f"{env}, {what}"

@@ -34,6 +34,22 @@ def test_the_cpu_is_named():
     assert isinstance(name, str) and name.strip() == name and name
 
 
+def test_the_machine_is_named_in_one_form(monkeypatch):
+    monkeypatch.setattr(machine, "cpu_model", lambda: "Test CPU 9000")
+    monkeypatch.setattr(machine.os, "cpu_count", lambda: 3)
+    assert machine.machine_name() == "3-core Test CPU 9000"
+    import importlib.metadata
+
+    with_jax = machine.machine_name(with_jax=True)
+    assert with_jax == f"3-core Test CPU 9000, jax {importlib.metadata.version('jax')}"
+
+    def missing(name):
+        raise importlib.metadata.PackageNotFoundError(name)
+
+    monkeypatch.setattr(machine.importlib.metadata, "version", missing)
+    assert machine.machine_name(with_jax=True) == "3-core Test CPU 9000, jax not installed"
+
+
 @linux_only
 def test_host_memory_available_is_within_the_total():
     with open("/proc/meminfo") as fh:
