@@ -326,6 +326,77 @@ def every_candidate(suite: list, out: str) -> str:
             "`results/unseen-specs/candidates/`.")
 
 
+# ---- the default as it is today: whichever committed run it reproduces ---------------------
+
+def default_config(entry: dict, minutes: float) -> dict:
+    """The config ``jaxstl train`` gives today for the benchmark's own command on a spec (the
+    default preset and its ``--spec`` settings, as a user runs it), as config.json holds it."""
+    from agents.cli import build_parser, config_from_args
+
+    argv = _train_ours(entry, minutes, "unused")[len(JAXSTL):]
+    with contextlib.redirect_stderr(io.StringIO()):        # (its notes on --spec)
+        config, _, _ = config_from_args(build_parser().parse_args(argv))
+    return config.to_dict()
+
+
+def _same_config(run_dir: str, config: dict) -> bool:
+    from agents.rundir import RunDirError, load_config
+
+    try:
+        was = load_config(run_dir).to_dict()
+    except (RunDirError, OSError, TypeError, ValueError):
+        return False
+    return all(was.get(k) == v for k, v in config.items() if k != "seeds")
+
+
+def todays_default_run(entry: dict, out: str, minutes: float) -> Optional[tuple]:
+    """``(label, run_dir)`` of a finished run of ``entry`` whose config is exactly today's
+    default's: the main table's run, else a candidate's (the first run); None where none is.
+    A run is deterministic given its config and machine, so such a run is the default's run
+    as it stands, whichever command made it."""
+    config = default_config(entry, minutes)
+    runs = [("the default's run", os.path.join(out, entry["name"], "ours"))]
+    root = os.path.join(out, "candidates")
+    if os.path.isdir(root):
+        names = sorted((n for n in os.listdir(root)
+                        if os.path.isfile(os.path.join(root, n, "candidate.json"))),
+                       key=lambda n: _record(os.path.join(root, n)).get("date", ""))
+        runs += [(f"candidate {n}", os.path.join(root, n, entry["name"], "ours"))
+                 for n in names]
+    for label, run_dir in runs:
+        if ours_finished(run_dir) and _same_config(run_dir, config):
+            return label, run_dir
+    return None
+
+
+def todays_default_table(suite: list, out: str, minutes: float) -> str:
+    """Per spec, the run that today's default reproduces, its scores and where it came from;
+    the count at SAT >= 90 over the specs that have one."""
+    lines = ["| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
+             "of best | to SAT >= 90% (min) | machine |", "|---|---|---|---:|---|---|---|---:|---|"]
+    have = at_90 = 0
+    for entry in suite:
+        found = todays_default_run(entry, out, minutes)
+        if found is None:
+            lines.append(f"| {entry['name']} | {entry['env']} | none with today's config | "
+                         "| | | | | |")
+            continue
+        label, run_dir = found
+        result = read_ours(run_dir)
+        best, last = result["best"], result["last"]
+        have += 1
+        at_90 += best["SAT"] >= 90
+        holds = "yes" if best["SAT"] - last["SAT"] <= 5 else "no"
+        lines.append(f"| {entry['name']} | {entry['env']} | {label} | {result['env_steps']:,} | "
+                     f"{_cell(best)} | {_cell(last)} | {holds} | "
+                     f"{_minutes(result['to_sat90_s'])} | {machine_of(os.path.dirname(run_dir))} |")
+    lines += ["", f"Today's default: SAT >= 90 (best policy) on {at_90} of the {have} specs "
+              f"with a run under its config ({len(suite)} in the suite). A run is today's "
+              "default's where its config.json equals what the benchmark's own `jaxstl train` "
+              "command gives now."]
+    return "\n".join(lines)
+
+
 def _first_at_90(curve: dict) -> tuple:
     """Wall-clock seconds and env steps of a curve's first evaluation at SAT >= 90%."""
     for wall_s, steps, sat in zip(curve["wall_s"], curve["env_steps"], curve["SAT"]):
@@ -531,13 +602,16 @@ def main(argv=None) -> int:
     if curves:
         text += ("\n\nCurves (SAT of the evaluations during training, 10 episodes each, and "
                  f"their DC, against wall-clock): `{os.path.relpath(curves, ROOT)}`.")
+    today = todays_default_table(suite, args.out, args.minutes)
     write_text(os.path.join(args.out, "README.md"),
                "# Specs no one tuned to: ours against sbx's CrossQ\n\n"
                "The suite: `benchmarks/specs/unseen.toml`. The benchmark: "
                "`benchmarks/unseen_specs.py` (its docstring says how each learner runs "
-               "and is scored).\n\n" + text + "\n")
+               "and is scored).\n\n" + text + "\n\n## The default as it is today\n\n"
+               + today + "\n")
     if not args.no_docs:
         write_readme_section("unseen-specs", text)
+        write_readme_section("unseen-default", today)
     print(text)
     return 0
 

@@ -241,3 +241,37 @@ def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypat
     with pytest.raises(SystemExit, match="boom failed"):
         unseen_specs.run_candidate([{"name": "boom", "env": "hopper", "spec": "v > 0"}], 1, 1,
                                    "unused", [0, 1], [])
+
+
+def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
+    """The "after" table: per spec, the finished run (the main table's, else a candidate's)
+    whose config.json is exactly what the benchmark's own train command gives today."""
+    from unseen_specs import (default_config, open_candidate, todays_default_run,
+                              todays_default_table)
+
+    suite = load_suite()
+    first, second = suite[0], suite[1]
+    today = default_config(first, 30.0)
+    assert (today["env"], today["spec"], today["time_budget_min"]) == \
+        (first["env"], first["spec"], 30.0)
+    # the main run under another config, a candidate's run under today's
+    _fake_pair(tmp_path / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=50,
+               last_sat=40, config={**today, "n_step": 1})
+    where = open_candidate(str(tmp_path), "fix", ["--n-step", "3"], "why")
+    _fake_pair(tmp_path / where / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=95,
+               last_sat=94, config=today)
+    assert todays_default_run(first, str(tmp_path), 30.0) == \
+        ("candidate fix", os.path.join(where, first["name"], "ours"))
+    # another budget is another config; a run without a full config matches nothing
+    assert todays_default_run(first, str(tmp_path), 20.0) is None
+    _fake_pair(tmp_path / second["name"], ours_sat=[1.0], peer_sat=[1], best_sat=99,
+               last_sat=99, config={"env": second["env"]})
+    assert todays_default_run(second, str(tmp_path), 30.0) is None
+    text = todays_default_table(suite, str(tmp_path), 30.0)
+    assert (f"| {first['name']} | {first['env']} | candidate fix | 1,000 | 95 / 3.5 | "
+            "94 / 3.5 | yes | 1.0 | not recorded |") in text
+    assert f"| {second['name']} | {second['env']} | none with today's config |" in text
+    assert "SAT >= 90 (best policy) on 1 of the 1 specs with a run under its config" in text
+    # once the main run is today's too, it is the one named
+    (tmp_path / first["name"] / "ours" / "config.json").write_text(json.dumps(today))
+    assert todays_default_run(first, str(tmp_path), 30.0)[0] == "the default's run"
