@@ -33,6 +33,10 @@ peer: one core each, both busy), and scored as above. ``OUT/candidates/NAME/READ
 then sets each spec's result beside the default's. The flags are checked as ``jaxstl
 train`` would check them before anything runs, and kept in ``candidate.json``: a candidate
 resumed with other flags is refused, so that all of its specs ran one setting.
+
+Each spec's ``spec.json`` keeps the machine, the commit the run started from and the files
+of ``agents/``, ``envs/`` and ``jaxstl/`` that differed from it (said on stderr at the start):
+a run started on uncommitted code trained on that code, whatever its flags say.
 """
 
 from __future__ import annotations
@@ -180,6 +184,30 @@ def check_flags(suite: list, flags: list[str]) -> None:
             raise SystemExit(f"--flags on {entry['name']}: {err}") from None
 
 
+CODE_DIRS = ("agents", "envs", "jaxstl")
+"""The packages a run's result depends on; their uncommitted changes are recorded with it."""
+
+
+def code_state(root=ROOT) -> dict:
+    """The commit a run starts from and the files of ``CODE_DIRS`` that differ from it (staged
+    or not, or untracked), kept in ``spec.json``: a run started on uncommitted code trained
+    on that code, and its flags alone do not say so."""
+    def git(*args):
+        done = subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
+        return done.stdout if done.returncode == 0 else None
+
+    head = git("rev-parse", "HEAD")
+    changed = git("status", "--porcelain", "--untracked-files=all", "--", *CODE_DIRS)
+    return {"commit": head.strip() if head else "unknown",
+            "uncommitted": sorted(line[3:] for line in (changed or "").splitlines())}
+
+
+def _warn_if_uncommitted(state: dict) -> None:
+    if state["uncommitted"]:
+        print(f"note: starting on uncommitted code ({', '.join(state['uncommitted'])}); "
+              "spec.json records it", file=sys.stderr, flush=True)
+
+
 def _machine() -> str:
     """The CPU a spec ran on, kept beside its result: wall-clock budgets reach further on a
     faster machine, so rows from different machines compare only within themselves."""
@@ -242,7 +270,8 @@ def run_ours_alone(entry: dict, minutes: float, episodes: int, where: str, core:
     ours = os.path.join(where, "ours")
     shutil.rmtree(ours, ignore_errors=True)
     os.makedirs(where, exist_ok=True)
-    start = time.perf_counter()
+    start, code = time.perf_counter(), code_state()
+    _warn_if_uncommitted(code)
     with open(os.path.join(where, "ours.log"), "w") as log:
         for command in (_train_ours(entry, minutes, ours, flags),
                         _evaluate_ours(ours, "best", episodes),
@@ -253,7 +282,7 @@ def run_ours_alone(entry: dict, minutes: float, episodes: int, where: str, core:
                                  f"{log.name}")
     write_json(os.path.join(where, "spec.json"), {
         **entry, "minutes": minutes, "episodes": episodes, "flags": flags, "core": core,
-        "machine": _machine(), "took_s": time.perf_counter() - start,
+        "machine": _machine(), **code, "took_s": time.perf_counter() - start,
         "date": time.strftime("%Y-%m-%d %H:%M")})
 
 
@@ -588,13 +617,14 @@ def main(argv=None) -> int:
             where = os.path.join(args.out, entry["name"])
             if (args.only and entry["name"] not in args.only) or finished(where):
                 continue
-            start = time.perf_counter()
+            start, code = time.perf_counter(), code_state()
             print(f"{entry['name']}: {entry['env']}: {entry['spec']}", file=sys.stderr,
                   flush=True)
+            _warn_if_uncommitted(code)
             run_pair(entry, args.minutes, args.episodes, where, cores)
             write_json(os.path.join(where, "spec.json"), {
                 **entry, "minutes": args.minutes, "episodes": args.episodes,
-                "machine": _machine(), "took_s": time.perf_counter() - start,
+                "machine": _machine(), **code, "took_s": time.perf_counter() - start,
                 "date": time.strftime("%Y-%m-%d %H:%M")})
     text = table(suite, args.out, args.minutes, args.episodes)
     os.makedirs(args.out, exist_ok=True)

@@ -275,3 +275,39 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     # once the main run is today's too, it is the one named
     (tmp_path / first["name"] / "ours" / "config.json").write_text(json.dumps(today))
     assert todays_default_run(first, str(tmp_path), 30.0)[0] == "the default's run"
+
+
+def test_a_run_records_the_commit_and_the_uncommitted_code_it_started_on(tmp_path, capsys):
+    """A candidate once trained on an uncommitted rule in the working tree while its flags
+    said otherwise: spec.json now keeps the commit and the code files that differ from it."""
+    import subprocess
+
+    from unseen_specs import _warn_if_uncommitted, code_state
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    git("config", "user.email", "t@example.org")
+    git("config", "user.name", "t")
+    (tmp_path / "agents").mkdir()
+    (tmp_path / "agents" / "config.py").write_text("A = 1\n")
+    (tmp_path / "notes.md").write_text("x\n")
+    git("add", ".")
+    git("commit", "-qm", "first")
+    clean = code_state(tmp_path)
+    assert len(clean["commit"]) == 40 and clean["uncommitted"] == []
+    _warn_if_uncommitted(clean)
+    assert capsys.readouterr().err == ""
+    (tmp_path / "agents" / "config.py").write_text("A = 2\n")     # changed, not staged
+    (tmp_path / "agents" / "new.py").write_text("B = 1\n")        # untracked
+    (tmp_path / "notes.md").write_text("y\n")                     # outside the code: ignored
+    dirty = code_state(tmp_path)
+    assert dirty == {"commit": clean["commit"],
+                     "uncommitted": ["agents/config.py", "agents/new.py"]}
+    _warn_if_uncommitted(dirty)
+    assert "uncommitted code (agents/config.py, agents/new.py)" in capsys.readouterr().err
+    # not a repository: said, not raised
+    bare = tmp_path.parent / f"{tmp_path.name}-bare"
+    bare.mkdir()
+    assert code_state(bare) == {"commit": "unknown", "uncommitted": []}
