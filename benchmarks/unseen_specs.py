@@ -234,6 +234,14 @@ def candidate_dir(out: str, name: str) -> str:
     return os.path.join(out, "candidates", name)
 
 
+def candidate_names(out: str) -> list[str]:
+    """The candidates under ``OUT/candidates``, in the order they were first run."""
+    root = os.path.join(out, "candidates")
+    return sorted((n for n in (os.listdir(root) if os.path.isdir(root) else ())
+                   if os.path.isfile(os.path.join(root, n, "candidate.json"))),
+                  key=lambda n: (_record(os.path.join(root, n))["date"], n))
+
+
 def open_candidate(out: str, name: str, flags: list[str], why: str) -> str:
     """The candidate's directory, its ``candidate.json`` written on first use; SystemExit
     where it exists with other flags."""
@@ -308,14 +316,27 @@ def run_candidate(todo: list, minutes: float, episodes: int, where: str, cores,
             done.result()                  # a failed spec stops the benchmark, naming it
 
 
+_RUN_HEADER = ["| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
+               "of best | to SAT >= 90% (min) | machine |", "|---|---|---|---:|---|---|---|---:|---|"]
+"""The header of the tables whose rows are ours' runs (``_run_row``)."""
+
+
+def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, int]:
+    """A finished run of ours as a row of ``_RUN_HEADER``, and its best policy's SAT."""
+    result = read_ours(run_dir)
+    best, last = result["best"], result["last"]
+    holds = "yes" if best["SAT"] - last["SAT"] <= 5 else "no"
+    return (f"| {entry['name']} | {entry['env']} | {label} | {result['env_steps']:,} | "
+            f"{_cell(best)} | {_cell(last)} | {holds} | {_minutes(result['to_sat90_s'])} | "
+            f"{machine_of(os.path.dirname(run_dir))} |"), best["SAT"]
+
+
 def candidate_table(suite: list, out: str, name: str) -> str:
     """Each spec's default (the main table's ours) beside the candidate's run."""
     where = candidate_dir(out, name)
     record = _record(where)
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
-             f"Why: {record['why']}", "",
-             "| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
-             "of best | to SAT >= 90% (min) | machine |", "|---|---|---|---:|---|---|---|---:|---|"]
+             f"Why: {record['why']}", "", *_RUN_HEADER]
     counts = {"default": [0, 0], name: [0, 0]}      # specs run, specs at SAT >= 90 (best)
     for entry in suite:
         runs = (("default", os.path.join(out, entry["name"], "ours")),
@@ -325,15 +346,10 @@ def candidate_table(suite: list, out: str, name: str) -> str:
                 lines.append(f"| {entry['name']} | {entry['env']} | {label} | not run yet "
                              "| | | | | |")
                 continue
-            result = read_ours(run_dir)
-            best, last = result["best"], result["last"]
+            row, best_sat = _run_row(entry, label, run_dir)
+            lines.append(row)
             counts[label][0] += 1
-            counts[label][1] += best["SAT"] >= 90
-            holds = "yes" if best["SAT"] - last["SAT"] <= 5 else "no"
-            lines.append(f"| {entry['name']} | {entry['env']} | {label} | "
-                         f"{result['env_steps']:,} | {_cell(best)} | {_cell(last)} | {holds} | "
-                         f"{_minutes(result['to_sat90_s'])} | "
-                         f"{machine_of(os.path.dirname(run_dir))} |")
+            counts[label][1] += best_sat >= 90
     lines += ["", "; ".join(f"{label}: SAT >= 90 (best policy) on {n90} of {n} specs run"
                             for label, (n, n90) in counts.items()) + "."]
     return "\n".join(lines)
@@ -342,10 +358,7 @@ def candidate_table(suite: list, out: str, name: str) -> str:
 def every_candidate(suite: list, out: str) -> str:
     """Every candidate under ``OUT/candidates``, in the order they were first run: each
     one's table beside the default's (docs/benchmarks.md)."""
-    root = os.path.join(out, "candidates")
-    names = sorted((n for n in (os.listdir(root) if os.path.isdir(root) else ())
-                    if os.path.isfile(os.path.join(root, n, "candidate.json"))),
-                   key=lambda n: (_record(os.path.join(root, n))["date"], n))
+    names = candidate_names(out)
     if not names:
         return "No candidate run yet."
     parts = [f"### {name}\n\n{candidate_table(suite, out, name)}" for name in names]
@@ -380,18 +393,14 @@ def _same_config(run_dir: str, config: dict) -> bool:
 
 def todays_default_run(entry: dict, out: str, minutes: float) -> Optional[tuple]:
     """``(label, run_dir)`` of a finished run of ``entry`` whose config is exactly today's
-    default's: the main table's run, else a candidate's (the first run); None where none is.
+    default's: the main table's run, else a candidate's (the first candidate run that
+    matches); None where none is.
     A run is deterministic given its config and machine, so such a run is the default's run
     as it stands, whichever command made it."""
     config = default_config(entry, minutes)
     runs = [("the default's run", os.path.join(out, entry["name"], "ours"))]
-    root = os.path.join(out, "candidates")
-    if os.path.isdir(root):
-        names = sorted((n for n in os.listdir(root)
-                        if os.path.isfile(os.path.join(root, n, "candidate.json"))),
-                       key=lambda n: _record(os.path.join(root, n)).get("date", ""))
-        runs += [(f"candidate {n}", os.path.join(root, n, entry["name"], "ours"))
-                 for n in names]
+    runs += [(f"candidate {n}", os.path.join(candidate_dir(out, n), entry["name"], "ours"))
+             for n in candidate_names(out)]
     for label, run_dir in runs:
         if ours_finished(run_dir) and _same_config(run_dir, config):
             return label, run_dir
@@ -401,8 +410,7 @@ def todays_default_run(entry: dict, out: str, minutes: float) -> Optional[tuple]
 def todays_default_table(suite: list, out: str, minutes: float) -> str:
     """Per spec, the run that today's default reproduces, its scores and where it came from;
     the count at SAT >= 90 over the specs that have one."""
-    lines = ["| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
-             "of best | to SAT >= 90% (min) | machine |", "|---|---|---|---:|---|---|---|---:|---|"]
+    lines = list(_RUN_HEADER)
     have = at_90 = 0
     for entry in suite:
         found = todays_default_run(entry, out, minutes)
@@ -410,15 +418,10 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
             lines.append(f"| {entry['name']} | {entry['env']} | none with today's config | "
                          "| | | | | |")
             continue
-        label, run_dir = found
-        result = read_ours(run_dir)
-        best, last = result["best"], result["last"]
+        row, best_sat = _run_row(entry, *found)
+        lines.append(row)
         have += 1
-        at_90 += best["SAT"] >= 90
-        holds = "yes" if best["SAT"] - last["SAT"] <= 5 else "no"
-        lines.append(f"| {entry['name']} | {entry['env']} | {label} | {result['env_steps']:,} | "
-                     f"{_cell(best)} | {_cell(last)} | {holds} | "
-                     f"{_minutes(result['to_sat90_s'])} | {machine_of(os.path.dirname(run_dir))} |")
+        at_90 += best_sat >= 90
     lines += ["", f"Today's default: SAT >= 90 (best policy) on {at_90} of the {have} specs "
               f"with a run under its config ({len(suite)} in the suite). A run is today's "
               "default's where its config.json equals what the benchmark's own `jaxstl train` "
