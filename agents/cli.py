@@ -179,9 +179,9 @@ def config_from_args(args) -> tuple[SACConfig, str, bool]:
 
 
 def _say_what_spec_changed(preset: str, config: SACConfig, given: dict) -> None:
-    """``--spec`` switches two preset settings that are for the paper's specs (the spec
-    form and the unsafe termination, agents.config.config_from): said on stderr, so that
-    it is not silent."""
+    """``--spec`` switches the preset settings that are for the paper's specs (the spec
+    form, and what ends a training episode and what it is then worth:
+    agents.config.config_from): said on stderr, so that it is not silent."""
     from agents.config import is_own_model
 
     if not given.get("spec") or is_own_model(config.env):   # (a file's settings follow its spec)
@@ -189,11 +189,13 @@ def _say_what_spec_changed(preset: str, config: SACConfig, given: dict) -> None:
     preset_values = config_from(preset, config.env)
     changed = [f"{name} {getattr(config, name)!r} (the preset's: "
                f"{getattr(preset_values, name)!r})"
-               for name in ("spec_form", "terminate_when_unsafe")
+               for name in ("spec_form", "terminate_when_unsafe", "terminate_when_unsafe_from",
+                            "termination_value")
                if name not in given and getattr(config, name) != getattr(preset_values, name)]
     if changed:
         print(f"note: with --spec, {'; '.join(changed)}: the preset's settings are for the "
-              "paper's specs (pass --spec-form or --[no-]terminate-when-unsafe to choose)",
+              "paper's specs (pass --spec-form, --[no-]terminate-when-unsafe, "
+              "--terminate-when-unsafe-from or --termination-value to choose)",
               file=sys.stderr)
 
 

@@ -20,7 +20,9 @@
   unhealthy termination off (see ``_quick``).
 
 ``config_from(preset, env, **overrides)`` applies a preset's per-env rules and then the
-overrides, and validates every field, naming the culprit, before anything compiles.
+overrides, and validates every field, naming the culprit, before anything compiles. With a
+spec of your own (``spec=``) it trains that spec as written, and what ends a training
+episode follows the env (``_user_spec_termination``).
 """
 
 from __future__ import annotations
@@ -603,6 +605,44 @@ def canonical_env(name: str) -> str:
     return canonical_name(name)
 
 
+USER_SPEC_UNSAFE_FROM = 50_000
+"""With a spec of your own on Walker2d, Ant or Humanoid: the env steps of training before
+its safety part starts to end training episodes (``_user_spec_termination``)."""
+
+
+def _user_spec_termination(env: str, values: dict, overrides: dict) -> dict:
+    """What ends a training episode, and what it is then worth, for a spec of your own on a
+    benchmark env (``values``: the preset's, with ``overrides``; fields given stay as given).
+
+    A preset's termination settings are for the paper's specs, so they are replaced where
+    the preset ends episodes on gym's health check because that check is the paper's
+    safety part (Walker2d, Ant, Humanoid: ``_health_is_safety``). There your spec's own
+    safety part ends a training episode as well, from ``USER_SPEC_UNSAFE_FROM`` env steps
+    on, and a terminated episode is worth its last reward held for ever where that is
+    negative (``termination_value='absorbing'``), so that ending early never pays. On the
+    held-out suite's Walker2d and Ant specs (docs/benchmarks.md, "Tuning the default on
+    the suite": seed 0, best policies, SAT of 100) it took ant-reach from 4 to 84 and
+    ant-gentle from 0 to 80, and left walker2d-until at 93 (97) and walker2d-capped at 0:
+    the highest mean of the settings tried there (64; the old default 25, ``absorbing``
+    alone 50, whose ant-reach 96 fell to 11 on seed 1). It was chosen on seed 0. Where the
+    preset trains without a check (Hopper, HalfCheetah) it still does: there the same
+    termination took hopper-brisk from SAT 100 to 0 (training episodes of 48-59 steps
+    from 60k to 140k). Swimmer's delayed check is for its paper spec and is off.
+    """
+    out = {}
+    # gym's check is on in training (a preset's or yours) and is the paper's safety part
+    health_is_safety = _health_is_safety(env) and bool(values.get(
+        "terminate_when_unhealthy", SACConfig.terminate_when_unhealthy))
+    if "terminate_when_unsafe" not in overrides:
+        out["terminate_when_unsafe"] = health_is_safety and _model_spec_has_safety(
+            env, values.get("spec"), values.get("safety"))
+    if health_is_safety and "terminate_when_unsafe_from" not in overrides:
+        out["terminate_when_unsafe_from"] = USER_SPEC_UNSAFE_FROM
+    if health_is_safety and "termination_value" not in overrides:
+        out["termination_value"] = "absorbing"
+    return out
+
+
 def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACConfig:
     """The preset's config for ``env`` with ``overrides`` on top, validated."""
     if preset not in PRESETS:
@@ -616,8 +656,8 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
     values = {**PRESETS[preset](preset_env(env)), **overrides, "env": env}
     if overrides.get("spec") and "spec_form" not in overrides:
         values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs
-    if overrides.get("spec") and "terminate_when_unsafe" not in overrides:
-        values["terminate_when_unsafe"] = False   # so is its Swimmer safety check
+    if overrides.get("spec") and not is_own_model(env):
+        values.update(_user_spec_termination(env, values, overrides))
     if "terminate_when_unsafe" not in overrides and is_own_model(env):
         # a file of your own has no health check but its spec's safety part: a violation
         # ends the training episode (on the example cart-pole, without it the learner saw

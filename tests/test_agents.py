@@ -197,6 +197,52 @@ def test_presets():
         config_from("fast", "hopper")
 
 
+def test_a_spec_of_ones_own_ends_episodes_on_its_safety_part_where_gyms_check_is_the_papers():
+    """Walker2d, Ant, Humanoid (gym's check is the paper's safety part): your spec's safety
+    part ends training episodes from 50k steps, terminations absorbing; Hopper, HalfCheetah
+    (trained without a check) and Swimmer (its check is for its paper spec): no termination,
+    the zero value, as the presets train them."""
+    from agents.config import USER_SPEC_UNSAFE_FROM
+
+    safe = "eventually[0,30](vx > 0.5) and always[0,50](z > 0.9)"
+    for env in ("walker2d", "ant", "humanoid"):
+        config = config_from("crossq", env, spec=safe)
+        assert (config.terminate_when_unsafe, config.terminate_when_unsafe_from,
+                config.termination_value) == (True, USER_SPEC_UNSAFE_FROM, "absorbing"), env
+        assert config.terminate_when_unhealthy, env   # gym's own check stays on
+        # the paper's spec keeps the preset's settings
+        paper = config_from("crossq", env)
+        assert (paper.terminate_when_unsafe, paper.termination_value) == (False, "zero"), env
+    assert USER_SPEC_UNSAFE_FROM == 50_000
+    # no safety part: nothing of it can end an episode, but gym's check still does, and
+    # what that termination is worth is the absorbing value
+    reach = config_from("crossq", "walker2d", spec="eventually[0,30](vx > 0.5)")
+    assert (reach.terminate_when_unsafe, reach.terminate_when_unsafe_from,
+            reach.termination_value) == (False, 0, "absorbing")
+    for env, spec in (("hopper", "eventually[0,15](v > 1) and always[0,20](z > 0.8)"),
+                      ("halfcheetah", "eventually[0,10](v > 2) and always[0,20](abs(a) < 0.5)"),
+                      ("swimmer", "eventually[0,15](vx > 0.2) and always[0,20](abs(a1) < 1)")):
+        config = config_from("crossq", env, spec=spec)
+        assert (config.terminate_when_unsafe, config.terminate_when_unsafe_from,
+                config.termination_value) == (False, 0, "zero"), env
+    # a field given stays as given
+    given = config_from("crossq", "ant", spec=safe, terminate_when_unsafe=False,
+                        termination_value="zero")
+    assert (given.terminate_when_unsafe, given.termination_value) == (False, "zero")
+    assert config_from("crossq", "ant", spec=safe,
+                       terminate_when_unsafe_from=10_000).terminate_when_unsafe_from == 10_000
+    assert config_from("crossq", "hopper", spec=safe.replace("vx", "v"),
+                       terminate_when_unsafe=True).terminate_when_unsafe
+    # gym's check off (quick trains without it, or by hand): neither is switched on
+    for off in (config_from("quick", "walker2d", spec=safe),
+                config_from("crossq", "ant", spec=safe, terminate_when_unhealthy=False)):
+        assert not off.terminate_when_unhealthy
+        assert (off.terminate_when_unsafe, off.termination_value) == (False, "zero")
+    # a spec that does not parse is refused naming it, before anything is built
+    with pytest.raises(ConfigError, match="always"):
+        config_from("crossq", "walker2d", spec="eventually[0,5](vx > 1) and always[0,5](z >)")
+
+
 def test_memory_check_refuses_before_building(monkeypatch):
     from agents import train as run
 

@@ -558,6 +558,20 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
     err = capsys.readouterr().err
     assert "note: with --spec, spec_form 'as-written' (the preset's: 'as-coded')" in err
     assert "terminate_when_unsafe False (the preset's: True)" in err
+    assert "termination_value" not in err          # Swimmer has no gym check to end on
+    args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
+                                      "eventually[0,5](vx > 0.5) and always[0,5](z > 0.9)"])
+    assert config_from_args(args)[0].termination_value == "absorbing"
+    err = capsys.readouterr().err
+    for said in ("terminate_when_unsafe True (the preset's: False)",
+                 "terminate_when_unsafe_from 50000 (the preset's: 0)",
+                 "termination_value 'absorbing' (the preset's: 'zero')"):
+        assert said in err
+    args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
+                                      "eventually[0,5](vx > 0.5) and always[0,5](z > 0.9)",
+                                      "--termination-value", "zero"])
+    assert config_from_args(args)[0].termination_value == "zero"
+    assert "termination_value" not in capsys.readouterr().err   # given: stays, not said
 
 
 def test_ctrl_c_in_compare_names_the_command_that_resumes_it(tmp_path, capsys, monkeypatch):
