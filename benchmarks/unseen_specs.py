@@ -381,51 +381,79 @@ def default_config(entry: dict, minutes: float) -> dict:
     return config.to_dict()
 
 
-def _same_config(run_dir: str, config: dict) -> bool:
+def _same_config(run_dir: str, config: dict, but=("seeds",)) -> bool:
+    """Whether the run's config.json holds ``config``, the fields ``but`` aside."""
     from agents.rundir import RunDirError, load_config
 
     try:
         was = load_config(run_dir).to_dict()
     except (RunDirError, OSError, TypeError, ValueError):
         return False
-    return all(was.get(k) == v for k, v in config.items() if k != "seeds")
+    return all(was.get(k) == v for k, v in config.items() if k not in but)
 
 
-def todays_default_run(entry: dict, out: str, minutes: float) -> Optional[tuple]:
-    """``(label, run_dir)`` of a finished run of ``entry`` whose config is exactly today's
-    default's: the main table's run, else a candidate's (the first candidate run that
-    matches); None where none is.
+def _run_seed(run_dir: str) -> int:
+    with open(os.path.join(run_dir, "config.json")) as fh:
+        return int(json.load(fh)["seed"])
+
+
+CHOSEN_ON_SEED = 0
+"""The seed whose runs every setting of the default was chosen on (each spec's main-table
+run and every candidate's run but those that say otherwise in their flags). Runs of today's
+default on other seeds are its held-out measure."""
+
+
+def todays_default_runs(entry: dict, out: str, minutes: float) -> dict:
+    """``{seed: (label, run_dir)}``: per seed, a finished run of ``entry`` whose config is
+    exactly today's default's but for the seed: the main table's run, else a candidate's
+    (the first candidate run that matches).
     A run is deterministic given its config and machine, so such a run is the default's run
     as it stands, whichever command made it."""
     config = default_config(entry, minutes)
     runs = [("the default's run", os.path.join(out, entry["name"], "ours"))]
     runs += [(f"candidate {n}", os.path.join(candidate_dir(out, n), entry["name"], "ours"))
              for n in candidate_names(out)]
+    found = {}
     for label, run_dir in runs:
-        if ours_finished(run_dir) and _same_config(run_dir, config):
-            return label, run_dir
-    return None
+        if ours_finished(run_dir) and _same_config(run_dir, config, but=("seeds", "seed")):
+            found.setdefault(_run_seed(run_dir), (label, run_dir))
+    return dict(sorted(found.items()))
+
+
+def todays_default_run(entry: dict, out: str, minutes: float) -> Optional[tuple]:
+    """``(label, run_dir)`` of today's default's run of ``entry`` on the seed it was tuned
+    on (``todays_default_runs``); None where none is."""
+    return todays_default_runs(entry, out, minutes).get(
+        default_config(entry, minutes)["seed"])
 
 
 def todays_default_table(suite: list, out: str, minutes: float) -> str:
-    """Per spec, the run that today's default reproduces, its scores and where it came from;
-    the count at SAT >= 90 over the specs that have one."""
+    """Per spec and seed, the run that today's default reproduces, its scores and where it
+    came from; per seed, the count at SAT >= 90 over the specs that have one, the seed the
+    settings were chosen on apart from the held-out ones."""
     lines = list(_RUN_HEADER)
-    have = at_90 = 0
+    counts = {}                                   # seed: [specs with a run, at SAT >= 90]
     for entry in suite:
-        found = todays_default_run(entry, out, minutes)
-        if found is None:
+        found = todays_default_runs(entry, out, minutes)
+        if not found:
             lines.append(f"| {entry['name']} | {entry['env']} | none with today's config | "
                          "| | | | | |")
             continue
-        row, best_sat = _run_row(entry, *found)
-        lines.append(row)
-        have += 1
-        at_90 += best_sat >= 90
-    lines += ["", f"Today's default: SAT >= 90 (best policy) on {at_90} of the {have} specs "
-              f"with a run under its config ({len(suite)} in the suite). A run is today's "
-              "default's where its config.json equals what the benchmark's own `jaxstl train` "
-              "command gives now."]
+        for seed, (label, run_dir) in found.items():
+            row, best_sat = _run_row(entry, f"{label}, seed {seed}", run_dir)
+            lines.append(row)
+            count = counts.setdefault(seed, [0, 0])
+            count[0] += 1
+            count[1] += best_sat >= 90
+    said = []
+    for seed, (have, at_90) in sorted(counts.items()):
+        kind = ("the seed its settings were chosen on" if seed == CHOSEN_ON_SEED
+                else "held out")
+        said.append(f"seed {seed} ({kind}): SAT >= 90 (best policy) on {at_90} of the "
+                    f"{have} specs with a run")
+    lines += ["", f"Today's default, {'; '.join(said) or 'no run yet'} ({len(suite)} in the "
+              "suite). A run is today's default's where its config.json equals what the "
+              "benchmark's own `jaxstl train` command gives now, but for the seed."]
     return "\n".join(lines)
 
 
