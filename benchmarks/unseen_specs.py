@@ -57,6 +57,8 @@ import time
 import tomllib
 from typing import Optional
 
+import numpy as np
+
 from _common import ROOT, write_readme_section
 from jaxstl.atomic import write_json, write_text
 
@@ -454,7 +456,49 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
     lines += ["", f"Today's default, {'; '.join(said) or 'no run yet'} ({len(suite)} in the "
               "suite). A run is today's default's where its config.json equals what the "
               "benchmark's own `jaxstl train` command gives now, but for the seed."]
+    over_seeds = seeds_table(suite, out, minutes)
+    if over_seeds:
+        lines += ["", over_seeds]
     return "\n".join(lines)
+
+
+def episode_sat(run_dir: str, which: str) -> np.ndarray:
+    """Per episode, 1.0 where the run's ``which`` policy satisfied the safety part, from its
+    evaluation.csv (the random policy's rows left out)."""
+    from agents.rundir import evaluation_file
+
+    with open(evaluation_file(run_dir, which, "evaluation.csv"), newline="") as fh:
+        return np.array([float(r["SAT"]) for r in csv.DictReader(fh)
+                         if r["semantics"] != "random"])
+
+
+def _interval_cell(per_seed: list) -> str:
+    from intervals import bootstrap_interval
+
+    mean, low, high = (100 * v for v in bootstrap_interval(per_seed))
+    return f"{mean:.0f} [{low:.0f}, {high:.0f}]"
+
+
+def seeds_table(suite: list, out: str, minutes: float) -> str:
+    """Per spec with today's default run on two seeds or more: SAT of the best and the last
+    policy, the mean over seeds with its 95% two-stage bootstrap interval (seeds, then each
+    seed's episodes: benchmarks/intervals.py); '' where no spec has two."""
+    from intervals import LEVEL
+
+    lines = [f"| spec | seeds | SAT best: mean over seeds [{LEVEL:.0%} interval] | "
+             "SAT last: mean [interval] |", "|---|---|---|---|"]
+    for entry in suite:
+        found = todays_default_runs(entry, out, minutes)
+        if len(found) < 2:
+            continue
+        cells = [_interval_cell([episode_sat(run_dir, which) for _, run_dir in found.values()])
+                 for which in ("best", "last")]
+        lines.append(f"| {entry['name']} | {', '.join(map(str, found))} | {cells[0]} | "
+                     f"{cells[1]} |")
+    if len(lines) == 2:
+        return ""
+    return "\n".join(lines + ["", "With two seeds the interval over seeds is the "
+                               "bootstrap's: it reaches from about one seed's value to the other's."])
 
 
 def _first_at_90(curve: dict) -> tuple:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 
 import pytest
@@ -91,6 +92,11 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None):
         (ours / f"eval-{which}" / "evaluation.json").write_text(json.dumps({"results": {
             "sss/seed0": {"SAT": {"count": sat}, "DC": {"mean": 3.5}, "MoS": {"mean": 0.1},
                           "env_steps": 9000}, "random": {}}}))
+        with open(ours / f"eval-{which}" / "evaluation.csv", "w", newline="") as fh:
+            writer = csv.writer(fh)       # 100 episodes, the first `sat` of them satisfied
+            writer.writerow(["semantics", "seed", "episode", "SAT"])
+            writer.writerows([["sss", 0, i, float(i < sat)] for i in range(100)]
+                             + [["random", "", i, 1.0] for i in range(100)])
     (ours / "config.json").write_text(json.dumps(config or {"env": "hopper"}))
     with open(ours / "metrics.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
@@ -287,6 +293,15 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     assert ("seed 0 (the seed its settings were chosen on): SAT >= 90 (best policy) on 1 of "
             "the 1 specs with a run; seed 1 (held out): SAT >= 90 (best policy) on 0 of the 1 "
             "specs with a run") in text
+    # over the two seeds: the mean of 95 and 70 with its two-stage bootstrap interval,
+    # which reaches from about one seed's value to the other's
+    from unseen_specs import episode_sat
+
+    assert episode_sat(os.path.join(held, first["name"], "ours"), "best").sum() == 70
+    row = next(line for line in text.splitlines() if line.startswith(f"| {first['name']} | 0, 1 |"))
+    mean, low, high = (float(v) for v in re.findall(r"(\d+) \[(\d+), (\d+)\]", row)[0])
+    assert mean == 82 and 55 < low < 72 and 93 < high <= 100
+    assert f"| {second['name']} | 0, 1 |" not in text           # one seed: no interval
     # once the main run is today's too, it is the one named
     (tmp_path / first["name"] / "ours" / "config.json").write_text(json.dumps(today))
     assert todays_default_run(first, str(tmp_path), 30.0)[0] == "the default's run"
