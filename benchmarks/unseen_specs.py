@@ -383,20 +383,14 @@ def default_config(entry: dict, minutes: float) -> dict:
     return config.to_dict()
 
 
-def _same_config(run_dir: str, config: dict, but=("seeds",)) -> bool:
-    """Whether the run's config.json holds ``config``, the fields ``but`` aside."""
+def _saved_config(run_dir: str) -> Optional[dict]:
+    """The run's config.json as a config, None where it holds none."""
     from agents.rundir import RunDirError, load_config
 
     try:
-        was = load_config(run_dir).to_dict()
+        return load_config(run_dir).to_dict()
     except (RunDirError, OSError, TypeError, ValueError):
-        return False
-    return all(was.get(k) == v for k, v in config.items() if k not in but)
-
-
-def _run_seed(run_dir: str) -> int:
-    with open(os.path.join(run_dir, "config.json")) as fh:
-        return int(json.load(fh)["seed"])
+        return None
 
 
 CHOSEN_ON_SEED = 0
@@ -417,16 +411,17 @@ def todays_default_runs(entry: dict, out: str, minutes: float) -> dict:
              for n in candidate_names(out)]
     found = {}
     for label, run_dir in runs:
-        if ours_finished(run_dir) and _same_config(run_dir, config, but=("seeds", "seed")):
-            found.setdefault(_run_seed(run_dir), (label, run_dir))
+        was = _saved_config(run_dir) if ours_finished(run_dir) else None
+        if was is not None and all(was.get(k) == v for k, v in config.items()
+                                   if k not in ("seeds", "seed")):
+            found.setdefault(was["seed"], (label, run_dir))
     return dict(sorted(found.items()))
 
 
 def todays_default_run(entry: dict, out: str, minutes: float) -> Optional[tuple]:
     """``(label, run_dir)`` of today's default's run of ``entry`` on the seed it was tuned
     on (``todays_default_runs``); None where none is."""
-    return todays_default_runs(entry, out, minutes).get(
-        default_config(entry, minutes)["seed"])
+    return todays_default_runs(entry, out, minutes).get(CHOSEN_ON_SEED)
 
 
 def todays_default_table(suite: list, out: str, minutes: float) -> str:
@@ -435,8 +430,8 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
     settings were chosen on apart from the held-out ones."""
     lines = list(_RUN_HEADER)
     counts = {}                                   # seed: [specs with a run, at SAT >= 90]
-    for entry in suite:
-        found = todays_default_runs(entry, out, minutes)
+    runs = [(entry, todays_default_runs(entry, out, minutes)) for entry in suite]
+    for entry, found in runs:
         if not found:
             lines.append(f"| {entry['name']} | {entry['env']} | none with today's config | "
                          "| | | | | |")
@@ -456,7 +451,7 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
     lines += ["", f"Today's default, {'; '.join(said) or 'no run yet'} ({len(suite)} in the "
               "suite). A run is today's default's where its config.json equals what the "
               "benchmark's own `jaxstl train` command gives now, but for the seed."]
-    over_seeds = seeds_table(suite, out, minutes)
+    over_seeds = seeds_table(runs)
     if over_seeds:
         lines += ["", over_seeds]
     return "\n".join(lines)
@@ -479,16 +474,16 @@ def _interval_cell(per_seed: list) -> str:
     return f"{mean:.0f} [{low:.0f}, {high:.0f}]"
 
 
-def seeds_table(suite: list, out: str, minutes: float) -> str:
-    """Per spec with today's default run on two seeds or more: SAT of the best and the last
-    policy, the mean over seeds with its 95% two-stage bootstrap interval (seeds, then each
-    seed's episodes: benchmarks/intervals.py); '' where no spec has two."""
+def seeds_table(runs: list) -> str:
+    """Per spec of ``runs`` (``(entry, todays_default_runs(entry, ...))`` pairs) with today's
+    default run on two seeds or more: SAT of the best and the last policy, the mean over
+    seeds with its 95% two-stage bootstrap interval (seeds, then each seed's episodes:
+    benchmarks/intervals.py); '' where no spec has two."""
     from intervals import LEVEL
 
     lines = [f"| spec | seeds | SAT best: mean over seeds [{LEVEL:.0%} interval] | "
              "SAT last: mean [interval] |", "|---|---|---|---|"]
-    for entry in suite:
-        found = todays_default_runs(entry, out, minutes)
+    for entry, found in runs:
         if len(found) < 2:
             continue
         cells = [_interval_cell([episode_sat(run_dir, which) for _, run_dir in found.values()])
