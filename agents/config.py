@@ -468,7 +468,7 @@ def describe_training(config: SACConfig) -> str:
         parts.append("gym's termination on in training")
     if config.solver:
         parts.append(f"MJX solver {describe_solver(config.solver)}")
-    if config.ant_model != SACConfig.ant_model:
+    if config.env == "ant":   # always said: the preset's model changed between Ant's runs
         parts.append(f"Ant model {config.ant_model}")
     if config.terminate_when_unsafe:
         parts.append("episodes ended at a safety violation in training"

@@ -319,6 +319,9 @@ def test_describe_training_names_what_differs_from_the_defaults():
     assert ant.endswith("gym's termination on in training, MJX solver 4 iterations, 20 "
                         "line-search steps, Ant model gym-start, training episodes of 200 "
                         "steps, scored ones of 1,000")
+    # Ant's model is said even where it is the plain default, as it is not the preset's
+    brax = describe_training(config_from("crossq", "ant", ant_model="brax"))
+    assert brax.endswith("20 line-search steps, Ant model brax")
 
 
 def test_crossq_preset():
