@@ -643,6 +643,27 @@ def _user_spec_termination(env: str, values: dict, overrides: dict) -> dict:
     return out
 
 
+USER_SPEC_STEPS = 1_000_000
+"""With a spec of your own and a time budget, the env steps a run may take at most: the
+paper's SAC budget (``_user_spec_steps``)."""
+
+
+def _user_spec_steps(values: dict, overrides: dict) -> dict:
+    """How far a run on a spec of your own trains where you gave a time budget and no env
+    steps (``values``: the preset's, with ``overrides``): up to ``USER_SPEC_STEPS`` (a
+    preset's larger count stays), so that the budget ends it, not the preset's step count.
+
+    A preset's step count is there so that the paper's table does not depend on the
+    machine; with a budget the run already does, and the preset's count stopped the
+    held-out suite's runs well inside their 30 minutes with SAT still rising
+    (docs/benchmarks.md, "Tuning the default on the suite", candidate ``budget-seed1``).
+    """
+    if "total_steps" in overrides or not values.get("time_budget_min"):
+        return {}
+    return {"total_steps": max(int(values.get("total_steps", SACConfig.total_steps)),
+                               USER_SPEC_STEPS)}
+
+
 def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACConfig:
     """The preset's config for ``env`` with ``overrides`` on top, validated."""
     if preset not in PRESETS:
@@ -658,6 +679,8 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
         values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs
     if overrides.get("spec") and not is_own_model(env):
         values.update(_user_spec_termination(env, values, overrides))
+    if overrides.get("spec"):
+        values.update(_user_spec_steps(values, overrides))
     if "terminate_when_unsafe" not in overrides and is_own_model(env):
         # a file of your own has no health check but its spec's safety part: a violation
         # ends the training episode (on the example cart-pole, without it the learner saw

@@ -197,6 +197,32 @@ def test_presets():
         config_from("fast", "hopper")
 
 
+def test_a_spec_of_ones_own_with_a_time_budget_trains_until_the_budget_ends():
+    """With --spec and --time-budget-min and no --steps, the budget ends the run: its step
+    limit is USER_SPEC_STEPS (a preset's larger count stays); otherwise the preset's."""
+    from agents.config import USER_SPEC_STEPS
+
+    spec = "eventually[0,30](vx > 0.5) and always[0,50](z > 0.9)"
+    assert USER_SPEC_STEPS == 1_000_000
+    for env, preset_steps in (("walker2d", 150_000), ("ant", 200_000)):
+        assert config_from("crossq", env).total_steps == preset_steps
+        budget = config_from("crossq", env, spec=spec, time_budget_min=30)
+        assert budget.total_steps == USER_SPEC_STEPS, env
+        assert budget.replay_capacity == 1_000_000     # the preset's buffer, now filled
+        # no budget: the preset's count, which keeps a run the same on any machine
+        assert config_from("crossq", env, spec=spec).total_steps == preset_steps, env
+        # steps given: as given, budget or not
+        assert config_from("crossq", env, spec=spec, time_budget_min=30,
+                           total_steps=300_000).total_steps == 300_000, env
+        # the paper's spec with a budget: the preset's count (its table's runs)
+        assert config_from("crossq", env, time_budget_min=30).total_steps == preset_steps
+    assert config_from("crossq", "hopper", spec="eventually[0,15](v > 1)",
+                       time_budget_min=30).total_steps == USER_SPEC_STEPS
+    # a preset that already trains longer keeps its count (the paper's Humanoid: 2M)
+    assert config_from("paper", "humanoid", spec=spec, time_budget_min=30).total_steps == (
+        2_000_000)
+
+
 def test_a_spec_of_ones_own_ends_episodes_on_its_safety_part_where_gyms_check_is_the_papers():
     """Walker2d, Ant, Humanoid (gym's check is the paper's safety part): your spec's safety
     part ends training episodes from 50k steps, terminations absorbing; Hopper, HalfCheetah

@@ -572,6 +572,11 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
                                       "--termination-value", "zero"])
     assert config_from_args(args)[0].termination_value == "zero"
     assert "termination_value" not in capsys.readouterr().err   # given: stays, not said
+    assert "total_steps" not in err                # no time budget: the preset's count
+    args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
+                                      "eventually[0,5](vx > 0.5)", "--time-budget-min", "30"])
+    assert config_from_args(args)[0].total_steps == 1_000_000
+    assert "total_steps 1000000 (the preset's: 150000)" in capsys.readouterr().err
 
 
 def test_ctrl_c_in_compare_names_the_command_that_resumes_it(tmp_path, capsys, monkeypatch):
