@@ -393,10 +393,11 @@ def _saved_config(run_dir: str) -> Optional[dict]:
         return None
 
 
-CHOSEN_ON_SEED = 0
-"""The seed whose runs every setting of the default was chosen on (each spec's main-table
-run and every candidate's run but those that say otherwise in their flags). Runs of today's
-default on other seeds are its held-out measure."""
+CHOSEN_ON_SEEDS = (0, 1)
+"""The seeds whose runs chose a setting of the default: seed 0 every setting but one (each
+spec's main-table run and every candidate's run whose flags name no seed), seed 1 the
+time budget's rule for a spec of one's own (candidate ``budget-seed1``, Walker2d). Runs of
+today's default on other seeds are its held-out measure."""
 
 
 def todays_default_runs(entry: dict, out: str, minutes: float) -> dict:
@@ -418,10 +419,10 @@ def todays_default_runs(entry: dict, out: str, minutes: float) -> dict:
     return dict(sorted(found.items()))
 
 
-def todays_default_run(entry: dict, out: str, minutes: float) -> Optional[tuple]:
-    """``(label, run_dir)`` of today's default's run of ``entry`` on the seed it was tuned
-    on (``todays_default_runs``); None where none is."""
-    return todays_default_runs(entry, out, minutes).get(CHOSEN_ON_SEED)
+def todays_default_run(entry: dict, out: str, minutes: float, seed: int = 0) -> Optional[tuple]:
+    """``(label, run_dir)`` of today's default's run of ``entry`` on ``seed``
+    (``todays_default_runs``); None where none is."""
+    return todays_default_runs(entry, out, minutes).get(seed)
 
 
 def todays_default_table(suite: list, out: str, minutes: float) -> str:
@@ -444,7 +445,7 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
             count[1] += best_sat >= 90
     said = []
     for seed, (have, at_90) in sorted(counts.items()):
-        kind = ("the seed its settings were chosen on" if seed == CHOSEN_ON_SEED
+        kind = ("a seed its settings were chosen on" if seed in CHOSEN_ON_SEEDS
                 else "held out")
         said.append(f"seed {seed} ({kind}): SAT >= 90 (best policy) on {at_90} of the "
                     f"{have} specs with a run")

@@ -274,34 +274,35 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
                last_sat=99, config={"env": second["env"]})
     assert todays_default_run(second, str(tmp_path), 30.0) is None
     # a run of today's config on another seed is its held-out measure, counted apart
-    held = open_candidate(str(tmp_path), "held-out", ["--seed", "1"], "why")
+    held = open_candidate(str(tmp_path), "held-out", ["--seed", "2"], "why")
     _fake_pair(tmp_path / held / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=70,
-               last_sat=70, config={**today, "seed": 1})
+               last_sat=70, config={**today, "seed": 2})
     _fake_pair(tmp_path / held / second["name"], ours_sat=[1.0], peer_sat=[1], best_sat=90,
-               last_sat=90, config={**default_config(second, 30.0), "seed": 1, "n_step": 1})
+               last_sat=90, config={**default_config(second, 30.0), "seed": 2, "n_step": 1})
     assert todays_default_runs(first, str(tmp_path), 30.0) == {
         0: ("candidate fix", os.path.join(where, first["name"], "ours")),
-        1: ("candidate held-out", os.path.join(held, first["name"], "ours"))}
+        2: ("candidate held-out", os.path.join(held, first["name"], "ours"))}
     assert todays_default_run(first, str(tmp_path), 30.0)[0] == "candidate fix"
+    assert todays_default_run(first, str(tmp_path), 30.0, seed=2)[0] == "candidate held-out"
     assert todays_default_runs(second, str(tmp_path), 30.0) == {}   # n_step differs
     text = todays_default_table(suite, str(tmp_path), 30.0)
     assert (f"| {first['name']} | {first['env']} | candidate fix, seed 0 | 1,000 | 95 / 3.5 | "
             "94 / 3.5 | yes | 1.0 | not recorded |") in text
-    assert (f"| {first['name']} | {first['env']} | candidate held-out, seed 1 | 1,000 | "
+    assert (f"| {first['name']} | {first['env']} | candidate held-out, seed 2 | 1,000 | "
             "70 / 3.5 | 70 / 3.5 | yes | 1.0 | not recorded |") in text
     assert f"| {second['name']} | {second['env']} | none with today's config |" in text
-    assert ("seed 0 (the seed its settings were chosen on): SAT >= 90 (best policy) on 1 of "
-            "the 1 specs with a run; seed 1 (held out): SAT >= 90 (best policy) on 0 of the 1 "
+    assert ("seed 0 (a seed its settings were chosen on): SAT >= 90 (best policy) on 1 of "
+            "the 1 specs with a run; seed 2 (held out): SAT >= 90 (best policy) on 0 of the 1 "
             "specs with a run") in text
     # over the two seeds: the mean of 95 and 70 with its two-stage bootstrap interval,
     # which reaches from about one seed's value to the other's
     from unseen_specs import episode_sat
 
     assert episode_sat(os.path.join(held, first["name"], "ours"), "best").sum() == 70
-    row = next(line for line in text.splitlines() if line.startswith(f"| {first['name']} | 0, 1 |"))
+    row = next(line for line in text.splitlines() if line.startswith(f"| {first['name']} | 0, 2 |"))
     mean, low, high = (float(v) for v in re.findall(r"(\d+) \[(\d+), (\d+)\]", row)[0])
     assert mean == 82 and 55 < low < 72 and 93 < high <= 100
-    assert f"| {second['name']} | 0, 1 |" not in text           # one seed: no interval
+    assert f"| {second['name']} | 0, 2 |" not in text           # one seed: no interval
     # once the main run is today's too, it is the one named
     (tmp_path / first["name"] / "ours" / "config.json").write_text(json.dumps(today))
     assert todays_default_run(first, str(tmp_path), 30.0)[0] == "the default's run"
