@@ -654,9 +654,15 @@ def _user_spec_steps(values: dict, overrides: dict) -> dict:
     preset's larger count stays), so that the budget ends it, not the preset's step count.
 
     A preset's step count is there so that the paper's table does not depend on the
-    machine; with a budget the run already does, and the preset's count stopped the
-    held-out suite's runs well inside their 30 minutes with SAT still rising
-    (docs/benchmarks.md, "Tuning the default on the suite", candidate ``budget-seed1``).
+    machine; with a budget the run already does. On the held-out suite the preset's count
+    stopped runs well inside their 30 minutes (Walker2d's 150k in 16.4-16.5 minutes on
+    seed 1) with SAT still rising; with this rule the same runs (the same first 150k
+    steps, row for row) went on to 215k and 235k env steps, and their best policies'
+    SAT rose from 76 to 98 (walker2d-until) and from 89 to 99 (walker2d-capped; last
+    policies 76 -> 78 and 97 -> 99): docs/benchmarks.md, "Tuning the default on the
+    suite", candidate ``budget-seed1``. Chosen on those two seed-1 runs; Hopper, Ant and
+    HalfCheetah have not been run under it. Its cost: the replay buffer fills to the
+    preset's ``buffer_size`` (1M transitions, 0.08-0.17 GiB on the suite's envs).
     """
     if "total_steps" in overrides or not values.get("time_budget_min"):
         return {}
