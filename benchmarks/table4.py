@@ -413,9 +413,9 @@ MEASURED = {
         ("The Ant run of seed 0 (`results/ant-brax-model`) trained on Brax's model, not "
          "gymnasium's Ant-v5 (the preset's `gym-start` came after it). Brax's model starts "
          "the torso at 0.55 m with the ankles bent (Ant-v5: 0.75 m, every joint at 0), and "
-         "only its four feet touch the floor. Standing still breaks the safety part within 50 steps in 128-135 of 1000 "
-         "resets (the torso sinks through the floor), against 0 of 1000 in Ant-v5 and in "
-         "gymnasium's model under MJX (`gym:ant`)",
+         "only its four feet touch the floor. Standing still breaks the safety part within "
+         "50 steps in 128-135 of 1000 resets (the torso sinks through the floor), against 0 "
+         "of 1000 in Ant-v5 and in gymnasium's model under MJX (`gym:ant`)",
          "benchmarks/results/reset_states.json"),
         ("Trained on Brax's Ant file with Ant-v5's start pose and floor contacts (`--ant-model "
          "gym-start`), the SSS seed-0 run of the preset (30 minutes, 195k env steps) "

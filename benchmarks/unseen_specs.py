@@ -493,8 +493,8 @@ def seeds_table(runs: list) -> str:
                      f"{cells[1]} |")
     if len(lines) == 2:
         return ""
-    return "\n".join(lines + ["", "With two seeds the interval over seeds is the "
-                               "bootstrap's: it reaches from about one seed's value to the other's."])
+    return "\n".join(lines + ["", "With two seeds the interval over seeds is the bootstrap's: "
+                               "it reaches from about one seed's value to the other's."])
 
 
 def _first_at_90(curve: dict) -> tuple:

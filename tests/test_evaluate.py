@@ -567,12 +567,12 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
                  "terminate_when_unsafe_from 50000 (the preset's: 0)",
                  "termination_value 'absorbing' (the preset's: 'zero')"):
         assert said in err
+    assert "total_steps" not in err                # no time budget: the preset's count
     args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
                                       "eventually[0,5](vx > 0.5) and always[0,5](z > 0.9)",
                                       "--termination-value", "zero"])
     assert config_from_args(args)[0].termination_value == "zero"
     assert "termination_value" not in capsys.readouterr().err   # given: stays, not said
-    assert "total_steps" not in err                # no time budget: the preset's count
     args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
                                       "eventually[0,5](vx > 0.5)", "--time-budget-min", "30"])
     assert config_from_args(args)[0].total_steps == 1_000_000
