@@ -681,11 +681,11 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
                               f"{', '.join(sorted(fields))}")
     env = canonical_env(env)
     values = {**PRESETS[preset](preset_env(env)), **overrides, "env": env}
-    if overrides.get("spec") and "spec_form" not in overrides:
-        values["spec_form"] = "as-written"   # a preset's as-coded default is for the paper's specs
-    if overrides.get("spec") and not is_own_model(env):
-        values.update(_user_spec_termination(env, values, overrides))
-    if overrides.get("spec"):
+    if overrides.get("spec"):            # a spec of one's own, not the paper's
+        if "spec_form" not in overrides:
+            values["spec_form"] = "as-written"  # a preset's as-coded form is for the paper's specs
+        if not is_own_model(env):
+            values.update(_user_spec_termination(env, values, overrides))
         values.update(_user_spec_steps(values, overrides))
     if "terminate_when_unsafe" not in overrides and is_own_model(env):
         # a file of your own has no health check but its spec's safety part: a violation

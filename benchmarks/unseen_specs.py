@@ -419,12 +419,6 @@ def todays_default_runs(entry: dict, out: str, minutes: float) -> dict:
     return dict(sorted(found.items()))
 
 
-def todays_default_run(entry: dict, out: str, minutes: float, seed: int = 0) -> Optional[tuple]:
-    """``(label, run_dir)`` of today's default's run of ``entry`` on ``seed``
-    (``todays_default_runs``); None where none is."""
-    return todays_default_runs(entry, out, minutes).get(seed)
-
-
 def todays_default_table(suite: list, out: str, minutes: float) -> str:
     """Per spec and seed, the run that today's default reproduces, its scores and where it
     came from; per seed, the count at SAT >= 90 over the specs that have one, the seed the

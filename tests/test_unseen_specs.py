@@ -252,8 +252,11 @@ def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypat
 def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     """The "after" table: per spec, the finished run (the main table's, else a candidate's)
     whose config.json is exactly what the benchmark's own train command gives today."""
-    from unseen_specs import (default_config, open_candidate, todays_default_run,
-                              todays_default_runs, todays_default_table)
+    from unseen_specs import (default_config, open_candidate, todays_default_runs,
+                              todays_default_table)
+
+    def todays_default_run(entry, minutes, seed=0):
+        return todays_default_runs(entry, str(tmp_path), minutes).get(seed)
 
     suite = load_suite()
     first, second = suite[0], suite[1]
@@ -266,13 +269,13 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     where = open_candidate(str(tmp_path), "fix", ["--n-step", "3"], "why")
     _fake_pair(tmp_path / where / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=95,
                last_sat=94, config=today)
-    assert todays_default_run(first, str(tmp_path), 30.0) == \
+    assert todays_default_run(first, 30.0) == \
         ("candidate fix", os.path.join(where, first["name"], "ours"))
     # another budget is another config; a run without a full config matches nothing
-    assert todays_default_run(first, str(tmp_path), 20.0) is None
+    assert todays_default_run(first, 20.0) is None
     _fake_pair(tmp_path / second["name"], ours_sat=[1.0], peer_sat=[1], best_sat=99,
                last_sat=99, config={"env": second["env"]})
-    assert todays_default_run(second, str(tmp_path), 30.0) is None
+    assert todays_default_run(second, 30.0) is None
     # a run of today's config on another seed is its held-out measure, counted apart
     held = open_candidate(str(tmp_path), "held-out", ["--seed", "2"], "why")
     _fake_pair(tmp_path / held / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=70,
@@ -282,8 +285,8 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     assert todays_default_runs(first, str(tmp_path), 30.0) == {
         0: ("candidate fix", os.path.join(where, first["name"], "ours")),
         2: ("candidate held-out", os.path.join(held, first["name"], "ours"))}
-    assert todays_default_run(first, str(tmp_path), 30.0)[0] == "candidate fix"
-    assert todays_default_run(first, str(tmp_path), 30.0, seed=2)[0] == "candidate held-out"
+    assert todays_default_run(first, 30.0)[0] == "candidate fix"
+    assert todays_default_run(first, 30.0, seed=2)[0] == "candidate held-out"
     assert todays_default_runs(second, str(tmp_path), 30.0) == {}   # n_step differs
     text = todays_default_table(suite, str(tmp_path), 30.0)
     assert (f"| {first['name']} | {first['env']} | candidate fix, seed 0 | 1,000 | 95 / 3.5 | "
@@ -305,7 +308,7 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     assert f"| {second['name']} | 0, 2 |" not in text           # one seed: no interval
     # once the main run is today's too, it is the one named
     (tmp_path / first["name"] / "ours" / "config.json").write_text(json.dumps(today))
-    assert todays_default_run(first, str(tmp_path), 30.0)[0] == "the default's run"
+    assert todays_default_run(first, 30.0)[0] == "the default's run"
 
 
 def test_a_run_records_the_commit_and_the_uncommitted_code_it_started_on(tmp_path, capsys):
