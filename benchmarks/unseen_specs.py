@@ -318,19 +318,29 @@ def run_candidate(todo: list, minutes: float, episodes: int, where: str, cores,
             done.result()                  # a failed spec stops the benchmark, naming it
 
 
-_RUN_HEADER = ["| spec | env | run | env steps | SAT / DC best | SAT / DC last | last within 5 "
-               "of best | to SAT >= 90% (min) | machine |", "|---|---|---|---:|---|---|---|---:|---|"]
-"""The header of the tables whose rows are ours' runs (``_run_row``)."""
+def _header(column: str) -> list:
+    """The header of a table of runs (rows of ``_result_row``), its third column named
+    ``column``."""
+    return [f"| spec | env | {column} | env steps | SAT / DC best | SAT / DC last | last within "
+            "5 of best | to SAT >= 90% (min) | machine |",
+            "|---|---|---|---:|---|---|---|---:|---|"]
+
+
+def _result_row(entry: dict, label: str, result: dict, machine: str) -> str:
+    """One learner's result (``read_ours`` or ``read_peer``) as a row of ``_header``; a
+    result without a best policy has no 'last within 5 of best'."""
+    best, last = result["best"], result["last"]
+    holds = "-" if best is None else ("yes" if best["SAT"] - last["SAT"] <= 5 else "no")
+    return (f"| {entry['name']} | {entry['env']} | {label} | {result['env_steps']:,} | "
+            f"{_cell(best)} | {_cell(last)} | {holds} | {_minutes(result['to_sat90_s'])} | "
+            f"{machine} |")
 
 
 def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, int]:
-    """A finished run of ours as a row of ``_RUN_HEADER``, and its best policy's SAT."""
+    """A finished run of ours as a row of ``_header("run")``, and its best policy's SAT."""
     result = read_ours(run_dir)
-    best, last = result["best"], result["last"]
-    holds = "yes" if best["SAT"] - last["SAT"] <= 5 else "no"
-    return (f"| {entry['name']} | {entry['env']} | {label} | {result['env_steps']:,} | "
-            f"{_cell(best)} | {_cell(last)} | {holds} | {_minutes(result['to_sat90_s'])} | "
-            f"{machine_of(os.path.dirname(run_dir))} |"), best["SAT"]
+    return (_result_row(entry, label, result, machine_of(os.path.dirname(run_dir))),
+            result["best"]["SAT"])
 
 
 def candidate_table(suite: list, out: str, name: str) -> str:
@@ -338,7 +348,7 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     where = candidate_dir(out, name)
     record = _record(where)
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
-             f"Why: {record['why']}", "", *_RUN_HEADER]
+             f"Why: {record['why']}", "", *_header("run")]
     counts = {"default": [0, 0], name: [0, 0]}      # specs run, specs at SAT >= 90 (best)
     for entry in suite:
         runs = (("default", os.path.join(out, entry["name"], "ours")),
@@ -423,7 +433,7 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
     """Per spec and seed, the run that today's default reproduces, its scores and where it
     came from; per seed, the count at SAT >= 90 over the specs that have one, the seed the
     settings were chosen on apart from the held-out ones."""
-    lines = list(_RUN_HEADER)
+    lines = _header("run")
     counts = {}                                   # seed: [specs with a run, at SAT >= 90]
     runs = [(entry, todays_default_runs(entry, out, minutes)) for entry in suite]
     for entry, found in runs:
@@ -622,9 +632,7 @@ def _minutes(seconds) -> str:
 
 
 def table(suite: list, out: str, minutes: float, episodes: int) -> str:
-    lines = ["| spec | env | learner | env steps | SAT / DC best | SAT / DC last | last within "
-             "5 of best | to SAT >= 90% (min) | machine |",
-             "|---|---|---|---:|---|---|---|---:|---|"]
+    lines = _header("learner")
     done = 0
     for entry in suite:
         where = os.path.join(out, entry["name"])
@@ -635,11 +643,7 @@ def table(suite: list, out: str, minutes: float, episodes: int) -> str:
         ours = os.path.join(where, "ours")
         for learner, result in ((f"ours (default preset{_ant_model(ours)})", read_ours(ours)),
                                 ("sbx CrossQ", read_peer(os.path.join(where, "peer")))):
-            best, last = result["best"], result["last"]
-            holds = "-" if best is None else ("yes" if best["SAT"] - last["SAT"] <= 5 else "no")
-            lines.append(f"| {entry['name']} | {entry['env']} | {learner} | "
-                         f"{result['env_steps']:,} | {_cell(best)} | {_cell(last)} | {holds} | "
-                         f"{_minutes(result['to_sat90_s'])} | {machine_of(where)} |")
+            lines.append(_result_row(entry, learner, result, machine_of(where)))
     lines += ["", f"{done} of {len(suite)} specs run. Each row: {minutes:g} minutes of "
               f"wall-clock, one core each, both learners at the same time; SAT out of "
               f"{episodes} stochastic episodes with gym's termination off, DC in metres. "
