@@ -336,6 +336,13 @@ def _result_row(entry: dict, label: str, result: dict, machine: str) -> str:
             f"{machine} |")
 
 
+def _placeholder_row(entry: dict, *cells: str) -> str:
+    """A row of ``_header`` for a spec without a result: ``cells`` after the spec and env,
+    the rest of the nine columns empty."""
+    filled = [entry["name"], entry["env"], *cells]
+    return "| " + " | ".join(filled) + " |" + " |" * (9 - len(filled))
+
+
 def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, int]:
     """A finished run of ours as a row of ``_header("run")``, and its best policy's SAT."""
     result = read_ours(run_dir)
@@ -355,8 +362,7 @@ def candidate_table(suite: list, out: str, name: str) -> str:
                 (name, os.path.join(where, entry["name"], "ours")))
         for label, run_dir in runs:
             if not ours_finished(run_dir):
-                lines.append(f"| {entry['name']} | {entry['env']} | {label} | not run yet "
-                             "| | | | | |")
+                lines.append(_placeholder_row(entry, label, "not run yet"))
                 continue
             row, best_sat = _run_row(entry, label, run_dir)
             lines.append(row)
@@ -438,8 +444,7 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
     runs = [(entry, todays_default_runs(entry, out, minutes)) for entry in suite]
     for entry, found in runs:
         if not found:
-            lines.append(f"| {entry['name']} | {entry['env']} | none with today's config | "
-                         "| | | | | |")
+            lines.append(_placeholder_row(entry, "none with today's config"))
             continue
         for seed, (label, run_dir) in found.items():
             row, best_sat = _run_row(entry, f"{label}, seed {seed}", run_dir)
@@ -637,7 +642,7 @@ def table(suite: list, out: str, minutes: float, episodes: int) -> str:
     for entry in suite:
         where = os.path.join(out, entry["name"])
         if not finished(where):
-            lines.append(f"| {entry['name']} | {entry['env']} | not run yet | | | | | | |")
+            lines.append(_placeholder_row(entry, "not run yet"))
             continue
         done += 1
         ours = os.path.join(where, "ours")
