@@ -110,8 +110,10 @@ def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
             deterministic: bool = False, steps: Optional[int] = None, policy=None,
             signals: tuple = ()):
     """Per-episode metrics of ``episodes`` vmapped episodes (a dict of [episodes] arrays)
-    plus the per-step traces (``robustness``, ``alive``, ``safety``, and the env signals
-    named in ``signals``) of each.
+    plus the per-step traces of each: ``robustness`` (the spec's Classical online
+    robustness, which MoS averages), ``reward`` (the online robustness under ``semantics``:
+    the reward the run trained on, which ``stl_return`` sums), ``alive``, ``safety``, and
+    the env signals named in ``signals`` (as ``signal/NAME``).
 
     ``policy="random"`` rolls out uniformly random actions instead of the actor,
     ``policy="zero"`` every action 0. The program is compiled once per (config, semantics,
@@ -190,6 +192,7 @@ def rollout_program(config: SACConfig, semantics, episodes: int, steps: int,
                                   trace["alive"], has_safety, cc_code_scale)
         metrics["nonfinite"] = jnp.any(trace["broke"]).astype(jnp.float32)
         traces = {name: trace[name] for name in ("robustness", "alive", "safety")}
+        traces["reward"] = own_reward          # the run's own (training) reward, per step
         traces.update({f"signal/{n}": trace["signals"][n] for n in signals})
         return metrics, traces
 

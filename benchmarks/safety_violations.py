@@ -12,11 +12,18 @@ reset pose (a violation in the first steps) from a gait that bounces the torso p
 later on. ``--zero-action`` rolls out the run's env with every
 action 0 instead (how often the reset states alone break the safety part). ``--spec`` (and
 ``--safety``) score the episodes on another spec, as ``jaxstl evaluate --spec`` does: which
-part of a user's spec a trained controller breaks, and where.
+part of a user's spec a trained controller breaks, and where. ``--deterministic`` rolls out
+the actor's mean action (as ``jaxstl evaluate --deterministic``): whether the breaks are the
+sampled actions' or the policy's own.
+
+Beside the signals it counts, per broken episode, the steps at which the safety part is
+broken, and it reads the reward the run trained on (the spec's online robustness under
+``--semantics``) at the first of them: where that reward is still positive, the learner was
+paid for the step that broke its spec.
 
     python benchmarks/safety_violations.py RUN [--policy last|best] [--semantics sss]
         [--episodes 100] [--solver-iterations N --ls-iterations M] [--zero-action]
-        [--spec TEXT [--safety TEXT]] [--json OUT]
+        [--deterministic] [--spec TEXT [--safety TEXT]] [--json OUT]
 
 Prints a Markdown summary; ``--json`` keeps every episode's first violation and values.
 """
@@ -43,7 +50,7 @@ transient, the early gait, the rest."""
 
 def first_violations(run: str, policy: str, semantics: str, episodes: int, solver: dict,
                      seed: int = 0, zero_action: bool = False, spec=None,
-                     safety=None) -> dict:
+                     safety=None, deterministic: bool = False) -> dict:
     config, meta, params = load_policy(run, policy)
     config = with_solver(config.replace(terminate_when_unhealthy=False), solver)
     config = scored_on(config, spec, safety)
@@ -54,18 +61,21 @@ def first_violations(run: str, policy: str, semantics: str, episodes: int, solve
     # evaluate's own rollout and random stream, with the safety signals traced
     _, trace = jax.device_get(rollout(
         config, semantics, params[semantics][0], episodes, evaluation_key(seed),
-        policy="zero" if zero_action else None, signals=names))
-    safety, alive = trace["safety"], trace["alive"]
+        deterministic=deterministic, policy="zero" if zero_action else None, signals=names))
+    safety, alive, reward = trace["safety"], trace["alive"], trace["reward"]
     signals = {n: trace[f"signal/{n}"] for n in names}
     broken = alive & ~(safety > 0)
     rows = []
     for e in range(episodes):
         if broken[e].any():
             t = int(np.argmax(broken[e]))
-            rows.append({"episode": e, "step": t,
+            rows.append({"episode": e, "step": t, "broken_steps": int(broken[e].sum()),
+                         "length": int(alive[e].sum()), "reward": float(reward[e, t]),
+                         "mean_reward": float(reward[e][alive[e]].mean()),
                          **{n: float(signals[n][e, t]) for n in names}})
     return {"run": run, "policy": "zero action" if zero_action else policy,
-            "semantics": semantics, "env": config.env,
+            "actions": "mean" if deterministic and not zero_action else "sampled",
+            "semantics": semantics, "env": config.env, "signals": list(names),
             "episodes": episodes, "safety": safety_text, "solver": config.solver or
             "the env's own", "SAT": episodes - len(rows), "violations": rows}
 
@@ -77,16 +87,33 @@ def summary(result: dict) -> str:
             f"{hi if hi < 1_000_000 else 'end'})" for lo, hi in zip(STEP_BINS, STEP_BINS[1:])]
     who = "zero action" if result["policy"] == "zero action" else \
         f"{result['policy']} policy, {result['semantics']}"
+    if result.get("actions") == "mean":
+        who += ", mean actions"
     lines = [f"{result['run']} ({who}), "
              f"{result['episodes']} episodes, MJX solver {result['solver']}: "
              f"SAT {result['SAT']}/{result['episodes']}; safety part `{result['safety']}`.",
              f"- first violation steps: {', '.join(bins)}"]
-    names = [k for k in (rows[0] if rows else {}) if k not in ("episode", "step")]
+    if not rows:
+        return "\n".join(lines)
+    spread = lambda key: _spread([r[key] for r in rows])  # noqa: E731
+    names = result.get("signals") or [k for k in rows[0] if k not in ("episode", "step")]
     for n in names:
-        values = np.array([r[n] for r in rows])
-        lines.append(f"- `{n}` at the first violation: min {values.min():.3g}, median "
-                     f"{np.median(values):.3g}, max {values.max():.3g}")
+        lines.append(f"- `{n}` at the first violation: {spread(n)}")
+    if "broken_steps" in rows[0]:
+        paid = sum(r["reward"] > 0 for r in rows)
+        lines += [f"- steps with the safety part broken, per broken episode: "
+                  f"{spread('broken_steps')} (episodes of {spread('length')} steps)",
+                  f"- the reward the run trained on ({result['semantics']}) at the first "
+                  f"violation: {spread('reward')}; positive in {paid} of {len(rows)} "
+                  f"(its mean over the episode: {spread('mean_reward')})"]
     return "\n".join(lines)
+
+
+def _spread(values) -> str:
+    values = np.asarray(values, np.float64)
+    if values.min() == values.max():
+        return f"{values.min():.3g}"
+    return f"min {values.min():.3g}, median {np.median(values):.3g}, max {values.max():.3g}"
 
 
 def main(argv=None) -> int:
@@ -100,6 +127,8 @@ def main(argv=None) -> int:
     parser.add_argument("--ls-iterations", type=int)
     parser.add_argument("--zero-action", action="store_true",
                         help="act 0 at every step instead of the policy")
+    parser.add_argument("--deterministic", action="store_true",
+                        help="the actor's mean action instead of a sampled one")
     parser.add_argument("--spec", help="score on this spec instead of the run's")
     parser.add_argument("--safety", help="... and this safety part (default its always part)")
     parser.add_argument("--json", help="write every episode's first violation here")
@@ -107,7 +136,8 @@ def main(argv=None) -> int:
     xla_cpu.apply()          # as jaxstl evaluate compiles its rollouts: the same episodes
     solver = solver_options(args.solver_iterations, args.ls_iterations)
     result = first_violations(args.run, args.policy, args.semantics, args.episodes, solver,
-                              args.seed, args.zero_action, args.spec, args.safety)
+                              args.seed, args.zero_action, args.spec, args.safety,
+                              args.deterministic)
     print(summary(result))
     if args.json:
         write_json(args.json, result)

@@ -260,12 +260,25 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     with pytest.raises(SystemExit, match="differ in gamma"):
         table4([run, other, "--out", str(report)])
     # the safety-violation census replays evaluate's episodes: the same SAT count
+    from agents.evaluate import evaluation_key, rollout
+    from agents.policies import load_policy
     from benchmarks.safety_violations import first_violations, summary as census
 
     found = first_violations(run, "last", "sss", 4, {})
     assert found["SAT"] == summary["results"]["sss/seed0"]["SAT"]["count"]
     assert all(0 <= v["step"] < 1000 and "x" in v for v in found["violations"])
     assert f"SAT {found['SAT']}/4" in census(found)
+    # each broken episode counts its broken steps and reads the run's own reward at the
+    # first of them
+    assert all(1 <= v["broken_steps"] <= v["length"] <= 1000 and np.isfinite(v["reward"])
+               for v in found["violations"])
+    # the actor's mean action: the episodes evaluate --deterministic rolls out
+    mean = first_violations(run, "last", "sss", 4, {}, deterministic=True)
+    config, _, params = load_policy(run, "last")
+    metrics, _ = rollout(config.replace(terminate_when_unhealthy=False), "sss",
+                         params["sss"][0], 4, evaluation_key(0), deterministic=True)
+    assert mean["SAT"] == int(np.sum(metrics["SAT"])) and mean["actions"] == "mean"
+    assert "mean actions" in census(mean) and "mean actions" not in census(found)
     still = first_violations(run, "last", "sss", 4, {}, zero_action=True)
     assert still["policy"] == "zero action" and "(zero action)" in census(still)
     # ... and on another spec, as evaluate --spec: a safety part no state meets breaks at
@@ -274,6 +287,11 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
                              spec="eventually[0,5](v > -1000) and always[0,5](x > 1000)")
     assert "(x > 1000" in unmet["safety"] and unmet["SAT"] == 0
     assert [v["step"] for v in unmet["violations"]] == [0, 0, 0, 0]
+    # every step breaks it, and SSS's reward there is about -1000 (the conjunction of +1000
+    # and -1000): the census says no broken step was paid
+    assert all(v["broken_steps"] == v["length"] for v in unmet["violations"])
+    assert all(-1100 < v["reward"] < -900 for v in unmet["violations"])
+    assert "positive in 0 of 4" in census(unmet)
     with pytest.raises(Exception, match="nope"):
         first_violations(run, "last", "sss", 4, {}, spec="always[0,5](nope > 0)")
     # the point mass has no MJX solver to set: refused by name, before any rollout

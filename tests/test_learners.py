@@ -297,6 +297,15 @@ def test_scored_episodes_take_eval_episode_length_steps():
     metrics, traces = rollout(cfg, "classical", None, 3, jax.random.PRNGKey(0), policy="random",
                               signals=("x",))
     assert traces["robustness"].shape == traces["signal/x"].shape == (3, 30)
+    # the run's own reward, per step: what stl_return sums; under Classical it is the
+    # Classical robustness MoS averages, computed by the env's monitor, under SSS it is not
+    alive = np.asarray(traces["alive"])
+    np.testing.assert_allclose(np.where(alive, traces["reward"], 0).sum(axis=1),
+                               metrics["stl_return"], rtol=1e-5)
+    np.testing.assert_allclose(traces["reward"][alive], traces["robustness"][alive], rtol=1e-6)
+    _, sss = rollout(cfg, "sss", None, 3, jax.random.PRNGKey(0), policy="random")
+    np.testing.assert_array_equal(sss["robustness"], traces["robustness"])
+    assert not np.allclose(sss["reward"][alive], traces["reward"][alive])
     assert np.all(np.asarray(metrics["length"]) <= 30)
     # a traced signal the env lacks, or an unknown kind of policy, is refused by name
     with pytest.raises(ValueError, match="point has no signal 'speed'"):
