@@ -486,24 +486,32 @@ def _interval_cell(per_seed: list) -> str:
 
 def seeds_table(runs: list) -> str:
     """Per spec of ``runs`` (``(entry, todays_default_runs(entry, ...))`` pairs) with today's
-    default run on two seeds or more: SAT of the best and the last policy, the mean over
-    seeds with its 95% two-stage bootstrap interval (seeds, then each seed's episodes:
-    benchmarks/intervals.py); '' where no spec has two."""
+    default run on two held-out seeds or more (none of ``CHOSEN_ON_SEEDS``: the statistics
+    come from seeds no setting was chosen on): the env steps each reached, and SAT of the
+    best and the last policy, the mean over seeds with its 95% two-stage bootstrap interval
+    (seeds, then each seed's episodes: benchmarks/intervals.py); '' where no spec has two."""
     from intervals import LEVEL
 
-    lines = [f"| spec | seeds | SAT best: mean over seeds [{LEVEL:.0%} interval] | "
-             "SAT last: mean [interval] |", "|---|---|---|---|"]
+    lines = [f"| spec | held-out seeds | env steps | SAT best: mean over seeds [{LEVEL:.0%} "
+             "interval] | SAT last: mean [interval] |", "|---|---|---|---|---|"]
     for entry, found in runs:
-        if len(found) < 2:
+        held = {seed: run for seed, run in found.items() if seed not in CHOSEN_ON_SEEDS}
+        if len(held) < 2:
             continue
-        cells = [_interval_cell([episode_sat(run_dir, which) for _, run_dir in found.values()])
+        steps = ", ".join(f"{_ours_curve(run_dir)['end'][0] / 1000:.0f}k"
+                          for _, run_dir in held.values())
+        cells = [_interval_cell([episode_sat(run_dir, which) for _, run_dir in held.values()])
                  for which in ("best", "last")]
-        lines.append(f"| {entry['name']} | {', '.join(map(str, found))} | {cells[0]} | "
+        lines.append(f"| {entry['name']} | {', '.join(map(str, held))} | {steps} | {cells[0]} | "
                      f"{cells[1]} |")
     if len(lines) == 2:
         return ""
-    return "\n".join(lines + ["", "With two seeds the interval over seeds is the bootstrap's: "
-                               "it reaches from about one seed's value to the other's."])
+    chosen = ", ".join(map(str, CHOSEN_ON_SEEDS))
+    return "\n".join(lines + [
+        "", f"Held-out seeds only (settings were chosen on seeds {chosen}). With two seeds the "
+        "interval over seeds is the bootstrap's: it reaches from about one seed's value to "
+        "the other's. A run ends at its budget of minutes, so its env steps are its "
+        "machine's speed (the machine column above)."])
 
 
 def _first_at_90(curve: dict) -> tuple:

@@ -297,15 +297,23 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     assert ("seed 0 (a seed its settings were chosen on): SAT >= 90 (best policy) on 1 of "
             "the 1 specs with a run; seed 2 (held out): SAT >= 90 (best policy) on 0 of the 1 "
             "specs with a run") in text
-    # over the two seeds: the mean of 95 and 70 with its two-stage bootstrap interval,
-    # which reaches from about one seed's value to the other's
+    # seed 0 chose settings: the statistics over seeds wait for a second held-out seed
+    assert f"| {first['name']} | 0, 2 |" not in text and "held-out seeds |" not in text
+    held3 = open_candidate(str(tmp_path), "held-out-3", ["--seed", "3"], "why")
+    _fake_pair(tmp_path / held3 / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=96,
+               last_sat=96, config={**today, "seed": 3})
+    text = todays_default_table(suite, str(tmp_path), 30.0)
+    # over the two held-out seeds: the mean of 70 and 96 with its two-stage bootstrap
+    # interval, which reaches from about one seed's value to the other's
     from unseen_specs import episode_sat
 
     assert episode_sat(os.path.join(held, first["name"], "ours"), "best").sum() == 70
-    row = next(line for line in text.splitlines() if line.startswith(f"| {first['name']} | 0, 2 |"))
+    row = next(line for line in text.splitlines()
+               if line.startswith(f"| {first['name']} | 2, 3 | 1k, 1k |"))
     mean, low, high = (float(v) for v in re.findall(r"(\d+) \[(\d+), (\d+)\]", row)[0])
-    assert mean == 82 and 55 < low < 72 and 93 < high <= 100
-    assert f"| {second['name']} | 0, 2 |" not in text           # one seed: no interval
+    assert mean == 83 and 58 < low < 75 and 93 < high <= 100
+    assert f"| {second['name']} | 2, 3 |" not in text           # one seed: no interval
+    assert "settings were chosen on seeds 0, 1" in text
     # once the main run is today's too, it is the one named
     (tmp_path / first["name"] / "ours" / "config.json").write_text(json.dumps(today))
     assert todays_default_run(first, 30.0)[0] == "the default's run"
