@@ -322,7 +322,7 @@ def _header(column: str) -> list:
     """The header of a table of runs (rows of ``_result_row``), its third column named
     ``column``."""
     return [f"| spec | env | {column} | env steps | SAT / DC best | SAT / DC last | last within "
-            "5 of best | to SAT >= 90% (min) | machine |",
+            "5 of best | to SAT >= 90%: min (env steps) | machine |",
             "|---|---|---|---:|---|---|---|---:|---|"]
 
 
@@ -332,7 +332,7 @@ def _result_row(entry: dict, label: str, result: dict, machine: str) -> str:
     best, last = result["best"], result["last"]
     holds = "-" if best is None else ("yes" if best["SAT"] - last["SAT"] <= 5 else "no")
     return (f"| {entry['name']} | {entry['env']} | {label} | {result['env_steps']:,} | "
-            f"{_cell(best)} | {_cell(last)} | {holds} | {_minutes(result['to_sat90_s'])} | "
+            f"{_cell(best)} | {_cell(last)} | {holds} | {_to_90(result)} | "
             f"{machine} |")
 
 
@@ -642,6 +642,18 @@ def _cell(policy) -> str:
 
 def _minutes(seconds) -> str:
     return "never" if seconds is None else f"{seconds / 60:.1f}"
+
+
+def _to_90(result: dict) -> str:
+    """Minutes to the first evaluation at SAT >= 90%, and the env steps there: the steps
+    carry over between machines, the minutes do not."""
+    if result["to_sat90_s"] is None:
+        return "never"
+    return f"{_minutes(result['to_sat90_s'])} ({_kilo(result['to_sat90_steps'])})"
+
+
+def _kilo(steps: int) -> str:
+    return f"{steps / 1000:.0f}k" if steps >= 1000 else str(steps)
 
 
 def table(suite: list, out: str, minutes: float, episodes: int) -> str:

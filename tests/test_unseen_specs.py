@@ -138,9 +138,9 @@ def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
     text = table(suite, str(tmp_path), 30, 100)
     rows = [line for line in text.splitlines() if line.startswith(f"| {first} |")]
     assert rows[0] == (f"| {first} | {suite[0]['env']} | ours (default preset) | 3,000 | "
-                       "97 / 3.5 | 90 / 3.5 | no | 2.0 | 2-core Box |")
+                       "97 / 3.5 | 90 / 3.5 | no | 2.0 (2k) | 2-core Box |")
     assert rows[1] == (f"| {first} | {suite[0]['env']} | sbx CrossQ | 8,000 | 40 / 1.5 | "
-                       "30 / 1.5 | no | 4.5 | 2-core Box |")
+                       "30 / 1.5 | no | 4.5 (6k) | 2-core Box |")
     assert f"| {second} | {suite[1]['env']} | not run yet |" in text
     assert f"1 of {len(suite)} specs run." in text
     # an Ant row names the model it trained on (the preset's changed between the suite's runs)
@@ -204,9 +204,9 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     assert "`jaxstl train ... --steps 1000000`. Why: use the budget" in text
     rows = [line for line in text.splitlines() if line.startswith(f"| {first} |")]
     assert rows == [f"| {first} | {suite[0]['env']} | default | 2,000 | 80 / 3.5 | 70 / 3.5 | "
-                    "no | 2.0 | not recorded |",
+                    "no | 2.0 (2k) | not recorded |",
                     f"| {first} | {suite[0]['env']} | budget | 3,000 | 99 / 3.5 | 92 / 3.5 | "
-                    "no | 3.0 | not recorded |"]
+                    "no | 3.0 (3k) | not recorded |"]
     assert f"| {second} | {suite[1]['env']} | budget | not run yet |" in text
     assert ("default: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
             "(best policy) on 1 of 1 specs run.") in text
@@ -290,9 +290,9 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
     assert todays_default_runs(second, str(tmp_path), 30.0) == {}   # n_step differs
     text = todays_default_table(suite, str(tmp_path), 30.0)
     assert (f"| {first['name']} | {first['env']} | candidate fix, seed 0 | 1,000 | 95 / 3.5 | "
-            "94 / 3.5 | yes | 1.0 | not recorded |") in text
+            "94 / 3.5 | yes | 1.0 (1k) | not recorded |") in text
     assert (f"| {first['name']} | {first['env']} | candidate held-out, seed 2 | 1,000 | "
-            "70 / 3.5 | 70 / 3.5 | yes | 1.0 | not recorded |") in text
+            "70 / 3.5 | 70 / 3.5 | yes | 1.0 (1k) | not recorded |") in text
     assert f"| {second['name']} | {second['env']} | none with today's config |" in text
     assert ("seed 0 (a seed its settings were chosen on): SAT >= 90 (best policy) on 1 of "
             "the 1 specs with a run; seed 2 (held out): SAT >= 90 (best policy) on 0 of the 1 "
