@@ -110,10 +110,14 @@ def summary(result: dict) -> str:
 
 
 def _spread(values) -> str:
+    """min, median and max of ``values`` (one number where they are all equal); whole
+    numbers and those of 100 or more to the unit, never with an exponent (1000, not 1e+03)."""
     values = np.asarray(values, np.float64)
+    as_text = lambda v: f"{v:.0f}" if v == round(v) or abs(v) >= 100 else f"{v:.3g}"  # noqa: E731
     if values.min() == values.max():
-        return f"{values.min():.3g}"
-    return f"min {values.min():.3g}, median {np.median(values):.3g}, max {values.max():.3g}"
+        return as_text(values.min())
+    return (f"min {as_text(values.min())}, median {as_text(np.median(values))}, "
+            f"max {as_text(values.max())}")
 
 
 def main(argv=None) -> int:

@@ -291,7 +291,7 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     # and -1000): the census says no broken step was paid
     assert all(v["broken_steps"] == v["length"] for v in unmet["violations"])
     assert all(-1100 < v["reward"] < -900 for v in unmet["violations"])
-    assert "positive in 0 of 4" in census(unmet)
+    assert "positive in 0 of 4" in census(unmet) and "e+" not in census(unmet)
     with pytest.raises(Exception, match="nope"):
         first_violations(run, "last", "sss", 4, {}, spec="always[0,5](nope > 0)")
     # the point mass has no MJX solver to set: refused by name, before any rollout
