@@ -498,8 +498,7 @@ def seeds_table(runs: list) -> str:
         held = {seed: run for seed, run in found.items() if seed not in CHOSEN_ON_SEEDS}
         if len(held) < 2:
             continue
-        steps = ", ".join(f"{_ours_curve(run_dir)['end'][0] / 1000:.0f}k"
-                          for _, run_dir in held.values())
+        steps = ", ".join(_kilo(_ours_curve(run_dir)["end"][0]) for _, run_dir in held.values())
         cells = [_interval_cell([episode_sat(run_dir, which) for _, run_dir in held.values()])
                  for which in ("best", "last")]
         lines.append(f"| {entry['name']} | {', '.join(map(str, held))} | {steps} | {cells[0]} | "
