@@ -63,6 +63,9 @@ from _common import ROOT, write_readme_section
 from jaxstl.atomic import write_json, write_text
 
 SUITE = ROOT / "benchmarks" / "specs" / "unseen.toml"
+MINUTES = 30.0
+"""The benchmark's budget per run (``--minutes``), the issue's target: a default's run is one
+of this many minutes."""
 JAXSTL = [sys.executable, "-m", "agents"]
 
 
@@ -350,26 +353,89 @@ def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, int]:
             result["best"]["SAT"])
 
 
+def _minutes_of(run_dir: str) -> Optional[float]:
+    """The budget of minutes a run of the benchmark had, from its spec's ``spec.json``."""
+    path = os.path.join(os.path.dirname(run_dir), "spec.json")
+    if not os.path.isfile(path):
+        return None
+    with open(path) as fh:
+        return json.load(fh).get("minutes")
+
+
+def _labelled(label: str, run_dir: str) -> str:
+    """``label``, with the run's budget where it is not the benchmark's ``MINUTES``."""
+    minutes = _minutes_of(run_dir)
+    return label if minutes in (None, MINUTES) else f"{label} ({minutes:g} min)"
+
+
+def candidate_baseline(entry: dict, out: str, run_dir: str) -> tuple[str, str]:
+    """``(label, run_dir)`` of the run a candidate's run on ``entry`` is set beside: today's
+    default on the candidate run's seed (a setting is measured against the default of its own
+    seed, as seeds swing SAT widely), where such a run exists and is not the candidate's own;
+    else the main table's run."""
+    config = _saved_config(run_dir) if ours_finished(run_dir) else None
+    if config is not None:
+        found = todays_default_runs(entry, out, MINUTES).get(config["seed"])
+        if found and os.path.realpath(found[1]) != os.path.realpath(run_dir):
+            return f"today's default, seed {config['seed']} ({found[0]})", found[1]
+    return "default", os.path.join(out, entry["name"], "ours")
+
+
+def at_equal_steps(base_dir: str, run_dir: str) -> Optional[dict]:
+    """The two runs' evaluations during training (10 episodes each) at the env steps both
+    made: how many, up to which step, and how many of each run's were at SAT >= 90% with
+    their mean SAT. Env steps carry over between machines where minutes do not, so this
+    compares runs made on machines of different speeds. None where they share no step."""
+    curves = [_ours_curve(d) for d in (base_dir, run_dir)]
+    by_step = [dict(zip(c["env_steps"], c["SAT"])) for c in curves]
+    common = sorted(set(by_step[0]) & set(by_step[1]))
+    if not common:
+        return None
+    sat = [np.array([b[s] for s in common]) for b in by_step]
+    return {"evaluations": len(common), "to_steps": common[-1],
+            "at_90": [int((v >= 0.9 - 1e-6).sum()) for v in sat],
+            "mean_sat": [float(v.mean()) for v in sat]}
+
+
+def _equal_steps_line(entry: dict, labels: tuple, compared: dict) -> str:
+    base, run = labels
+    return (f"- {entry['name']}, over the env steps both runs made (to "
+            f"{_kilo(compared['to_steps'])}, {compared['evaluations']} evaluations of 10 "
+            f"episodes): at SAT >= 9/10 in {compared['at_90'][0]} ({base}) and "
+            f"{compared['at_90'][1]} ({run}); mean SAT {compared['mean_sat'][0]:.0%} and "
+            f"{compared['mean_sat'][1]:.0%}.")
+
+
 def candidate_table(suite: list, out: str, name: str) -> str:
-    """Each spec's default (the main table's ours) beside the candidate's run."""
+    """Each spec's candidate run beside its baseline (``candidate_baseline``), and the two
+    runs' evaluations during training compared at equal env steps."""
     where = candidate_dir(out, name)
     record = _record(where)
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
              f"Why: {record['why']}", "", *_header("run")]
-    counts = {"default": [0, 0], name: [0, 0]}      # specs run, specs at SAT >= 90 (best)
+    counts = {"baselines": [0, 0], name: [0, 0]}   # specs run, specs at SAT >= 90 (best)
+    equal_steps = []
     for entry in suite:
-        runs = (("default", os.path.join(out, entry["name"], "ours")),
-                (name, os.path.join(where, entry["name"], "ours")))
-        for label, run_dir in runs:
-            if not ours_finished(run_dir):
+        run_dir = os.path.join(where, entry["name"], "ours")
+        base_label, base_dir = candidate_baseline(entry, out, run_dir)
+        runs = (("baselines", base_label, base_dir), (name, name, run_dir))
+        for key, label, path in runs:
+            if not ours_finished(path):
                 lines.append(_placeholder_row(entry, label, "not run yet"))
                 continue
-            row, best_sat = _run_row(entry, label, run_dir)
+            row, best_sat = _run_row(entry, _labelled(label, path), path)
             lines.append(row)
-            counts[label][0] += 1
-            counts[label][1] += best_sat >= 90
+            counts[key][0] += 1
+            counts[key][1] += best_sat >= 90
+        if ours_finished(base_dir) and ours_finished(run_dir):
+            compared = at_equal_steps(base_dir, run_dir)
+            if compared:
+                equal_steps.append(_equal_steps_line(entry, ("baseline", name), compared))
     lines += ["", "; ".join(f"{label}: SAT >= 90 (best policy) on {n90} of {n} specs run"
                             for label, (n, n90) in counts.items()) + "."]
+    if equal_steps:
+        lines += ["", "At equal env steps (machine-independent, unlike the minutes):", "",
+                  *equal_steps]
     return "\n".join(lines)
 
 
@@ -679,7 +745,7 @@ def table(suite: list, out: str, minutes: float, episodes: int) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", nargs="+", default=None, help="names of the suite's specs")
-    parser.add_argument("--minutes", type=float, default=30.0)
+    parser.add_argument("--minutes", type=float, default=MINUTES)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--out", default=str(ROOT / "results" / "unseen-specs"))
     parser.add_argument("--cores", default="0,1", help="ours, then the peer")

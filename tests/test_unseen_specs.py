@@ -208,8 +208,13 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
                     f"| {first} | {suite[0]['env']} | budget | 3,000 | 99 / 3.5 | 92 / 3.5 | "
                     "no | 3.0 (3k) | not recorded |"]
     assert f"| {second} | {suite[1]['env']} | budget | not run yet |" in text
-    assert ("default: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
+    assert ("baselines: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
             "(best policy) on 1 of 1 specs run.") in text
+    # their evaluations during training at the env steps both made (1k and 2k of 3k):
+    # the default at 9/10 or more at 2k only (0.2, 1.0), the candidate at neither (0.0, 0.5)
+    assert (f"- {first}, over the env steps both runs made (to 2k, 2 evaluations of 10 "
+            "episodes): at SAT >= 9/10 in 1 (baseline) and 0 (budget); mean SAT 60% and "
+            "25%.") in text
     assert candidate_dir(str(tmp_path), "budget") == where
     # the docs' section: every candidate in the order first run
     later = open_candidate(str(tmp_path), "another", ["--n-step", "1"], "shorter returns")
@@ -218,6 +223,44 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     every = every_candidate(suite, str(tmp_path))
     assert every.index("### budget") < every.index("### another")
     assert every_candidate(suite, str(tmp_path / "none")) == "No candidate run yet."
+
+
+def test_a_candidate_on_a_seed_is_set_beside_todays_default_on_that_seed(tmp_path):
+    """Seeds swing SAT widely: a candidate's run on seed 2 is compared with today's default on
+    seed 2 where one exists, not with the main table's seed-0 run; a budget other than the
+    benchmark's is named beside the run."""
+    from unseen_specs import (MINUTES, candidate_baseline, candidate_table, default_config,
+                              open_candidate)
+
+    suite = load_suite()
+    first = suite[0]
+    today = default_config(first, MINUTES)
+    _fake_pair(tmp_path / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=99,
+               last_sat=99, config=today)
+    held = open_candidate(str(tmp_path), "default-seed2", ["--seed", "2"], "held out")
+    _fake_pair(tmp_path / held / first["name"], ours_sat=[0.0, 0.0, 0.1], peer_sat=[1],
+               best_sat=1, last_sat=0, config={**today, "seed": 2})
+    where = open_candidate(str(tmp_path), "soft", ["--semantics", "softmax", "--seed", "2"],
+                           "a sound semantics")
+    _fake_pair(tmp_path / where / first["name"], ours_sat=[0.0, 1.0, 1.0, 1.0], peer_sat=[1],
+               best_sat=97, last_sat=96,
+               config={**today, "seed": 2, "semantics": ["softmax"], "time_budget_min": 100.0})
+    (tmp_path / where / first["name"] / "spec.json").write_text(json.dumps({"minutes": 100.0}))
+    run_dir = os.path.join(where, first["name"], "ours")
+    assert candidate_baseline(first, str(tmp_path), run_dir) == (
+        "today's default, seed 2 (candidate default-seed2)",
+        os.path.join(held, first["name"], "ours"))
+    # today's default's own run on the seed is no baseline of itself: the main table's is
+    assert candidate_baseline(first, str(tmp_path), os.path.join(held, first["name"], "ours")) \
+        == ("default", str(tmp_path / first["name"] / "ours"))
+    text = candidate_table(suite, str(tmp_path), "soft")
+    rows = [line for line in text.splitlines() if line.startswith(f"| {first['name']} |")]
+    assert rows[0].startswith(f"| {first['name']} | {first['env']} | today's default, seed 2 "
+                              "(candidate default-seed2) | 3,000 | 1 / 3.5 | 0 / 3.5 |")
+    assert rows[1].startswith(f"| {first['name']} | {first['env']} | soft (100 min) | 4,000 | "
+                              "97 / 3.5 | 96 / 3.5 | yes | 2.0 (2k) |")
+    assert ("to 3k, 3 evaluations of 10 episodes): at SAT >= 9/10 in 0 (baseline) and 2 "
+            "(soft); mean SAT 3% and 67%.") in text
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
