@@ -113,7 +113,8 @@ def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
     plus the per-step traces of each: ``robustness`` (the spec's Classical online
     robustness, which MoS averages), ``reward`` (the online robustness under ``semantics``:
     the reward the run trained on, which ``stl_return`` sums), ``alive``, ``safety``, and
-    the env signals named in ``signals`` (as ``signal/NAME``).
+    the env signals named in ``signals`` (as ``signal/NAME``, with the reset state's, which
+    the monitors read before the first step, as ``first/NAME``: [episodes]).
 
     ``policy="random"`` rolls out uniformly random actions instead of the actor,
     ``policy="zero"`` every action 0. The program is compiled once per (config, semantics,
@@ -194,6 +195,8 @@ def rollout_program(config: SACConfig, semantics, episodes: int, steps: int,
         traces = {name: trace[name] for name in ("robustness", "alive", "safety")}
         traces["reward"] = own_reward          # the run's own (training) reward, per step
         traces.update({f"signal/{n}": trace["signals"][n] for n in signals})
+        # the reset state's signals too: every monitor (the env's, ``own``) reads them first
+        traces.update({f"first/{n}": first_signals[n] for n in signals})
         return metrics, traces
 
     def physics(actor_params, key):

@@ -19,7 +19,11 @@ sampled actions' or the policy's own.
 Beside the signals it counts, per broken episode, the steps at which the safety part is
 broken, and it reads the reward the run trained on (the spec's online robustness under
 ``--semantics``) at the first of them: where that reward is still positive, the learner was
-paid for the step that broke its spec.
+paid for the step that broke its spec. It also reads each top-level part of the spec the run
+trained on (each conjunct: the goal and the safety part of ``eventually(goal) and
+always(safe)``) there, as its own online robustness under ``--semantics``: which part the
+reward was negative for, and by how much (for a spec trained as written, the reward is the
+conjunction of these parts).
 
     python benchmarks/safety_violations.py RUN [--policy last|best] [--semantics sss]
         [--episodes 100] [--solver-iterations N --ls-iterations M] [--zero-action]
@@ -38,14 +42,30 @@ import numpy as np
 import envs
 import jaxstl
 from agents.config import solver_options, with_solver
-from agents.evaluate import evaluation_key, rollout, scored_on
+from agents.evaluate import evaluation_key, rollout, scored_formula, scored_on
 from agents.policies import load_policy
+from jaxstl import syntax as S
 from jaxstl import xla_cpu
 from jaxstl.atomic import write_json
 
 STEP_BINS = (0, 50, 200, 1_000_000)
 """First-violation steps are counted in [0, 50), [50, 200) and from 200 on: the reset
 transient, the early gait, the rest."""
+
+
+def part_robustness(formula: S.Formula, semantics: str, first: dict, signals: dict) -> dict:
+    """``{text: [episodes, steps]}``: the online robustness under ``semantics`` of each
+    top-level conjunct of ``formula`` (the whole formula where it is no conjunction), over
+    the traced episodes' ``signals`` ``[episodes, steps]``, after the reset state's
+    ``first`` ``[episodes]`` (as the env's monitor reads them: the reset state, then each
+    step's)."""
+    parts = formula.children() if isinstance(formula, S.And) else (formula,)
+    out = {}
+    for part in parts:
+        traces = {n: np.concatenate([first[n][:, None], signals[n]], axis=1)
+                  for n in part.signals}
+        out[str(part)] = np.asarray(jaxstl.Monitor(part, semantics).run(traces))[:, 1:]
+    return out
 
 
 def first_violations(run: str, policy: str, semantics: str, episodes: int, solver: dict,
@@ -58,12 +78,16 @@ def first_violations(run: str, policy: str, semantics: str, episodes: int, solve
     if safety_text is None:
         raise SystemExit(f"{config.env}'s spec has no safety part to break")
     names = jaxstl.parse(safety_text).signals
-    # evaluate's own rollout and random stream, with the safety signals traced
+    trained_on = scored_formula(config, semantics)
+    traced = tuple(dict.fromkeys(names + trained_on.signals))
+    # evaluate's own rollout and random stream, with the spec's signals traced
     _, trace = jax.device_get(rollout(
         config, semantics, params[semantics][0], episodes, evaluation_key(seed),
-        deterministic=deterministic, policy="zero" if zero_action else None, signals=names))
+        deterministic=deterministic, policy="zero" if zero_action else None, signals=traced))
     safety, alive, reward = trace["safety"], trace["alive"], trace["reward"]
-    signals = {n: trace[f"signal/{n}"] for n in names}
+    signals = {n: trace[f"signal/{n}"] for n in traced}
+    parts = part_robustness(trained_on, semantics,
+                            {n: trace[f"first/{n}"] for n in traced}, signals)
     broken = alive & ~(safety > 0)
     rows = []
     for e in range(episodes):
@@ -72,11 +96,12 @@ def first_violations(run: str, policy: str, semantics: str, episodes: int, solve
             rows.append({"episode": e, "step": t, "broken_steps": int(broken[e].sum()),
                          "length": int(alive[e].sum()), "reward": float(reward[e, t]),
                          "mean_reward": float(reward[e][alive[e]].mean()),
+                         "parts": {text: float(v[e, t]) for text, v in parts.items()},
                          **{n: float(signals[n][e, t]) for n in names}})
     return {"run": run, "policy": "zero action" if zero_action else policy,
             "actions": "mean" if deterministic and not zero_action else "sampled",
             "semantics": semantics, "env": config.env, "signals": list(names),
-            "episodes": episodes, "safety": safety_text, "solver": config.solver or
+            "episodes": episodes, "safety": safety_text, "parts": list(parts), "solver": config.solver or
             "the env's own", "SAT": episodes - len(rows), "violations": rows}
 
 
@@ -106,6 +131,11 @@ def summary(result: dict) -> str:
                   f"- the reward the run trained on ({result['semantics']}) at the first "
                   f"violation: {spread('reward')}; positive in {paid} of {len(rows)} "
                   f"(its mean over the episode: {spread('mean_reward')})"]
+    for text in result.get("parts", ()):
+        at = [r["parts"][text] for r in rows]
+        lines.append(f"- part `{text}` ({result['semantics']}, online) at the first "
+                     f"violation: {_spread(at)}; negative in {sum(v < 0 for v in at)} of "
+                     f"{len(rows)}")
     return "\n".join(lines)
 
 

@@ -272,6 +272,30 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     # first of them
     assert all(1 <= v["broken_steps"] <= v["length"] <= 1000 and np.isfinite(v["reward"])
                for v in found["violations"])
+    # ... and each top-level part's own online robustness there, whose conjunction is that
+    # reward (the monitors replayed on the traced signals, aligned with the env's steps)
+    import jaxstl
+    from agents.evaluate import scored_formula
+
+    trained_on = scored_formula(load_policy(run, "last")[0], "sss")
+    expected = trained_on.children() if type(trained_on).__name__ == "And" else (trained_on,)
+    assert found["parts"] == [str(p) for p in expected]
+    for v in found["violations"]:
+        rebuilt = jaxstl.semantics("sss").conj_floats(list(v["parts"].values()))
+        assert rebuilt == pytest.approx(v["reward"], abs=1e-4)
+    # at every step of every episode, not only where one broke
+    from benchmarks.safety_violations import part_robustness
+
+    config, _, params = load_policy(run, "last")
+    _, trace = rollout(config.replace(terminate_when_unhealthy=False), "sss", params["sss"][0],
+                       2, evaluation_key(0), signals=trained_on.signals)
+    parts = part_robustness(trained_on, "sss",
+                            {n: np.asarray(trace[f"first/{n}"]) for n in trained_on.signals},
+                            {n: np.asarray(trace[f"signal/{n}"]) for n in trained_on.signals})
+    stacked = np.stack(list(parts.values()), axis=-1)             # [episodes, steps, parts]
+    rebuilt = np.vectorize(lambda e, t: jaxstl.semantics("sss").conj_floats(
+        [float(x) for x in stacked[e, t]]))(*np.indices(stacked.shape[:2]))
+    np.testing.assert_allclose(rebuilt, np.asarray(trace["reward"]), atol=1e-4)
     # the actor's mean action: the episodes evaluate --deterministic rolls out
     mean = first_violations(run, "last", "sss", 4, {}, deterministic=True)
     config, _, params = load_policy(run, "last")
@@ -291,6 +315,11 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     # and -1000): the census says no broken step was paid
     assert all(v["broken_steps"] == v["length"] for v in unmet["violations"])
     assert all(-1100 < v["reward"] < -900 for v in unmet["violations"])
+    # its parts are the scored spec's: the goal met by about 1000, the safety part broken
+    goal, safe = unmet["parts"]
+    assert goal.startswith("(eventually[0,5]") and safe.startswith("(always[0,5]")
+    assert all(v["parts"][goal] > 900 and v["parts"][safe] < -900 for v in unmet["violations"])
+    assert "negative in 4 of 4" in census(unmet)
     assert "positive in 0 of 4" in census(unmet) and "e+" not in census(unmet)
     with pytest.raises(Exception, match="nope"):
         first_violations(run, "last", "sss", 4, {}, spec="always[0,5](nope > 0)")
