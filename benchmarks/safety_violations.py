@@ -101,8 +101,9 @@ def first_violations(run: str, policy: str, semantics: str, episodes: int, solve
     return {"run": run, "policy": "zero action" if zero_action else policy,
             "actions": "mean" if deterministic and not zero_action else "sampled",
             "semantics": semantics, "env": config.env, "signals": list(names),
-            "episodes": episodes, "safety": safety_text, "parts": list(parts), "solver": config.solver or
-            "the env's own", "SAT": episodes - len(rows), "violations": rows}
+            "episodes": episodes, "safety": safety_text, "parts": list(parts),
+            "solver": config.solver or "the env's own", "SAT": episodes - len(rows),
+            "violations": rows}
 
 
 def summary(result: dict) -> str:
