@@ -221,13 +221,18 @@ def _machine() -> str:
     return machine_name()
 
 
-def machine_of(where: str) -> str:
-    """The machine a spec's run under ``where`` ran on, from its ``spec.json``."""
+def _spec_record(where: str) -> dict:
+    """The ``spec.json`` a spec's run under ``where`` left, ``{}`` where there is none."""
     path = os.path.join(where, "spec.json")
     if not os.path.isfile(path):
-        return "not recorded"
+        return {}
     with open(path) as fh:
-        return json.load(fh).get("machine", "not recorded")
+        return json.load(fh)
+
+
+def machine_of(where: str) -> str:
+    """The machine a spec's run under ``where`` ran on, from its ``spec.json``."""
+    return _spec_record(where).get("machine", "not recorded")
 
 
 def _record(where: str) -> dict:
@@ -353,18 +358,9 @@ def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, int]:
             result["best"]["SAT"])
 
 
-def _minutes_of(run_dir: str) -> Optional[float]:
-    """The budget of minutes a run of the benchmark had, from its spec's ``spec.json``."""
-    path = os.path.join(os.path.dirname(run_dir), "spec.json")
-    if not os.path.isfile(path):
-        return None
-    with open(path) as fh:
-        return json.load(fh).get("minutes")
-
-
 def _labelled(label: str, run_dir: str) -> str:
     """``label``, with the run's budget where it is not the benchmark's ``MINUTES``."""
-    minutes = _minutes_of(run_dir)
+    minutes = _spec_record(os.path.dirname(run_dir)).get("minutes")
     return label if minutes in (None, MINUTES) else f"{label} ({minutes:g} min)"
 
 
@@ -393,7 +389,7 @@ def at_equal_steps(base_dir: str, run_dir: str) -> Optional[dict]:
         return None
     sat = [np.array([b[s] for s in common]) for b in by_step]
     return {"evaluations": len(common), "to_steps": common[-1],
-            "at_90": [int((v >= 0.9 - 1e-6).sum()) for v in sat],
+            "at_90": [int(sum(_at_90(x) for x in v)) for v in sat],
             "mean_sat": [float(v.mean()) for v in sat]}
 
 
@@ -419,15 +415,16 @@ def candidate_table(suite: list, out: str, name: str) -> str:
         run_dir = os.path.join(where, entry["name"], "ours")
         base_label, base_dir = candidate_baseline(entry, out, run_dir)
         runs = (("baselines", base_label, base_dir), (name, name, run_dir))
-        for key, label, path in runs:
-            if not ours_finished(path):
+        done = [ours_finished(path) for _, _, path in runs]
+        for (key, label, path), finished_run in zip(runs, done):
+            if not finished_run:
                 lines.append(_placeholder_row(entry, label, "not run yet"))
                 continue
             row, best_sat = _run_row(entry, _labelled(label, path), path)
             lines.append(row)
             counts[key][0] += 1
             counts[key][1] += best_sat >= 90
-        if ours_finished(base_dir) and ours_finished(run_dir):
+        if all(done):
             compared = at_equal_steps(base_dir, run_dir)
             if compared:
                 equal_steps.append(_equal_steps_line(entry, ("baseline", name), compared))
@@ -579,11 +576,16 @@ def seeds_table(runs: list) -> str:
         "machine's speed (the machine column above)."])
 
 
+def _at_90(sat: float) -> bool:
+    """An evaluation's SAT fraction at 90% or more: ours logs it in float32, where 9 of 10 is
+    0.8999999761581421."""
+    return sat >= 0.9 - 1e-6
+
+
 def _first_at_90(curve: dict) -> tuple:
     """Wall-clock seconds and env steps of a curve's first evaluation at SAT >= 90%."""
     for wall_s, steps, sat in zip(curve["wall_s"], curve["env_steps"], curve["SAT"]):
-        # ours logs the fraction in float32: 9 of 10 is 0.8999999761581421 there
-        if sat >= 0.9 - 1e-6:
+        if _at_90(sat):
             return wall_s, steps
     return None, None
 

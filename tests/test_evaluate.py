@@ -276,9 +276,10 @@ def test_compare_end_to_end_and_resume(tmp_path, capsys):
     # reward (the monitors replayed on the traced signals, aligned with the env's steps)
     import jaxstl
     from agents.evaluate import scored_formula
+    from jaxstl import syntax as S
 
     trained_on = scored_formula(load_policy(run, "last")[0], "sss")
-    expected = trained_on.children() if type(trained_on).__name__ == "And" else (trained_on,)
+    expected = trained_on.children() if isinstance(trained_on, S.And) else (trained_on,)
     assert found["parts"] == [str(p) for p in expected]
     for v in found["violations"]:
         rebuilt = jaxstl.semantics("sss").conj_floats(list(v["parts"].values()))
