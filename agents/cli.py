@@ -189,12 +189,12 @@ def _say_what_spec_changed(preset: str, config: SACConfig, given: dict) -> None:
     preset_values = config_from(preset, config.env)
     changed = [f"{name} {getattr(config, name)!r} (the preset's: "
                f"{getattr(preset_values, name)!r})"
-               for name in ("spec_form", "terminate_when_unsafe", "terminate_when_unsafe_from",
-                            "termination_value", "total_steps")
+               for name in ("semantics", "spec_form", "terminate_when_unsafe",
+                            "terminate_when_unsafe_from", "termination_value", "total_steps")
                if name not in given and getattr(config, name) != getattr(preset_values, name)]
     if changed:
         print(f"note: with --spec, {'; '.join(changed)}: the preset's settings are for the "
-              "paper's specs (pass --spec-form, --[no-]terminate-when-unsafe, "
+              "paper's specs (pass --semantics, --spec-form, --[no-]terminate-when-unsafe, "
               "--terminate-when-unsafe-from, --termination-value or --steps to choose)",
               file=sys.stderr)
 
@@ -656,7 +656,8 @@ def cmd_compare(args) -> int:
         "runs", f"compare-{env_label(env)}-{time.strftime('%Y%m%d-%H%M%S')}")
     again = shlex.join(["jaxstl", *args.argv] + ([] if args.run_dir else ["--run-dir", run_dir]))
     resume = again if "--resume" in args.argv else f"{again} --resume"
-    _say_what_spec_changed(args.preset, config_from(args.preset, env, **given), given)
+    chosen = {**given, "semantics": tuple(semantics)}   # compare names its semantics itself
+    _say_what_spec_changed(args.preset, config_from(args.preset, env, **chosen), chosen)
     with _resumable(args, run_dir, resume):
         compare(env, semantics, steps, seeds, run_dir, episodes=args.episodes,
                 preset=args.preset, deterministic=args.deterministic,

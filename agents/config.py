@@ -33,7 +33,7 @@ import os
 from dataclasses import dataclass
 from typing import Optional
 
-from jaxstl import SEMANTICS, VARIANTS
+from jaxstl import ALL_SEMANTICS, SEMANTICS
 
 __all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAMES",
            "input_errors", "error_text"]
@@ -81,7 +81,7 @@ class SACConfig:
     semantics: tuple = _field(
         ("sss",),
         "STL semantics of the reward; several train side by side in one compiled program "
-        "(all: the five).")
+        "(all: the five; a --spec of your own on a benchmark env: agm-unbounded).")
     seeds: int = _field(
         1, "Independent runs per semantics, vmapped in one program (seed0, seed0+1, ...).")
     seed: int = _field(0, "First seed.")
@@ -567,9 +567,8 @@ def validate(config: SACConfig) -> SACConfig:
     if not config.semantics:
         _fail("semantics", config.semantics, "name at least one semantics")
     for name in config.semantics:
-        if name not in SEMANTICS_NAMES + VARIANTS:
-            _fail("semantics", name, f"unknown; choose from "
-                                     f"{', '.join(SEMANTICS_NAMES + VARIANTS)}")
+        if name not in ALL_SEMANTICS:
+            _fail("semantics", name, f"unknown; choose from {', '.join(ALL_SEMANTICS)}")
     if len(set(config.semantics)) != len(config.semantics):
         _fail("semantics", config.semantics, "names a semantics twice")
     if config.log_every % config.num_envs:
@@ -643,6 +642,37 @@ def _user_spec_termination(env: str, values: dict, overrides: dict) -> dict:
     return out
 
 
+USER_SPEC_SEMANTICS = ("agm-unbounded",)
+"""With a spec of your own on a benchmark env: the semantics of its reward
+(``_user_spec_semantics``)."""
+
+
+def _user_spec_semantics(env: str, overrides: dict) -> dict:
+    """The reward's semantics for a spec of your own on one of the six benchmark envs, where
+    you name none: ``USER_SPEC_SEMANTICS``, AGM without its clip (UnboundedAGM). An env of
+    your own (a Brax env, a model file) keeps the preset's: it was not measured there.
+
+    The preset's SSS is for the paper's specs. Its conjunction can pay for breaking one
+    part while another is unmet (benchmarks/conjunction_trade.py: +0.0076 at a goal of -2),
+    and on the held-out suite the safety part's own SSS robustness was positive at the first
+    violation in 100 of 100 hopper-gentle episodes and 67 of 67 ant-reach ones
+    (``violations-best.md`` of candidate default-seed2). agm-unbounded is sound and
+    monotone, so a break always costs, in proportion to its size, and unlike AGM it keeps a
+    margin's size beyond 1. On the held-out suite (docs/benchmarks.md, 30 minutes a run,
+    best policies at SAT >= 90 of 100): sss 5 of 8 on seed 2 (candidate default-seed2),
+    agm-unbounded 6 of 8 on seed 2 (agm-unbounded-seed2, the seed it was chosen on: 2 is
+    in CHOSEN_ON_SEEDS) and on held-out seed 3 (agm-unbounded-seed3), with the largest
+    gains where sss missed: hopper-gentle 0 -> 94 and 95, ant-gentle 59 -> 85 and 97,
+    ant-reach 30 -> 56 and 56 (seed 2 -> seeds 2 and 3). sss on seed 3 was run to 60-75k
+    env steps on the Hopper specs alone, so seed 3 has no sss baseline at 30 minutes.
+    """
+    from envs.specs import ENV_SPECS  # here, not at import: the CLI parses before the rl check
+
+    if "semantics" in overrides or env not in ENV_SPECS:
+        return {}
+    return {"semantics": USER_SPEC_SEMANTICS}
+
+
 USER_SPEC_STEPS = 1_000_000
 """With a spec of your own and a time budget, the env steps a run may take at most: the
 paper's SAC budget (``_user_spec_steps``)."""
@@ -686,6 +716,7 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
             values["spec_form"] = "as-written"  # a preset's as-coded form is for the paper's specs
         if not is_own_model(env):
             values.update(_user_spec_termination(env, values, overrides))
+            values.update(_user_spec_semantics(env, overrides))
         values.update(_user_spec_steps(values, overrides))
     if "terminate_when_unsafe" not in overrides and is_own_model(env):
         # a file of your own has no health check but its spec's safety part: a violation

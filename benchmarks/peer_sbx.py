@@ -1,12 +1,14 @@
 """The peer learner: sbx's CrossQ on gymnasium's MuJoCo env, rewarded by our STL wrapper.
 
     python benchmarks/peer_sbx.py --env hopper [--spec TEXT] [--safety TEXT] --minutes 30 \\
-        --out DIR [--eval-every 10000] [--eval-episodes 10] [--episodes 100] [--seed 0]
+        --out DIR [--semantics sss] [--eval-every 10000] [--eval-episodes 10] \\
+        [--episodes 100] [--seed 0]
 
 What ``benchmarks/peer_crossq.py`` and ``benchmarks/unseen_specs.py`` run beside
 ``jaxstl train``. sbx's ``CrossQ`` (256-wide actor and critics, sbx's other defaults) trains
 on ``ENV-v5`` (C MuJoCo, gym's unhealthy termination off, 1000-step episodes) wrapped in
-``envs.gym.STLReward(spec, semantics="sss")``, until ``--minutes`` of wall-clock from this
+``envs.gym.STLReward(spec, semantics=...)`` (``--semantics``: the reward ours trains on for
+the spec; ``sss`` by default), until ``--minutes`` of wall-clock from this
 process's start. Every ``--eval-every`` env steps it is scored on ``--eval-episodes``
 stochastic episodes (the same reset seeds each time), and the best policy so far is kept by
 our rule's order (SAT first, then MoS). At the end the best and the last policies are each
@@ -85,12 +87,19 @@ def main(argv=None) -> int:
     parser.add_argument("--spec", default=None, help="default: the paper's spec")
     parser.add_argument("--safety", default=None, help="default: the spec's always part")
     parser.add_argument("--minutes", type=float, required=True)
+    parser.add_argument("--semantics", default="sss", help="of the training reward")
     parser.add_argument("--out", required=True)
     parser.add_argument("--eval-every", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    from jaxstl import semantics
+
+    try:                                      # a wrong name is said before sbx is imported
+        semantics(args.semantics)
+    except ValueError as err:
+        parser.error(f"--semantics: {err}")
 
     import flax.serialization
     from sbx import CrossQ
@@ -100,7 +109,7 @@ def main(argv=None) -> int:
 
     os.makedirs(args.out, exist_ok=True)
     dc_field = DC_FIELD.get(args.env, "x_position")
-    train_env = make_env(args.env, "sss", args.spec, args.safety)
+    train_env = make_env(args.env, args.semantics, args.spec, args.safety)
     eval_env = make_env(args.env, "classical", args.spec, args.safety)
     deadline = STARTED + 60 * args.minutes
     rows, kept = [], {}
@@ -152,7 +161,8 @@ def main(argv=None) -> int:
               [[row[c] for c in columns] for row in rows])
     write_json(os.path.join(args.out, "result.json"), {
         "learner": "sbx CrossQ [256, 256]", "env": args.env, "spec": args.spec,
-        "safety": args.safety, "minutes": args.minutes, "seed": args.seed,
+        "safety": args.safety, "semantics": args.semantics, "minutes": args.minutes,
+        "seed": args.seed,
         "env_steps": int(model.num_timesteps), "trained_s": trained_s,
         "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
         "episodes": args.episodes, "final": final})

@@ -11,8 +11,8 @@ For each spec of the suite (or those named by ``--only``), at the same time, one
   clock), then ``jaxstl evaluate --policy best`` and ``--policy last`` on ``--episodes``
   stochastic episodes (gym's termination off);
 - **peer**: ``benchmarks/peer_sbx.py`` (sbx's CrossQ on gymnasium's ``ENV-v5`` with our
-  ``STLReward`` and the same spec), trained until the same wall-clock, its best and last
-  policies scored the same way.
+  ``STLReward``, the same spec and the semantics the default gives it), trained until the
+  same wall-clock, its best and last policies scored the same way.
 
 SAT counts the episodes whose safety part (the spec's top-level ``always`` part, or the
 suite's ``safety``) holds at every step; DC is the final x position (Ant: the xy distance
@@ -128,6 +128,8 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
     for path in (ours, peer):
         shutil.rmtree(path, ignore_errors=True)
     os.makedirs(where, exist_ok=True)
+    # the peer is rewarded as ours is: the semantics the default gives the spec
+    reward = default_config(entry, minutes)["semantics"][0]
     logs = {name: open(os.path.join(where, f"{name}.log"), "w") for name in ("ours", "peer")}
     try:
         procs = {
@@ -138,7 +140,7 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
                 ["taskset", "-c", str(cores[1]), sys.executable,
                  str(ROOT / "benchmarks" / "peer_sbx.py"), "--env", entry["env"],
                  *_spec_flags(entry), "--minutes", str(minutes), "--out", peer,
-                 "--episodes", str(episodes)],
+                 "--semantics", reward, "--episodes", str(episodes)],
                 stdout=logs["peer"], stderr=subprocess.STDOUT, cwd=ROOT)}
         for name, proc in procs.items():
             if proc.wait() != 0:
@@ -472,11 +474,13 @@ def _saved_config(run_dir: str) -> Optional[dict]:
         return None
 
 
-CHOSEN_ON_SEEDS = (0, 1)
+CHOSEN_ON_SEEDS = (0, 1, 2)
 """The seeds whose runs chose a setting of the default: seed 0 every setting but one (each
 spec's main-table run and every candidate's run whose flags name no seed), seed 1 the
-time budget's rule for a spec of one's own (candidate ``budget-seed1``, Walker2d). Runs of
-today's default on other seeds are its held-out measure."""
+time budget's rule for a spec of one's own (candidate ``budget-seed1``, Walker2d), seed 2
+the reward's semantics for a spec of one's own (``agents.config.USER_SPEC_SEMANTICS``:
+candidates default-seed2, softmax-seed2, agm-seed2, agm-unbounded-seed2). Runs of today's
+default on other seeds are its held-out measure."""
 
 
 def todays_default_runs(entry: dict, out: str, minutes: float) -> dict:
@@ -662,12 +666,18 @@ def plot_curves(suite: list, out: str, path: str) -> Optional[str]:
     return path
 
 
-def _ant_model(run_dir: str) -> str:
-    """', Ant model NAME' for a run on Ant (the preset's model changed between runs of the
-    suite), else ''."""
+def _ours_label(run_dir: str) -> str:
+    """The default's row label: its reward's semantics (the default's changed between runs of
+    the suite) and, on Ant, its model (so did the preset's)."""
     with open(os.path.join(run_dir, "config.json")) as fh:
         config = json.load(fh)
-    return f", Ant model {config.get('ant_model', 'brax')}" if config.get("env") == "ant" else ""
+    model = f", Ant model {config.get('ant_model', 'brax')}" if config.get("env") == "ant" else ""
+    return f"ours (default preset, {'+'.join(config['semantics'])} reward{model})"
+
+
+def _peer_label(run_dir: str) -> str:
+    with open(os.path.join(run_dir, "result.json")) as fh:     # (sss before it was kept)
+        return f"sbx CrossQ ({json.load(fh).get('semantics', 'sss')} reward)"
 
 
 def read_ours(run_dir: str) -> dict:
@@ -733,8 +743,9 @@ def table(suite: list, out: str, minutes: float, episodes: int) -> str:
             continue
         done += 1
         ours = os.path.join(where, "ours")
-        for learner, result in ((f"ours (default preset{_ant_model(ours)})", read_ours(ours)),
-                                ("sbx CrossQ", read_peer(os.path.join(where, "peer")))):
+        peer = os.path.join(where, "peer")
+        for learner, result in ((_ours_label(ours), read_ours(ours)),
+                                (_peer_label(peer), read_peer(peer))):
             lines.append(_result_row(entry, learner, result, machine_of(where)))
     lines += ["", f"{done} of {len(suite)} specs run. Each row: {minutes:g} minutes of "
               f"wall-clock, one core each, both learners at the same time; SAT out of "

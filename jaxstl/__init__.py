@@ -13,9 +13,11 @@ from jaxstl.offline import robustness
 from jaxstl.host import HostMonitor
 from jaxstl.online import Monitor, MonitorState
 from jaxstl.parser import ParseError, parse
-from jaxstl.semantics import SEMANTICS, VARIANTS, Semantics, semantics
+from jaxstl.semantics import (ALL_SEMANTICS, EXTENSIONS, SEMANTICS, VARIANTS, Semantics,
+                              semantics)
 from jaxstl.syntax import F, Formula, to_past
 
 __all__ = ["parse", "ParseError", "F", "Formula", "to_past", "semantics", "Semantics",
-           "SEMANTICS", "VARIANTS", "robustness", "Monitor", "MonitorState", "HostMonitor"]
+           "SEMANTICS", "VARIANTS", "EXTENSIONS", "ALL_SEMANTICS", "robustness", "Monitor",
+           "MonitorState", "HostMonitor"]
 __version__ = "0.1.0"

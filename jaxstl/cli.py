@@ -113,7 +113,7 @@ def write_csv_atomically(path: str, header: Sequence[str], rows) -> None:
 def cmd_monitor(args) -> int:
     # Everything is validated before anything is computed or compiled.
     from jaxstl.parser import ParseError, parse
-    from jaxstl.semantics import SEMANTICS, semantics
+    from jaxstl.semantics import EXTENSIONS, SEMANTICS, semantics
 
     try:
         phi = parse(args.spec)
@@ -122,9 +122,9 @@ def cmd_monitor(args) -> int:
     names = SEMANTICS if args.semantics in (None, "all") else tuple(
         s.strip() for s in args.semantics.split(",") if s.strip())
     for name in names:
-        if name not in SEMANTICS:
-            raise CliError(f"unknown semantics {name!r}; choose from {', '.join(SEMANTICS)} "
-                           "or 'all'")
+        if name not in SEMANTICS + EXTENSIONS:
+            raise CliError(f"unknown semantics {name!r}; choose from "
+                           f"{', '.join(SEMANTICS + EXTENSIONS)} or 'all'")
     params = parse_params(args.param or [], names)
     try:
         sems = [semantics(n, **params.get(n, {})) for n in names]
@@ -186,7 +186,7 @@ def add_monitor_command(sub) -> None:
                           "trace (future operators read as past ones)")
     mon.add_argument("--semantics", default="all",
                      help="comma-separated semantics, or 'all' (default): "
-                          "classical,agm,lse,softmax,sss")
+                          "classical,agm,lse,softmax,sss (or agm-unbounded)")
     mon.add_argument("--param", action="append", metavar="SEM.NAME=VALUE",
                      help="a semantics parameter, e.g. --param sss.eta=300 (repeatable)")
     mon.add_argument("--out", help="write a CSV (columns t and one per semantics) here "

@@ -26,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["Semantics", "Classical", "LSE", "SoftMax", "AGM", "SSS", "semantics", "SEMANTICS",
-           "PaperAGM", "PaperSoftMax", "VARIANTS", "float_dtype"]
+           "PaperAGM", "PaperSoftMax", "VARIANTS", "UnboundedAGM", "EXTENSIONS",
+           "ALL_SEMANTICS", "float_dtype"]
 
 
 def float_dtype():
@@ -247,16 +248,17 @@ class SoftMax(Semantics):
 
 @dataclasses.dataclass(frozen=True)
 class AGM(Semantics):
-    """Arithmetic-geometric mean robustness; inputs are clipped to [-1, 1]."""
+    """Arithmetic-geometric mean robustness; inputs clipped to [-bound, bound]: [-1, 1]."""
 
     name: ClassVar[str] = "agm"
     reference: ClassVar[str] = "Mehdipour, Vasile & Belta 2019"
+    bound: ClassVar[float] = 1.0  # a class constant, not a parameter: agm's str stays "agm"
 
     def _single(self, x):
-        return jnp.clip(x, -1.0, 1.0)
+        return jnp.clip(x, -self.bound, self.bound)
 
     def _aggregate(self, r, mask, n, low, axis):
-        r = jnp.clip(r, -1.0, 1.0)
+        r = jnp.clip(r, -self.bound, self.bound)
         count = jnp.maximum(n, 1).astype(r.dtype)
         some_nonpositive = low <= 0  # the minimum of the finite entries
         negative = jnp.sum(jnp.where(mask, jnp.minimum(r, 0.0), 0.0), axis=axis,
@@ -267,18 +269,36 @@ class AGM(Semantics):
         return jnp.where(some_nonpositive, negative, positive)
 
     def _single_float(self, x):
-        return min(max(x, -1.0), 1.0)
+        return min(max(x, -self.bound), self.bound)
 
     def _aggregate_floats(self, values, total):
         # min(clipped) <= 0 exactly when min(values) <= 0; clipping then only touches the
-        # entries below -1 (negative branch) or above 1 (positive branch).
-        n = len(values)
+        # entries below -bound (negative branch) or above bound (positive branch).
+        n, bound = len(values), self.bound
         if min(values) <= 0:
-            return sum([v if v > -1.0 else -1.0 for v in values if v < 0.0]) / n
+            return sum([v if v > -bound else -bound for v in values if v < 0.0]) / n
         log1p = math.log1p
-        if max(values) <= 1.0:
+        if max(values) <= bound:
             return math.expm1(sum(map(log1p, values)) / n)
-        return math.expm1(sum([log1p(v if v < 1.0 else 1.0) for v in values]) / n)
+        return math.expm1(sum([log1p(v if v < bound else bound) for v in values]) / n)
+
+
+@dataclasses.dataclass(frozen=True)
+class UnboundedAGM(AGM):
+    """AGM without its clip: the same two branches on robustness of any size.
+
+    Mehdipour et al. clip to [-1, 1] because they read robustness as normalised; neither
+    branch needs it (the mean of the negative parts and the geometric mean of ``1 + r_i``
+    over positive entries are finite for any finite input). What the clip costs a user's
+    spec that is not normalised: ``eventually(x > 2)`` is -1 wherever ``x < 1``, a reward
+    flat in ``x`` until the robot is halfway there. Sound (its sign is Classical's, the
+    clip never changed a sign) and monotone in each entry, like AGM: a conjunction with an
+    unmet part still charges for breaking another, in proportion to the break
+    (benchmarks/conjunction_trade.py)."""
+
+    name: ClassVar[str] = "agm-unbounded"
+    reference: ClassVar[str] = "Mehdipour, Vasile & Belta 2019, without the clip to [-1, 1]"
+    bound: ClassVar[float] = math.inf
 
 
 @dataclasses.dataclass(frozen=True)
@@ -384,6 +404,13 @@ SEMANTICS = tuple(_REGISTRY)
 _VARIANTS = {cls.name: cls for cls in (PaperAGM, PaperSoftMax)}
 VARIANTS = tuple(_VARIANTS)
 """The paper's code's own AGM and SoftMax, bugs included (docs/paper.md)."""
+_EXTENSIONS = {cls.name: cls for cls in (UnboundedAGM,)}
+EXTENSIONS = tuple(_EXTENSIONS)
+"""Semantics of our own beyond the paper's five (docs/semantics.md §3)."""
+_ALL = {**_REGISTRY, **_VARIANTS, **_EXTENSIONS}
+ALL_SEMANTICS = tuple(_ALL)
+"""Every name ``semantics()`` takes, in that order: the paper's five, its code's variants,
+ours."""
 
 
 def semantics(name, **params) -> Semantics:
@@ -395,11 +422,10 @@ def semantics(name, **params) -> Semantics:
         if params:
             raise ValueError("pass parameters with a semantics name, not with a semantics object")
         return name
-    known = {**_REGISTRY, **_VARIANTS}
-    if not isinstance(name, str) or name.lower() not in known:
+    if not isinstance(name, str) or name.lower() not in _ALL:
         raise ValueError(f"unknown semantics {name!r}; choose one of "
-                         f"{', '.join(SEMANTICS + VARIANTS)}")
-    cls = known[name.lower()]
+                         f"{', '.join(ALL_SEMANTICS)}")
+    cls = _ALL[name.lower()]
     valid = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(params) - set(valid))
     if unknown:

@@ -26,7 +26,7 @@ from typing import Optional
 import jax
 import jax.numpy as jnp
 
-from jaxstl.semantics import AGM, LSE, SSS, Classical, Semantics
+from jaxstl.semantics import AGM, LSE, SSS, Classical, Semantics, UnboundedAGM
 
 __all__ = ["window_monoid", "Monoid"]
 
@@ -164,8 +164,11 @@ class _SSSMonoid(_Guarded):
 class _AGMMonoid(_Guarded):
     fields = ("low", "negative", "log_positive")
 
+    def __init__(self, bound: float):
+        self.bound = bound  # AGM's clip, [-bound, bound]
+
     def _lift(self, r):
-        r = jnp.clip(r, -1.0, 1.0)
+        r = jnp.clip(r, -self.bound, self.bound)
         return {"low": r, "negative": jnp.minimum(r, 0.0),
                 "log_positive": jnp.log1p(jnp.where(r > 0, r, 0.0))}
 
@@ -190,6 +193,6 @@ def window_monoid(sem: Semantics) -> Optional[Monoid]:
         return _LSEMonoid(sem.beta)
     if kind is SSS:
         return _SSSMonoid(sem.mu, sem.eta)
-    if kind is AGM:
-        return _AGMMonoid()
+    if kind in (AGM, UnboundedAGM):
+        return _AGMMonoid(sem.bound)
     return None

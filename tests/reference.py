@@ -18,7 +18,8 @@ from jaxstl import syntax as S
 mpmath.mp.dps = 50
 INF = math.inf
 
-DEFAULTS = {"classical": {}, "lse": {"beta": 1.0}, "softmax": {"nu": 3.0}, "agm": {},
+DEFAULTS = {"classical": {}, "lse": {"beta": 1.0}, "softmax": {"nu": 3.0},
+            "agm": {"bound": 1}, "agm-unbounded": {"bound": INF},
             "sss": {"mu": 0.3, "eta": 300.0}}
 
 
@@ -41,8 +42,9 @@ def _finite_conj(name: str, r: list, p: dict) -> float:
             return float(mpmath.fsum(x * wi for x, wi in zip(r, w)) / mpmath.fsum(w))
         w = [mpmath.exp(nu * si) for si in s]
         return float(mpmath.fsum(m * mpmath.exp(si) * wi for si, wi in zip(s, w)) / mpmath.fsum(w))
-    if name == "agm":
-        r = [min(max(x, -1), 1) for x in r]
+    if name in ("agm", "agm-unbounded"):
+        bound = p["bound"]
+        r = [min(max(x, -bound), bound) for x in r]
         if any(x <= 0 for x in r):
             return float(mpmath.fsum(min(x, 0) for x in r) / n)
         return float(mpmath.root(mpmath.fprod(1 + x for x in r), n) - 1)

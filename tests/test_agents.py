@@ -269,6 +269,24 @@ def test_a_spec_of_ones_own_ends_episodes_on_its_safety_part_where_gyms_check_is
         config_from("crossq", "walker2d", spec="eventually[0,5](vx > 1) and always[0,5](z >)")
 
 
+def test_a_spec_of_ones_own_on_a_benchmark_env_is_rewarded_under_unbounded_agm():
+    """--spec on a benchmark env: the reward's semantics is USER_SPEC_SEMANTICS where none is
+    named; a semantics named stays; the paper's spec and an env of one's own keep the
+    preset's SSS."""
+    from agents.config import USER_SPEC_SEMANTICS
+
+    assert USER_SPEC_SEMANTICS == ("agm-unbounded",)
+    spec = "eventually[0,30](vx > 0.5) and always[0,50](z > 0.9)"
+    for env in ("hopper", "walker2d", "ant", "halfcheetah", "humanoid", "swimmer"):
+        assert config_from("crossq", env).semantics == ("sss",), env
+        assert config_from("crossq", env, spec=spec).semantics == USER_SPEC_SEMANTICS, env
+        assert config_from("crossq", env, spec=spec, semantics="lse").semantics == ("lse",)
+        assert config_from("crossq", env, spec=spec,
+                           semantics=("sss", "agm")).semantics == ("sss", "agm"), env
+    # an env of one's own: the preset's (not measured there)
+    assert config_from("crossq", "point", spec="eventually[0,3](v > 0.2)").semantics == ("sss",)
+
+
 def test_memory_check_refuses_before_building(monkeypatch):
     from agents import train as run
 

@@ -604,7 +604,8 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
     config, _, _ = config_from_args(args)
     assert (config.spec_form, config.terminate_when_unsafe) == ("as-written", False)
     err = capsys.readouterr().err
-    assert "note: with --spec, spec_form 'as-written' (the preset's: 'as-coded')" in err
+    assert err.startswith("note: with --spec, semantics ('agm-unbounded',) (the preset's: "
+                          "('sss',)); spec_form 'as-written' (the preset's: 'as-coded')")
     assert "terminate_when_unsafe False (the preset's: True)" in err
     assert "termination_value" not in err          # Swimmer has no gym check to end on
     args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
@@ -618,9 +619,10 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
     assert "total_steps" not in err                # no time budget: the preset's count
     args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
                                       "eventually[0,5](vx > 0.5) and always[0,5](z > 0.9)",
-                                      "--termination-value", "zero"])
+                                      "--termination-value", "zero", "--semantics", "lse"])
     assert config_from_args(args)[0].termination_value == "zero"
-    assert "termination_value" not in capsys.readouterr().err   # given: stays, not said
+    err = capsys.readouterr().err
+    assert "termination_value" not in err and "semantics (" not in err   # given: not said
     args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
                                       "eventually[0,5](vx > 0.5)", "--time-budget-min", "30"])
     assert config_from_args(args)[0].total_steps == 1_000_000

@@ -25,7 +25,7 @@ def _close(got, want, rtol=1e-5, atol=1e-5):
 
 
 @pytest.mark.parametrize("sliding", [False, True], ids=["rings", "sliding"])
-@pytest.mark.parametrize("name", list(jaxstl.SEMANTICS))
+@pytest.mark.parametrize("name", list(jaxstl.SEMANTICS + jaxstl.EXTENSIONS))
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(phi=formulas(max_leaves=5, constants=True, max_b=4), sig=traces(9))
 def test_run_equals_offline_robustness_of_the_past_form(name, sliding, phi, sig):

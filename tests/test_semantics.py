@@ -10,10 +10,10 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import jaxstl
-from jaxstl.semantics import SEMANTICS, semantics
+from jaxstl.semantics import EXTENSIONS, SEMANTICS, semantics
 from tests.reference import ref_conj, ref_disj
 
-ALL = list(SEMANTICS)
+ALL = list(SEMANTICS + EXTENSIONS)
 
 
 # ---------------------------------------------------------------------------- hand values
@@ -65,7 +65,7 @@ values = st.floats(-50, 50, allow_nan=False, width=32)
 @settings(max_examples=60, deadline=None)
 @given(r=st.lists(values, min_size=1, max_size=7))
 def test_conj_and_disj_match_exact_reference(name, r):
-    if name == "agm":  # AGM is discontinuous at 0: compare away from it (docs/semantics.md §3)
+    if name.startswith("agm"):  # discontinuous at 0: compare away from it (docs/semantics.md §3)
         r = [x if abs(x) > 1e-3 else 0.5 for x in r]
     sem = semantics(name)
     x = jnp.asarray(r, jnp.float32)
@@ -91,7 +91,7 @@ def test_infinities_are_boolean_constants(name):
     assert float(sem.disj(jnp.zeros((0,)))) == -inf
     assert float(sem.conj(jnp.array([1.0, 2.0]), where=jnp.array([False, False]))) == inf
     # one finite entry gives itself (AGM: clipped)
-    expected = 1.0 if name == "agm" else 7.5
+    expected = 1.0 if name == "agm" else 7.5  # agm-unbounded: itself
     assert float(sem.conj(jnp.array([7.5]))) == pytest.approx(expected)
 
 
@@ -204,10 +204,71 @@ def test_sss_is_not_sound():
 @settings(max_examples=30, deadline=None)
 @given(r=st.lists(st.floats(0.125, 0.875, width=32), min_size=1, max_size=6))
 def test_agm_and_softmax_are_sound_on_positive_inputs(r):
-    for name in ("agm", "softmax"):
+    for name in ("agm", "softmax", "agm-unbounded"):
         x = jnp.asarray(r, jnp.float32)
         assert float(semantics(name).conj(x)) > 0
         assert float(semantics(name).conj(-x)) < 0
+
+
+def test_agm_unbounded_hand_values_and_what_the_clip_hides():
+    agm, unbounded = semantics("agm"), semantics("agm-unbounded")
+    # A reach goal 2 m away (x - 2 = -2) beside a met safety part (0.4): AGM clips the goal
+    # to -1, so the reward cannot tell x = 0 from x = 1; unbounded it can.
+    assert float(agm.conj(jnp.array([-2.0, 0.4]))) == pytest.approx(-0.5)
+    assert float(agm.conj(jnp.array([-1.5, 0.4]))) == pytest.approx(-0.5)
+    assert float(unbounded.conj(jnp.array([-2.0, 0.4]))) == pytest.approx(-1.0)
+    assert float(unbounded.conj(jnp.array([-1.5, 0.4]))) == pytest.approx(-0.75)
+    # all positive: the geometric mean of 1 + r, minus 1, on unclipped entries
+    assert float(unbounded.conj(jnp.array([3.0, 0.44]))) == pytest.approx(
+        math.sqrt(4.0 * 1.44) - 1, rel=1e-6)
+    assert float(agm.conj(jnp.array([3.0, 0.44]))) == pytest.approx(
+        math.sqrt(2.0 * 1.44) - 1, rel=1e-6)
+    # an eventually over a window 2-3 m short: -(geometric mean of 1 - r) + 1
+    assert float(unbounded.disj(jnp.array([-2.0, -3.0]))) == pytest.approx(
+        1 - math.sqrt(3.0 * 4.0), rel=1e-6)
+    assert float(agm.disj(jnp.array([-2.0, -3.0]))) == pytest.approx(-1.0)
+    assert str(unbounded) == "agm-unbounded" and str(agm) == "agm"
+    # the online monitor's sliding windows use AGM's statistics without the clip
+    from jaxstl.sliding import window_monoid
+    assert window_monoid(unbounded).bound == math.inf and window_monoid(agm).bound == 1.0
+    assert unbounded != agm and semantics("agm-unbounded") == unbounded
+
+
+@settings(max_examples=60, deadline=None)
+@given(r=st.lists(st.floats(-1e3, 1e3, width=32).filter(lambda v: abs(v) > 1e-3),
+                  min_size=1, max_size=8), i=st.integers(0, 7), step=st.floats(1e-3, 10))
+def test_agm_unbounded_is_sound_and_monotone(r, i, step):
+    sem = semantics("agm-unbounded")
+    x = jnp.asarray(r, jnp.float32)
+    assert (float(sem.conj(x)) > 0) == all(v > 0 for v in r)
+    assert (float(sem.disj(x)) > 0) == any(v > 0 for v in r)
+    # raising one entry never lowers the conjunction (float32 rounding aside)
+    higher = x.at[i % len(r)].add(step)
+    tol = 1e-5 * max(1.0, max(abs(v) for v in r))
+    assert float(sem.conj(higher)) >= float(sem.conj(x)) - tol
+
+
+def test_agm_unbounded_is_named_by_configs_and_envs():
+    from agents.config import ConfigError, config_from
+    from envs.specs import ENV_SPECS, resolve_spec
+
+    assert jaxstl.EXTENSIONS == ("agm-unbounded",)
+    assert not set(jaxstl.EXTENSIONS) & set(jaxstl.SEMANTICS + jaxstl.VARIANTS)
+    # one list of every name semantics() takes, the one configs check against
+    assert jaxstl.ALL_SEMANTICS == jaxstl.SEMANTICS + jaxstl.VARIANTS + jaxstl.EXTENSIONS
+    for name in jaxstl.ALL_SEMANTICS:
+        assert jaxstl.semantics(name).name == name
+        assert config_from("crossq", "hopper", semantics=(name,)).semantics == (name,)
+    config = config_from("crossq", "ant", semantics=("agm-unbounded", "sss"))
+    assert config.semantics == ("agm-unbounded", "sss")
+    with pytest.raises(ConfigError, match="agm-unbounded"):
+        config_from("crossq", "ant", semantics=("agm-unclipped",))
+    # a user's spec is read as written; the benchmark's own spec normalised as under agm
+    user = resolve_spec("ant", "agm-unbounded", spec="eventually[0,50](x > 2)")
+    assert str(user.formula) == str(resolve_spec("ant", "agm", spec="eventually[0,50](x > 2)")
+                                    .formula)
+    bench = resolve_spec("ant", "agm-unbounded", bench=ENV_SPECS["ant"])
+    assert str(bench.formula) == str(resolve_spec("ant", "agm", bench=ENV_SPECS["ant"]).formula)
 
 
 # --------------------------------------------------------------------------- the objects

@@ -80,10 +80,11 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
     assert "s's spec: " in str(err.value) and "^" in str(err.value)   # the parser's caret
 
 
-def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None):
+def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_reward=None):
     """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
     evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
-    peer's metrics.csv and result.json."""
+    peer's metrics.csv and result.json (its reward's semantics kept where given, as
+    peer_sbx.py has kept it since it took --semantics)."""
     import csv
 
     ours, peer = where / "ours", where / "peer"
@@ -97,7 +98,8 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None):
             writer.writerow(["semantics", "seed", "episode", "SAT"])
             writer.writerows([["sss", 0, i, float(i < sat)] for i in range(100)]
                              + [["random", "", i, 1.0] for i in range(100)])
-    (ours / "config.json").write_text(json.dumps(config or {"env": "hopper"}))
+    (ours / "config.json").write_text(json.dumps(config or {"env": "hopper",
+                                                            "semantics": ["sss"]}))
     with open(ours / "metrics.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["env_steps", "eval_SAT", "eval_DC", "wall_s"])
@@ -112,8 +114,9 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None):
             writer.writerow([2000 * (i + 1), 90 * (i + 1), sat, 10, 1.0 * i, 0.0])
     final = {w: {"SAT": s, "DC": {"mean": 1.5}, "MoS": {"mean": 0.0}, "policy_steps": 4000}
              for w, s in (("best", 40), ("last", 30))}
+    kept = {} if peer_reward is None else {"semantics": peer_reward}
     (peer / "result.json").write_text(json.dumps({"env_steps": 8000, "trained_s": 1800.0,
-                                                  "final": final}))
+                                                  "final": final, **kept}))
 
 
 def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
@@ -137,18 +140,24 @@ def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
     (tmp_path / first / "spec.json").write_text(json.dumps({"machine": "2-core Box"}))
     text = table(suite, str(tmp_path), 30, 100)
     rows = [line for line in text.splitlines() if line.startswith(f"| {first} |")]
-    assert rows[0] == (f"| {first} | {suite[0]['env']} | ours (default preset) | 3,000 | "
+    assert rows[0] == (f"| {first} | {suite[0]['env']} | ours (default preset, sss reward) | "
+                       "3,000 | "
                        "97 / 3.5 | 90 / 3.5 | no | 2.0 (2k) | 2-core Box |")
-    assert rows[1] == (f"| {first} | {suite[0]['env']} | sbx CrossQ | 8,000 | 40 / 1.5 | "
+    assert rows[1] == (f"| {first} | {suite[0]['env']} | sbx CrossQ (sss reward) | 8,000 | "
+                       "40 / 1.5 | "
                        "30 / 1.5 | no | 4.5 (6k) | 2-core Box |")
     assert f"| {second} | {suite[1]['env']} | not run yet |" in text
     assert f"1 of {len(suite)} specs run." in text
-    # an Ant row names the model it trained on (the preset's changed between the suite's runs)
+    # an Ant row names the model it trained on (the preset's changed between the suite's
+    # runs), and each row the semantics of its reward (so did the default's)
     ant = next(e for e in suite if e["env"] == "ant")
     _fake_pair(tmp_path / ant["name"], ours_sat=[1.0], peer_sat=[1], best_sat=9, last_sat=9,
-               config={"env": "ant"})
-    assert (f"| {ant['name']} | ant | ours (default preset, Ant model brax) | "
-            in table(suite, str(tmp_path), 30, 100))
+               config={"env": "ant", "semantics": ["agm-unbounded"]},
+               peer_reward="agm-unbounded")
+    text = table(suite, str(tmp_path), 30, 100)
+    assert (f"| {ant['name']} | ant | ours (default preset, agm-unbounded reward, Ant model "
+            "brax) | " in text)
+    assert f"| {ant['name']} | ant | sbx CrossQ (agm-unbounded reward) | " in text
     path = plot_curves(suite, str(tmp_path), str(tmp_path / "curves.png"))
     assert path and (tmp_path / "curves.png").stat().st_size > 10_000
     # nothing finished: no figure, nothing written
@@ -292,11 +301,14 @@ def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypat
                                    "unused", [0, 1], [])
 
 
-def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path):
+def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path, monkeypatch):
     """The "after" table: per spec, the finished run (the main table's, else a candidate's)
     whose config.json is exactly what the benchmark's own train command gives today."""
+    import unseen_specs
     from unseen_specs import (default_config, open_candidate, todays_default_runs,
                               todays_default_table)
+
+    monkeypatch.setattr(unseen_specs, "CHOSEN_ON_SEEDS", (0, 1))   # seeds 2, 3 held out here
 
     def todays_default_run(entry, minutes, seed=0):
         return todays_default_runs(entry, str(tmp_path), minutes).get(seed)
