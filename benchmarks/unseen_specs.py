@@ -761,7 +761,8 @@ def main(argv=None) -> int:
     parser.add_argument("--minutes", type=float, default=MINUTES)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--out", default=str(ROOT / "results" / "unseen-specs"))
-    parser.add_argument("--cores", default="0,1", help="ours, then the peer")
+    parser.add_argument("--cores", default="0,1",
+                        help="ours, then the peer (a --candidate: one spec per core)")
     parser.add_argument("--table", action="store_true", help="only rewrite the table")
     parser.add_argument("--no-docs", action="store_true", help="leave docs/benchmarks.md")
     parser.add_argument("--candidate", metavar="NAME",
@@ -777,11 +778,18 @@ def main(argv=None) -> int:
         unknown = set(args.only) - {e["name"] for e in suite}
         if unknown:
             raise SystemExit(f"--only: no spec named {sorted(unknown)} in {SUITE}")
-    cores = [int(c) for c in args.cores.split(",")]
+    try:
+        cores = [int(c) for c in args.cores.split(",")]
+    except ValueError:
+        raise SystemExit(f"--cores takes core numbers joined by commas, got {args.cores!r}")
+    if args.candidate is not None:
+        # A candidate runs ours alone, one spec per core: one core leaves the other free.
+        if not 1 <= len(cores) <= 2 or len(set(cores)) != len(cores):
+            raise SystemExit(f"--cores with --candidate takes one or two distinct cores, "
+                             f"got {args.cores!r}")
+        return main_candidate(args, suite, cores)
     if len(cores) != 2:
         raise SystemExit(f"--cores takes two cores (ours, the peer), got {args.cores!r}")
-    if args.candidate is not None:
-        return main_candidate(args, suite, cores)
     if args.flags or args.why:
         raise SystemExit("--flags and --why describe a --candidate")
     if not args.table:

@@ -301,6 +301,27 @@ def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypat
                                    "unused", [0, 1], [])
 
 
+def test_a_candidate_on_one_core_runs_its_specs_one_after_another(monkeypatch):
+    import unseen_specs
+
+    seen = []
+    monkeypatch.setattr(unseen_specs, "run_ours_alone",
+                        lambda entry, minutes, episodes, where, core, flags:
+                        seen.append((entry["name"], core)))
+    todo = [{"name": f"s{i}", "env": "hopper", "spec": "v > 0"} for i in range(3)]
+    unseen_specs.run_candidate(todo, 1, 1, "unused", [1], [])
+    assert seen == [("s0", 1), ("s1", 1), ("s2", 1)]
+
+
+@pytest.mark.parametrize("cores", ["1,1", "0,1,2", ""])
+def test_a_candidate_refuses_cores_it_cannot_use(cores, tmp_path):
+    import unseen_specs
+
+    with pytest.raises(SystemExit, match="--cores"):
+        unseen_specs.main(["--candidate", "x", "--cores", cores, "--out", str(tmp_path)])
+    assert not any(tmp_path.iterdir())                  # refused before anything is written
+
+
 def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path, monkeypatch):
     """The "after" table: per spec, the finished run (the main table's, else a candidate's)
     whose config.json is exactly what the benchmark's own train command gives today."""
