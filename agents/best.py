@@ -69,6 +69,9 @@ class BestPolicies:
         cfg = trainer.config
         self.best = [[None] * cfg.seeds for _ in cfg.semantics]    # (top MoS, step, result)
         self.params = [None] * len(cfg.semantics)                   # host copies, seed axis
+        # per semantics, per seed: the env steps at which its actor was rolled back to the
+        # best (config.rollback_band)
+        self.rolled_back = [[[] for _ in range(cfg.seeds)] for _ in cfg.semantics]
         self.program = None      # the rollout program of every semantics, compiled (compile())
         self.compile_s = 0.0     # the seconds its compile took
         self._compiling: Optional[threading.Thread] = None
@@ -124,9 +127,10 @@ class BestPolicies:
     # -- checkpointed state
     def host_state(self) -> list:
         """The choices so far, JSON-able: per semantics, per seed, ``[step, result, top
-        MoS]`` or None."""
-        return [[None if b is None else [b[1], b[2], b[0]] for b in per_seed]
-                for per_seed in self.best]
+        MoS, env steps of its rollbacks]`` or None."""
+        return [[None if b is None else [b[1], b[2], b[0], list(back)]
+                 for b, back in zip(per_seed, backs)]
+                for per_seed, backs in zip(self.best, self.rolled_back)]
 
     def checkpoint_params(self, runs) -> list:
         """The best actors per semantics (seed axis first); the current actors stand in for
@@ -138,8 +142,10 @@ class BestPolicies:
         for s, per_seed in enumerate(host_state):
             for i, entry in enumerate(per_seed):
                 if entry is not None:
-                    step, result, top = entry
+                    # a checkpoint written before rollbacks were kept holds three
+                    step, result, top = entry[:3]
                     self.best[s][i] = (float(top), int(step), result)
+                    self.rolled_back[s][i] = [int(n) for n in entry[3:4] and entry[3]]
             if any(b is not None for b in self.best[s]):
                 self.params[s] = jax.tree.map(np.array, params[s])
 
@@ -158,6 +164,7 @@ class BestPolicies:
                 if entry is not None:
                     self.best[s][i] = (entry.get("top_MoS", entry["result"]["MoS"]),
                                        entry["env_steps"], entry["result"])
+                    self.rolled_back[s][i] = list(entry.get("rolled_back_at", []))
             self.params[s] = jax.tree.map(lambda *x: np.stack(x), *params[name])
 
     def evaluate(self, runs, env_steps: int) -> list:
@@ -202,12 +209,49 @@ class BestPolicies:
             self.write()
         return out
 
+    def roll_back(self, runs, results: list, env_steps: int) -> tuple:
+        """The guard against late collapse (``config.rollback_band``): every run whose SAT
+        in ``results`` (:meth:`evaluate`'s, at ``env_steps``) fell below its best policy's
+        by more than the band gets the best actor back, with a fresh actor optimiser state
+        (Adam's moments point the way the collapse went). The critic is kept: it is the
+        freshest estimate of the returns, and the best actor's own critic is not stored.
+        Returns (runs, one line per rollback)."""
+        cfg = self.trainer.config
+        if not cfg.rollback_band:
+            return runs, []
+        out, said = [], []
+        for s, (name, run, per_seed) in enumerate(zip(cfg.semantics, runs, results)):
+            learner = run.learner
+            for i, result in enumerate(per_seed):
+                best = self.best[s][i]
+                if best is None or best[1] == env_steps or \
+                        not _sat(result) < _sat(best[2]) - cfg.rollback_band:
+                    continue
+                params = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), self.params[s])
+                fresh = self.trainer.nets.actor_opt.init(params["params"])
+                learner = learner.replace(
+                    actor_params=_set_seed(learner.actor_params, params, i),
+                    actor_opt_state=_set_seed(learner.actor_opt_state, fresh, i))
+                self.rolled_back[s][i].append(int(env_steps))
+                said.append(f"{name}/seed{cfg.seed + i}: SAT {_sat(result):.0%} at "
+                            f"{env_steps:,} env steps, below the best policy's "
+                            f"{_sat(best[2]):.0%} (at {best[1]:,}) by more than the rollback "
+                            f"band {cfg.rollback_band:g}: its actor is put back to the best")
+            out.append(run.replace(learner=learner))
+        if said and self.run_dir is not None:
+            self.write()
+        return tuple(self.trainer.place(r) for r in out), said
+
     def write(self) -> None:
         cfg = self.trainer.config
         chosen = {f"{name}/seed{cfg.seed + i}": {"env_steps": b[1], "result": b[2],
                                                  "top_MoS": b[0]}
                   for s, name in enumerate(cfg.semantics)
                   for i, b in enumerate(self.best[s]) if b is not None}
+        for s, name in enumerate(cfg.semantics):
+            for i, back in enumerate(self.rolled_back[s]):
+                if back:
+                    chosen[f"{name}/seed{cfg.seed + i}"]["rolled_back_at"] = list(back)
         if any(p is None for p in self.params):
             return
         write_policy(self.run_dir, self.trainer, self.params, {
@@ -218,6 +262,12 @@ class BestPolicies:
                          f"{cfg.best_tie_band:g} x the top MoS ties and the larger DC wins; "
                          f"over {cfg.eval_episodes} stochastic episodes",
             "chosen": chosen}, best=True)
+
+
+def _set_seed(tree, one, i: int):
+    """``tree`` (a leading seed axis) with seed ``i``'s entries replaced by ``one``'s."""
+    return jax.tree.map(lambda every, x: every.at[i].set(jnp.asarray(x, every.dtype)),
+                        tree, one)
 
 
 # ---- the last policy against the best ------------------------------------------------------
@@ -256,7 +306,9 @@ def last_below_best(run_dir: str, band: float = HOLD_BAND) -> list[str]:
         if entry is None:
             continue
         best = _sat(entry["result"])
-        if sat < best - band and steps != entry["env_steps"]:
+        # an actor rolled back at its last evaluation is the best one (config.rollback_band)
+        rolled_back = steps in entry.get("rolled_back_at", [])
+        if sat < best - band and steps != entry["env_steps"] and not rolled_back:
             lines.append(f"{label}: the last policy satisfied {sat:.0%} of the evaluation "
                          f"episodes at {steps:,} env steps, the best one {best:.0%} (kept "
                          f"at {entry['env_steps']:,}): use --policy best")

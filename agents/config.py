@@ -190,6 +190,11 @@ class SACConfig:
         0.02,
         "Best-policy choice: at equal SAT, an evaluation whose MoS is within this fraction "
         "of the top MoS ties with it, and the larger DC wins (0: SAT, then MoS strictly).")
+    rollback_band: float = _field(
+        0.0,
+        "Guard against late collapse: an actor whose evaluation's SAT falls below its best "
+        "policy's by more than this is put back to the best (its optimiser state reset); "
+        "0: never.")
 
     @property
     def scored_steps(self) -> int:
@@ -423,7 +428,8 @@ FIELD_GROUPS = {
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
             "termination_value", "solver_iterations", "ls_iterations", "frame_skip",
             "reset_noise_scale", "keyframe", "ant_model"),
-    "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band"),
+    "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band",
+                   "rollback_band"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
 """Preset name -> (env name -> field values)."""
@@ -527,6 +533,11 @@ def validate(config: SACConfig) -> SACConfig:
     band = config.best_tie_band
     if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 <= band < 1:
         _fail("best_tie_band", band, "must lie in [0, 1)")
+    band = config.rollback_band
+    if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 <= band < 1:
+        _fail("rollback_band", band, "must lie in [0, 1) (a SAT rate; 0: never roll back)")
+    if band and not config.eval_every:
+        _fail("rollback_band", band, "needs evaluations during training (eval_every > 0)")
     for name in ("adam_beta1", "renorm_momentum"):
         value = getattr(config, name)
         if not isinstance(value, (int, float)) or not 0 <= value < 1:

@@ -228,6 +228,9 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                     took["evaluate"] = time.perf_counter() - eval_start
                     if best.compile_s != compiled_before:   # it compiled the programs first
                         took["evaluate"] = max(took["evaluate"] - best.compile_s, 0.0)
+                    runs, rolled_back = best.roll_back(runs, results, done_steps)
+                    for line in rolled_back:
+                        print(line, file=sys.stderr, flush=True)
                     flat = [r for per_seed in results for r in per_seed]
                     wall = wall_before + time.perf_counter() - start
                     for row, result in zip(rows, flat):
