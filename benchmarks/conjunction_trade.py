@@ -5,8 +5,10 @@
 A spec of the form ``eventually[0,T](goal) and always[0,W](safe)`` is rewarded, online, with
 the conjunction of its two parts' robustness. Far from the goal, the goal's part is
 negative; the question is then whether the reward still falls when the safety part breaks.
-For each semantics of the paper (``jaxstl.SEMANTICS``, at their default parameters) and a
-range of goal robustness ``g``, this computes
+For each semantics of the paper (``jaxstl.SEMANTICS``) and each extension
+(``jaxstl.EXTENSIONS``: ``agm-unbounded``, the reward of a spec of one's own on the
+benchmark envs), at their default parameters, and a range of goal robustness ``g``, this
+computes
 
     change = conj(g, -0.1) - conj(g, +0.1)
 
@@ -64,7 +66,7 @@ def _signed(value: float) -> str:
 
 
 def table() -> str:
-    names = jaxstl.SEMANTICS
+    names = jaxstl.SEMANTICS + jaxstl.EXTENSIONS
     lines = ["| semantics | " + " | ".join(f"goal {g:g}" for g in GOALS)
              + " | breaking pays at goals (to -20) |",
              "|---|" + "---:|" * (len(GOALS) + 1)]

@@ -18,7 +18,7 @@ sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 from conjunction_trade import GOALS, change, paying_goals, table  # noqa: E402
 
 
-@pytest.mark.parametrize("name", jaxstl.SEMANTICS)
+@pytest.mark.parametrize("name", jaxstl.SEMANTICS + jaxstl.EXTENSIONS)
 @pytest.mark.parametrize("goal", GOALS)
 def test_each_change_is_the_reference_formulas(name, goal):
     expected = ref_conj(name, [goal, -0.1]) - ref_conj(name, [goal, 0.1])
@@ -64,6 +64,11 @@ def test_where_breaking_pays():
     sem = {n: jaxstl.semantics(n) for n in jaxstl.SEMANTICS}
     for name in ("classical", "agm", "lse"):
         assert paying_goals(sem[name]) is None
+    # agm-unbounded: with one part negative, the mean of the negative parts, which the
+    # broken part's -0.1 lowers by 0.1 / 2 at every goal below 0 (no clip to stop it)
+    unbounded = jaxstl.semantics("agm-unbounded")
+    assert paying_goals(unbounded) is None
+    assert all(change(unbounded, g) == pytest.approx(-0.05) for g in (-0.3, -2.0, -5.0))
     # SoftMax: wherever the goal is the minimum, i.e. below the broken part's -0.1
     assert paying_goals(sem["softmax"]) == pytest.approx((-0.11, -20.0))
     # SSS: from where the derivative of D erf(mu D) in D passes 1, i.e. erf(x) + x erf'(x)
@@ -74,3 +79,4 @@ def test_where_breaking_pays():
     assert -1.85 < high < -1.7 and -13 < low < -11
     text = table()
     assert "| softmax | -0.2005 | +0.0134 |" in text and "| classical | -0.2000 | 0 |" in text
+    assert "| agm-unbounded | " in text
