@@ -224,8 +224,11 @@ class BestPolicies:
             learner = run.learner
             for i, result in enumerate(per_seed):
                 best = self.best[s][i]
-                if best is None or best[1] == env_steps or \
-                        not _sat(result) < _sat(best[2]) - cfg.rollback_band:
+                if best is None or best[1] == env_steps:
+                    continue
+                # a SAT rate is a float32 mean of episodes: a fall of exactly the band (2 of
+                # 10 episodes at 0.2) reads as a hair more, and is not a fall beyond it
+                if not _sat(best[2]) - _sat(result) > cfg.rollback_band + _SAT_ROUNDING:
                     continue
                 params = jax.tree.map(lambda x, i=i: jnp.asarray(x[i]), self.params[s])
                 fresh = self.trainer.nets.actor_opt.init(params["params"])
@@ -262,6 +265,11 @@ class BestPolicies:
                          f"{cfg.best_tie_band:g} x the top MoS ties and the larger DC wins; "
                          f"over {cfg.eval_episodes} stochastic episodes",
             "chosen": chosen}, best=True)
+
+
+_SAT_ROUNDING = 1e-6
+"""Below a SAT rate's resolution (an episode in a million) and above float32's rounding of
+one."""
 
 
 def _set_seed(tree, one, i: int):

@@ -99,6 +99,18 @@ def test_nothing_rolls_back_within_the_band_at_the_best_itself_or_with_the_guard
     assert off.roll_back(runs, [[_result(0.0), _result(0.0)]], 800) == (runs, [])
 
 
+def test_a_fall_of_exactly_the_band_in_float32_episodes_is_not_beyond_it(trained):
+    """SAT rates come as float32 means of 10 episodes: 2 of 10 is 0.2 + 3e-9, and a fall
+    from it to 0 is the band itself, not more (the first rollback-seed2 run rolled back at
+    50k env steps from a best of 2 in 10 for that reason); 3 of 10 to 0 is beyond it."""
+    trainer, runs = trained
+    two, three = (float(np.mean(np.float32([1.0] * k + [0.0] * (10 - k)))) for k in (2, 3))
+    assert two - 0.0 > 0.2                                # the rounding the guard allows for
+    best = _with_best(trainer, runs, [two, three])
+    _, said = best.roll_back(runs, [[_result(0.0), _result(0.0)]], 800)
+    assert len(said) == 1 and said[0].startswith("sss/seed1: ")
+
+
 def test_rollbacks_are_kept_through_a_checkpoint_and_in_the_best_policys_file(trained,
                                                                                 tmp_path):
     trainer, runs = trained
