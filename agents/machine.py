@@ -14,7 +14,7 @@ import os
 import platform
 from typing import Optional
 
-__all__ = ["usable_cores", "host_memory_available", "cpu_model", "machine_name",
+__all__ = ["usable_cores", "host_memory_available", "cpu_model", "vector_isa", "machine_name",
            "process_memory", "reset_peak_memory"]
 
 
@@ -52,11 +52,36 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def vector_isa() -> Optional[str]:
+    """The widest x86 vector extension the CPU reports (``/proc/cpuinfo``'s flags):
+    ``AVX-512``, ``AVX2`` or ``AVX``; None where it reports none of them or the file does
+    not say. XLA compiles for it, and the vector width decides how its reductions round:
+    the example cart-pole's seed 0 satisfied 100 of 100 on an AVX2 AMD EPYC and 0 of 20 on
+    an AVX-512 one of the same name (docs/your-robot.md), so a run's outcome is the
+    machine's as much as its config's."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    flags = set(line.split(":", 1)[1].split())
+                    break
+            else:
+                return None
+    except OSError:
+        return None
+    for flag, name in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX")):
+        if flag in flags:
+            return name
+    return None
+
+
 def machine_name(with_jax: bool = False) -> str:
     """The machine a figure was measured on, in the one form every benchmark writes: its
-    core count and CPU (``2-core AMD EPYC 7B13``), and with ``with_jax`` the installed JAX
-    version, read from the package metadata so that JAX need not start."""
-    name = f"{os.cpu_count()}-core {cpu_model()}"
+    core count, CPU and widest vector extension (``2-core AMD EPYC 7B13 (AVX2)``), and with
+    ``with_jax`` the installed JAX version, read from the package metadata so that JAX need
+    not start."""
+    isa = vector_isa()
+    name = f"{os.cpu_count()}-core {cpu_model()}" + (f" ({isa})" if isa else "")
     if with_jax:
         try:
             name += f", jax {importlib.metadata.version('jax')}"

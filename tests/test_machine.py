@@ -37,6 +37,9 @@ def test_the_cpu_is_named():
 def test_the_machine_is_named_in_one_form(monkeypatch):
     monkeypatch.setattr(machine, "cpu_model", lambda: "Test CPU 9000")
     monkeypatch.setattr(machine.os, "cpu_count", lambda: 3)
+    monkeypatch.setattr(machine, "vector_isa", lambda: "AVX2")
+    assert machine.machine_name() == "3-core Test CPU 9000 (AVX2)"
+    monkeypatch.setattr(machine, "vector_isa", lambda: None)
     assert machine.machine_name() == "3-core Test CPU 9000"
     import importlib.metadata
 
@@ -48,6 +51,37 @@ def test_the_machine_is_named_in_one_form(monkeypatch):
 
     monkeypatch.setattr(machine.importlib.metadata, "version", missing)
     assert machine.machine_name(with_jax=True) == "3-core Test CPU 9000, jax not installed"
+
+
+@pytest.mark.parametrize("flags, isa", [
+    ("fpu sse2 avx avx2 fma avx512f avx512bw", "AVX-512"),
+    ("fpu sse2 avx avx2 fma", "AVX2"), ("fpu sse2 avx", "AVX"), ("fpu neon", None)])
+def test_the_widest_vector_extension_is_read_from_the_cpus_flags(flags, isa, monkeypatch):
+    import builtins
+    import io
+
+    real_open = builtins.open
+    cpuinfo = f"processor\t: 0\nmodel name\t: Test CPU\nflags\t\t: {flags}\n\n"
+
+    def fake_open(path, *args, **kwargs):
+        if path == "/proc/cpuinfo":
+            return io.StringIO(cpuinfo)
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", fake_open)
+    assert machine.vector_isa() == isa
+
+
+@linux_only
+def test_this_cpus_vector_extension_is_one_its_flags_name():
+    with open("/proc/cpuinfo") as fh:
+        flags = next((set(line.split(":", 1)[1].split()) for line in fh
+                      if line.startswith("flags")), set())
+    want = {"AVX-512": "avx512f", "AVX2": "avx2", "AVX": "avx"}
+    isa = machine.vector_isa()
+    assert isa is None or want[isa] in flags
+    if "avx2" in flags:
+        assert isa in ("AVX-512", "AVX2")
 
 
 @linux_only
