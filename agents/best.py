@@ -145,7 +145,7 @@ class BestPolicies:
                     # a checkpoint written before rollbacks were kept holds three
                     step, result, top = entry[:3]
                     self.best[s][i] = (float(top), int(step), result)
-                    self.rolled_back[s][i] = [int(n) for n in entry[3:4] and entry[3]]
+                    self.rolled_back[s][i] = [int(n) for n in entry[3]] if len(entry) > 3 else []
             if any(b is not None for b in self.best[s]):
                 self.params[s] = jax.tree.map(np.array, params[s])
 
@@ -241,20 +241,20 @@ class BestPolicies:
                             f"{_sat(best[2]):.0%} (at {best[1]:,}) by more than the rollback "
                             f"band {cfg.rollback_band:g}: its actor is put back to the best")
             out.append(run.replace(learner=learner))
-        if said and self.run_dir is not None:
+        if not said:
+            return runs, []
+        if self.run_dir is not None:
             self.write()
         return tuple(self.trainer.place(r) for r in out), said
 
     def write(self) -> None:
         cfg = self.trainer.config
-        chosen = {f"{name}/seed{cfg.seed + i}": {"env_steps": b[1], "result": b[2],
-                                                 "top_MoS": b[0]}
+        chosen = {f"{name}/seed{cfg.seed + i}": {
+                      "env_steps": b[1], "result": b[2], "top_MoS": b[0],
+                      **({"rolled_back_at": list(back)} if back else {})}
                   for s, name in enumerate(cfg.semantics)
-                  for i, b in enumerate(self.best[s]) if b is not None}
-        for s, name in enumerate(cfg.semantics):
-            for i, back in enumerate(self.rolled_back[s]):
-                if back:
-                    chosen[f"{name}/seed{cfg.seed + i}"]["rolled_back_at"] = list(back)
+                  for i, (b, back) in enumerate(zip(self.best[s], self.rolled_back[s]))
+                  if b is not None}
         if any(p is None for p in self.params):
             return
         write_policy(self.run_dir, self.trainer, self.params, {

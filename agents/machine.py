@@ -39,17 +39,23 @@ def host_memory_available() -> Optional[int]:
     return None
 
 
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``), or the platform's processor name where
-    that file does not say; for naming the machine a figure was measured on."""
+def _cpuinfo(field: str) -> Optional[str]:
+    """The first value of ``field`` in ``/proc/cpuinfo`` (``model name``, ``flags``), None
+    where the file does not say."""
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
-                if line.startswith("model name"):
+                if line.startswith(field):
                     return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    return None
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or the platform's processor name where
+    that file does not say; for naming the machine a figure was measured on."""
+    return _cpuinfo("model name") or platform.processor() or platform.machine()
 
 
 def vector_isa() -> Optional[str]:
@@ -59,16 +65,7 @@ def vector_isa() -> Optional[str]:
     the example cart-pole's seed 0 satisfied 100 of 100 on an AVX2 AMD EPYC and 0 of 20 on
     an AVX-512 one of the same name (docs/your-robot.md), so a run's outcome is the
     machine's as much as its config's."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("flags"):
-                    flags = set(line.split(":", 1)[1].split())
-                    break
-            else:
-                return None
-    except OSError:
-        return None
+    flags = set((_cpuinfo("flags") or "").split())
     for flag, name in (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX")):
         if flag in flags:
             return name
