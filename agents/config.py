@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import os
 from dataclasses import dataclass
 from typing import Optional
@@ -142,6 +143,10 @@ class SACConfig:
     terminate_when_unsafe_from: int = _field(
         0, "With terminate_when_unsafe: env steps of training before it takes effect (0: from "
         "the first), so that a run can find a gait before violations end its episodes.")
+    spec_margin: float = _field(
+        0.0, "Train with room to spare: the reward, and a termination on the safety part, "
+             "read every predicate tightened by this much in its signal's units (z < 1 as "
+             "z < 1 - m); evaluations score the spec as written. 0: as written.")
     termination_value: str = _field(
         "zero", "What a terminated training episode bootstraps from: 'zero', or 'absorbing' "
                 "(its last reward, where negative, held for ever), so that ending early never "
@@ -426,7 +431,7 @@ FIELD_GROUPS = {
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
-            "termination_value", "solver_iterations", "ls_iterations", "frame_skip",
+            "termination_value", "spec_margin", "solver_iterations", "ls_iterations", "frame_skip",
             "reset_noise_scale", "keyframe", "ant_model"),
     "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band",
                    "rollback_band"),
@@ -482,6 +487,8 @@ def describe_training(config: SACConfig) -> str:
                         if config.terminate_when_unsafe_from else ""))
     if config.termination_value != SACConfig.termination_value:
         parts.append(f"termination value {config.termination_value}")
+    if config.spec_margin:
+        parts.append(f"trained on the spec tightened by {config.spec_margin:g}")
     if config.scored_steps != config.episode_length:
         parts.append(f"training episodes of {config.episode_length:,} steps, scored ones "
                      f"of {config.scored_steps:,}")
@@ -533,6 +540,11 @@ def validate(config: SACConfig) -> SACConfig:
     band = config.best_tie_band
     if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 <= band < 1:
         _fail("best_tie_band", band, "must lie in [0, 1)")
+    margin = config.spec_margin
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) \
+            or not (math.isfinite(margin) and margin >= 0):
+        _fail("spec_margin", margin, "must be a finite number >= 0 (in the signals' units; "
+              "0: the spec as written)")
     band = config.rollback_band
     if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 <= band < 1:
         _fail("rollback_band", band, "must lie in [0, 1) (a SAT rate; 0: never roll back)")

@@ -37,6 +37,7 @@ import numpy as np
 
 import envs
 import jaxstl
+from envs.specs import resolve_spec
 from jaxstl.atomic import write_csv, write_json
 from agents import sac
 from agents.metrics import EPISODE_METRICS
@@ -100,10 +101,12 @@ def _distance(env_name: str, signals: dict) -> jax.Array:
 
 def scored_formula(config: SACConfig, semantics: str = "classical"):
     """The spec a run of ``config`` trains on under ``semantics`` (its own ``spec``, or the
-    env's paper spec in its ``spec_form``, normalised for AGM)."""
+    env's paper spec in its ``spec_form``; tightened by its ``spec_margin``, and then
+    normalised for AGM where defaulted): what its own STL return sums."""
     if config.spec:
-        return jaxstl.parse(config.spec)
-    return envs.default_formula(config.env, semantics, config.spec_form)
+        return resolve_spec(config.env, semantics, config.spec,
+                            margin=config.spec_margin).formula
+    return envs.default_formula(config.env, semantics, config.spec_form, config.spec_margin)
 
 
 def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,
@@ -278,8 +281,6 @@ def scored_on(config, spec=None, safety=None, signal_names=None):
     Both None: ``config`` unchanged."""
     if spec is None and safety is None:
         return config
-    from envs.specs import resolve_spec
-
     if signal_names is None:
         signal_names = envs.signal_names(config.env)
     spec = spec if spec is not None else envs.spec_texts(config.env, config.spec or None)[0]

@@ -329,7 +329,7 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
          num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
          terminate_when_unhealthy: bool = True, solver: Optional[dict] = None,
          spec_form: str = "as-written", terminate_when_unsafe: bool = False,
-         ant_model: str = "brax", **options):
+         ant_model: str = "brax", margin: float = 0.0, **options):
     """One of the six benchmarks (or a registered env) with the STL reward.
 
     ``backend``: the Brax physics backend (default: the env's own, MJX; Swimmer:
@@ -341,7 +341,10 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     ``benchmarks/mjx_solver.py`` measures speed and drift). ``terminate_when_unsafe``: end an
     episode at the first step whose safety part has negative classical robustness (the
     spec's safety part as the health check; ValueError without one). ``ant_model``: Ant's
-    model, one of ``ANT_MODELS``. ``options`` go to the Brax env's constructor."""
+    model, one of ``ANT_MODELS``. ``margin``: the reward and the safety part (its
+    termination and ``metrics["safety"]``) ``jaxstl.tightened`` by this much, for training
+    with room to spare (``envs.specs.resolve_spec``); 0 keeps the spec as written, as a
+    scored env must. ``options`` go to the Brax env's constructor."""
     sem = jaxstl.semantics(semantics)
     robot = _robot(name)
     entry = None if robot is not None else _registered(name)
@@ -360,7 +363,7 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
         names, default_spec, default_safety = tuple(bench.signal_doc), bench.spec, bench.safety
     resolved = resolve_spec(name, sem, spec, safety, spec_form, bench=bench,
                             default_spec=default_spec, default_safety=default_safety,
-                            signal_names=names)
+                            signal_names=names, margin=margin)
     formula, safety = resolved.formula, resolved.safety
     check_unsafe_termination(terminate_when_unsafe, safety, formula)
     if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
@@ -485,19 +488,21 @@ def spec_texts(name: str, spec: Optional[str] = None,
     return spec, safety
 
 
-def default_formula(name: str, semantics="sss", spec_form: str = "as-written"):
-    """The reward formula ``make(name, semantics, spec_form=...)`` uses by default: the
-    benchmark's spec in that form, normalised for AGM (built without any env)."""
+def default_formula(name: str, semantics="sss", spec_form: str = "as-written",
+                    margin: float = 0.0):
+    """The reward formula ``make(name, semantics, spec_form=..., margin=...)`` uses by
+    default: the benchmark's spec in that form, tightened by ``margin`` and then normalised
+    for AGM (built without any env)."""
     robot = _robot(name)
-    if robot is not None:
-        if robot.gym is not None:
-            return resolve_spec(name, semantics, spec_form=spec_form,
-                                bench=mjcf.paper_spec(robot)).formula
-        return jaxstl.parse(robot.required_spec())
-    entry = _registered(name)
-    if entry is not None:
-        return jaxstl.parse(entry[1])
-    return resolve_spec(name, semantics, spec_form=spec_form, bench=get_spec(name)).formula
+    if robot is not None and robot.gym is not None:
+        bench = mjcf.paper_spec(robot)
+    elif robot is not None or _registered(name) is not None:
+        text = robot.required_spec() if robot is not None else _registered(name)[1]
+        return resolve_spec(name, semantics, text, margin=margin).formula
+    else:
+        bench = get_spec(name)
+    return resolve_spec(name, semantics, spec_form=spec_form, bench=bench,
+                        margin=margin).formula
 
 
 def _available():

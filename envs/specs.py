@@ -273,7 +273,8 @@ def check_unsafe_termination(terminate_when_unsafe: bool, safety, spec) -> None:
 def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
                  spec_form: str = "as-written", *, bench: Optional[EnvSpec] = None,
                  default_spec=None, default_safety=None,
-                 signal_names: Optional[Sequence[str]] = None) -> ResolvedSpec:
+                 signal_names: Optional[Sequence[str]] = None,
+                 margin: float = 0.0) -> ResolvedSpec:
     """The one place where an env's reward spec is decided and checked (``envs.make``,
     ``envs.gym.STLReward``, ``envs.gym.make_vec`` and the evaluation all come here).
 
@@ -282,15 +283,21 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
     along unless ``safety`` is given. Checks, each error naming the culprit: the spec
     form, that both formulas read only ``signal_names`` (when given), and that both are
     finite right after a reset (a ``+inf`` reward would be a useless reward, a ``+inf``
-    safety value would count as satisfied)."""
+    safety value would count as satisfied).
+
+    ``margin`` (a training env's, ``SACConfig.spec_margin``): both formulas
+    ``jaxstl.tightened`` by it, in the signals' units and before AGM's normalisation, so
+    that the reward, and a termination on the safety part, ask for the spec with that much
+    to spare; a scored env keeps 0, the spec as written."""
     sem = jaxstl.semantics(semantics)
+    agm_scales = None         # a default spec under AGM: normalised, once any margin is on
     if spec_form not in SPEC_FORMS:
         raise ValueError(f"unknown spec form {spec_form!r}; choose one of {', '.join(SPEC_FORMS)}")
     if spec is None:
         if bench is not None:
             formula = bench.formula_as(spec_form)
-            if isinstance(sem, AGM):     # the paper's code's AGM too
-                formula = normalised_for_agm(formula, bench.agm_scales)
+            if isinstance(sem, AGM):     # the paper's code's AGM too (after any margin)
+                agm_scales = bench.agm_scales
             default_safety = bench.safety
         elif default_spec is not None:
             formula = parse(default_spec)
@@ -304,6 +311,14 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
         if safety is None:
             safety = always_part(formula)
     safety = None if safety is None else parse(safety)
+    if margin:
+        if isinstance(margin, bool) or not isinstance(margin, (int, float)) \
+                or not (math.isfinite(margin) and margin > 0):
+            raise ValueError(f"a spec margin must be a finite number >= 0, got {margin!r}")
+        formula = jaxstl.tightened(formula, margin)
+        safety = None if safety is None else jaxstl.tightened(safety, margin)
+    if agm_scales is not None:
+        formula = normalised_for_agm(formula, agm_scales)
     if signal_names is not None:
         for what, phi in (("spec", formula), ("safety", safety)):
             missing = [] if phi is None else [n for n in phi.signals if n not in signal_names]

@@ -15,9 +15,9 @@ from jaxstl.online import Monitor, MonitorState
 from jaxstl.parser import ParseError, parse
 from jaxstl.semantics import (ALL_SEMANTICS, EXTENSIONS, SEMANTICS, VARIANTS, Semantics,
                               semantics)
-from jaxstl.syntax import F, Formula, to_past
+from jaxstl.syntax import F, Formula, tightened, to_past
 
-__all__ = ["parse", "ParseError", "F", "Formula", "to_past", "semantics", "Semantics",
+__all__ = ["parse", "ParseError", "F", "Formula", "to_past", "tightened", "semantics", "Semantics",
            "SEMANTICS", "VARIANTS", "EXTENSIONS", "ALL_SEMANTICS", "robustness", "Monitor",
            "MonitorState", "HostMonitor"]
 __version__ = "0.1.0"

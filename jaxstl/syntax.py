@@ -529,6 +529,45 @@ def to_past(phi: FormulaLike) -> Formula:
     return transform(phi, _past_twin)
 
 
+def _shifted(pred: "Predicate", margin: float) -> "Predicate":
+    """``pred`` with its threshold moved ``margin`` towards the stricter side (the looser,
+    for a negative ``margin``): ``lhs > rhs`` as ``lhs > rhs + margin``, ``lhs < rhs`` as
+    ``lhs < rhs - margin``; a constant threshold stays one constant."""
+    by = margin if pred.op in (">", ">=") else -margin
+    if isinstance(pred.rhs, Const):   # rounded to 12 digits: 0.4 - 0.05 reads 0.35
+        rhs = Const(float(f"{pred.rhs.value + by:.12g}"))
+    else:
+        rhs = BinOp("+" if by >= 0 else "-", pred.rhs, Const(abs(by)))
+    return dataclasses.replace(pred, rhs=rhs)
+
+
+# Each node's value is a function of the margin its predicates move by: a negation, and an
+# implication's premise, hand their children the opposite margin, so that every predicate
+# moves the way that lowers the whole formula's robustness.
+_TIGHTEN_RULES = {
+    Predicate: lambda node: lambda m: _shifted(node, m),
+    Not: lambda node, child: lambda m: Not(child(-m)),
+    Implies: lambda node, lhs, rhs: lambda m: Implies(lhs(-m), rhs(m)),
+    Formula: lambda node, *children: lambda m: (
+        node.with_children(tuple(c(m) for c in children)) if children else node),
+}
+
+
+def tightened(phi: FormulaLike, margin: float) -> Formula:
+    """``phi`` made stricter by ``margin``, in its signals' units: every predicate's
+    threshold moves ``margin`` towards its strict side (``z < 1`` becomes ``z < 1 - margin``,
+    ``v > 0.5`` becomes ``v > 0.5 + margin``), and one under a negation or in an
+    implication's premise moves as far the other way. The classical robustness of the
+    result is then exactly ``rho(phi) - margin`` at every step, as ``min``, ``max`` and every
+    window commute with a shift and a negation flips its sign; so a signal satisfies the
+    tightened spec just where it satisfies ``phi`` with ``margin`` to spare. What a trainer's
+    ``spec_margin`` rewards (docs/training.md)."""
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) \
+            or not math.isfinite(margin):
+        raise ValueError(f"a margin must be a finite number, got {margin!r}")
+    return fold(as_formula(phi), _TIGHTEN_RULES, "tightening")(float(margin))
+
+
 # --------------------------------------------------------------------------
 # The builder: ``F.signal("v") > 0.5``, ``F.eventually(phi, 0, 15)``, ...
 # --------------------------------------------------------------------------

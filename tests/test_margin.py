@@ -1,0 +1,147 @@
+"""Training with room to spare (``jaxstl.tightened``, ``SACConfig.spec_margin``): a tightened
+spec's classical robustness is the spec's less the margin, at every step of any formula
+(negations and implications' premises included); the threshold moves to the strict side,
+hand-checked; a training env's reward and safety part read the tightened spec while the
+evaluations score the spec as written; bad margins are refused naming the culprit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import jaxstl
+from agents.config import ConfigError, config_from, describe_training
+from envs.specs import get_spec, resolve_spec
+from tests.strategies import formulas, traces
+from tests.toy_env import POINT_SPEC, register_point
+
+register_point()
+
+
+@settings(max_examples=150, deadline=None)
+@given(phi=formulas(max_leaves=5), sig=traces(8),
+       margin=st.sampled_from([0.0, 0.05, 0.3, 1.0, -0.2]))
+def test_tightened_lowers_classical_robustness_by_the_margin_everywhere(phi, sig, margin):
+    # the property that makes the transform a margin, against the formula as it was: min, max
+    # and every window commute with the shift, and a negation flips which way a predicate
+    # must move (a transform that shifted every threshold one way fails on `not`)
+    rho = np.asarray(jaxstl.robustness(phi, sig, "classical"), np.float64)
+    got = np.asarray(jaxstl.robustness(jaxstl.tightened(phi, margin), sig, "classical"),
+                     np.float64)
+    finite = np.isfinite(rho)
+    np.testing.assert_array_equal(got[~finite], rho[~finite])
+    np.testing.assert_allclose(got[finite], rho[finite] - margin, atol=2e-6)
+
+
+@pytest.mark.parametrize("text, margin, want", [
+    ("z < 1", 0.05, "(z < 0.95)"),
+    ("v > 0.5", 0.05, "(v > 0.55)"),
+    ("abs(a) <= 0.4", 0.05, "(abs(a) <= 0.35)"),
+    ("not (x > 1)", 0.1, "(not (x > 0.9))"),
+    ("(a > 0) implies (b < 2)", 0.5, "((a > -0.5) implies (b < 1.5))"),
+    ("x > y", 0.25, "(x > (y + 0.25))"),
+    ("x < y", 0.25, "(x < (y - 0.25))"),
+    ("eventually[0,50](x > 2) and always[0,10]((z > 0.2) and (z < 1))", 0.05,
+     "((eventually[0,50] (x > 2.05)) and (always[0,10] ((z > 0.25) and (z < 0.95))))"),
+    ("v > 1", 0.0, "(v > 1.0)"),
+])
+def test_the_threshold_moves_to_the_strict_side(text, margin, want):
+    assert str(jaxstl.tightened(text, margin)) == want
+
+
+def test_a_hand_computed_margin_on_a_signal():
+    sig = {"z": np.array([0.5, 0.97, 1.2], np.float32)}
+    np.testing.assert_allclose(jaxstl.robustness(jaxstl.tightened("z < 1", 0.05), sig,
+                                                 "classical"), [0.45, -0.02, -0.25], atol=1e-6)
+
+
+@pytest.mark.parametrize("margin", [math.nan, math.inf, True, "0.05", None])
+def test_a_margin_that_is_not_a_finite_number_is_refused(margin):
+    with pytest.raises(ValueError, match="margin must be a finite number"):
+        jaxstl.tightened("z < 1", margin)
+
+
+SPEC = "eventually[0,5](v > 1) and always[0,5](z > 0.8)"
+
+
+def test_resolve_spec_tightens_the_reward_and_the_safety_part():
+    resolved = resolve_spec("hopper", "classical", SPEC, margin=0.1)
+    assert str(resolved.formula) == ("((eventually[0,5] (v > 1.1)) and "
+                                     "(always[0,5] (z > 0.9)))")
+    assert str(resolved.safety) == "(always[0,5] (z > 0.9))"
+    plain = resolve_spec("hopper", "classical", SPEC)
+    assert str(plain.safety) == "(always[0,5] (z > 0.8))"
+
+
+def test_under_agm_the_margin_is_in_the_signals_units_before_the_normalisation():
+    bench = get_spec("hopper")
+    tight = resolve_spec("hopper", "agm", bench=bench, margin=0.1).formula
+    plain = resolve_spec("hopper", "agm", bench=bench).formula
+    z = {name: np.zeros(3, np.float32) for name in bench.signal_doc}
+    z["z"] = np.array([0.5, 1.0, 1.5], np.float32)
+    # the paper's Hopper spec asks z > 0.7 among others: compare the torso's predicate alone
+    part = [p for p in jaxstl.syntax.fold(tight, {jaxstl.syntax.Predicate: lambda n: [n],
+                                                  jaxstl.syntax.Formula: lambda n, *c:
+                                                  sum(c, [])}) if "z" in p.lhs.signals]
+    plain_part = [p for p in jaxstl.syntax.fold(plain, {jaxstl.syntax.Predicate: lambda n: [n],
+                                                        jaxstl.syntax.Formula: lambda n, *c:
+                                                        sum(c, [])}) if "z" in p.lhs.signals]
+    scale = bench.agm_scales.get("z", 1.0)
+    for t, p in zip(part, plain_part):
+        got = np.asarray(jaxstl.robustness(t, z, "classical"))
+        want = np.asarray(jaxstl.robustness(p, z, "classical")) - 0.1 / scale
+        np.testing.assert_allclose(got, want, atol=1e-6)
+
+
+@pytest.mark.parametrize("margin", [-0.05, -1e-9, math.nan])
+def test_resolve_spec_refuses_a_negative_or_nan_margin(margin):
+    with pytest.raises(ValueError, match="spec margin must be a finite number >= 0"):
+        resolve_spec("hopper", "classical", "always[0,5](z > 0.8)", margin=margin)
+
+
+@pytest.mark.parametrize("margin", [-0.1, math.nan, math.inf, True, "0.1"])
+def test_a_bad_spec_margin_is_refused_naming_the_field(margin):
+    with pytest.raises(ConfigError, match="spec_margin"):
+        config_from("quick", "point", spec_margin=margin)
+
+
+def test_the_training_env_reads_the_tightened_spec_and_the_evaluation_the_written_one():
+    from agents.evaluate import scored_formula
+    from agents.program import Trainer
+
+    config = config_from("quick", "point", semantics="classical", seeds=1, num_envs=2,
+                         hidden_sizes=(8, 8), spec_margin=0.2)
+    env = Trainer(config).envs[0].env        # the batched env's one env
+    assert env.monitor.formula == jaxstl.tightened(POINT_SPEC, 0.2)
+    assert str(env.safety_monitor.formula) == "(always[0,5] (abs(x) < 1.3))"
+    # the run's own STL return sums the reward it trained on
+    assert scored_formula(config, "classical") == env.monitor.formula
+    assert "trained on the spec tightened by 0.2" in describe_training(config)
+
+
+def test_the_evaluations_score_the_spec_as_written(monkeypatch):
+    # the rollout program behind the evaluations during training and `jaxstl evaluate`
+    # builds its env from the config: it must not hand the margin on
+    import envs
+    from agents import evaluate
+
+    made = []
+    real_make = envs.make
+
+    def recording_make(*args, **kwargs):
+        env = real_make(*args, **kwargs)
+        made.append((kwargs, env))
+        return env
+
+    monkeypatch.setattr(envs, "make", recording_make)
+    config = config_from("quick", "point", semantics="classical", seeds=1, num_envs=2,
+                         hidden_sizes=(8, 8), spec_margin=0.3, episode_length=7)
+    evaluate.rollout_program(config, "classical", 2, 7)
+    ((kwargs, env),) = made
+    assert not kwargs.get("margin")
+    assert env.monitor.formula == jaxstl.parse(POINT_SPEC)
+    assert str(env.safety_monitor.formula) == "(always[0,5] (abs(x) < 1.5))"
