@@ -494,13 +494,11 @@ def default_formula(name: str, semantics="sss", spec_form: str = "as-written",
     default: the benchmark's spec in that form, tightened by ``margin`` and then normalised
     for AGM (built without any env)."""
     robot = _robot(name)
-    if robot is not None and robot.gym is not None:
-        bench = mjcf.paper_spec(robot)
-    elif robot is not None or _registered(name) is not None:
-        text = robot.required_spec() if robot is not None else _registered(name)[1]
+    entry = None if robot is not None else _registered(name)
+    if (robot is not None and robot.gym is None) or entry is not None:   # the env's own spec
+        text = robot.required_spec() if robot is not None else entry[1]
         return resolve_spec(name, semantics, text, margin=margin).formula
-    else:
-        bench = get_spec(name)
+    bench = mjcf.paper_spec(robot) if robot is not None else get_spec(name)
     return resolve_spec(name, semantics, spec_form=spec_form, bench=bench,
                         margin=margin).formula
 

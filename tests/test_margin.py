@@ -77,6 +77,13 @@ def test_resolve_spec_tightens_the_reward_and_the_safety_part():
     assert str(plain.safety) == "(always[0,5] (z > 0.8))"
 
 
+def _torso_predicates(phi) -> list:
+    """The predicates of ``phi`` that read the torso's height ``z``, in order."""
+    every = jaxstl.syntax.fold(phi, {jaxstl.syntax.Predicate: lambda node: [node],
+                                     jaxstl.syntax.Formula: lambda node, *c: sum(c, [])})
+    return [p for p in every if "z" in p.lhs.signals]
+
+
 def test_under_agm_the_margin_is_in_the_signals_units_before_the_normalisation():
     bench = get_spec("hopper")
     tight = resolve_spec("hopper", "agm", bench=bench, margin=0.1).formula
@@ -84,14 +91,8 @@ def test_under_agm_the_margin_is_in_the_signals_units_before_the_normalisation()
     z = {name: np.zeros(3, np.float32) for name in bench.signal_doc}
     z["z"] = np.array([0.5, 1.0, 1.5], np.float32)
     # the paper's Hopper spec asks z > 0.7 among others: compare the torso's predicate alone
-    part = [p for p in jaxstl.syntax.fold(tight, {jaxstl.syntax.Predicate: lambda n: [n],
-                                                  jaxstl.syntax.Formula: lambda n, *c:
-                                                  sum(c, [])}) if "z" in p.lhs.signals]
-    plain_part = [p for p in jaxstl.syntax.fold(plain, {jaxstl.syntax.Predicate: lambda n: [n],
-                                                        jaxstl.syntax.Formula: lambda n, *c:
-                                                        sum(c, [])}) if "z" in p.lhs.signals]
     scale = bench.agm_scales.get("z", 1.0)
-    for t, p in zip(part, plain_part):
+    for t, p in zip(_torso_predicates(tight), _torso_predicates(plain), strict=True):
         got = np.asarray(jaxstl.robustness(t, z, "classical"))
         want = np.asarray(jaxstl.robustness(p, z, "classical")) - 0.1 / scale
         np.testing.assert_allclose(got, want, atol=1e-6)
