@@ -1,14 +1,15 @@
 """The peer learner: sbx's CrossQ on gymnasium's MuJoCo env, rewarded by our STL wrapper.
 
     python benchmarks/peer_sbx.py --env hopper [--spec TEXT] [--safety TEXT] --minutes 30 \\
-        --out DIR [--semantics sss] [--eval-every 10000] [--eval-episodes 10] \\
-        [--episodes 100] [--seed 0]
+        --out DIR [--semantics sss] [--spec-margin 0] [--eval-every 10000] \\
+        [--eval-episodes 10] [--episodes 100] [--seed 0]
 
 What ``benchmarks/peer_crossq.py`` and ``benchmarks/unseen_specs.py`` run beside
 ``jaxstl train``. sbx's ``CrossQ`` (256-wide actor and critics, sbx's other defaults) trains
 on ``ENV-v5`` (C MuJoCo, gym's unhealthy termination off, 1000-step episodes) wrapped in
 ``envs.gym.STLReward(spec, semantics=...)`` (``--semantics``: the reward ours trains on for
-the spec; ``sss`` by default), until ``--minutes`` of wall-clock from this
+the spec; ``sss`` by default; ``--spec-margin``: the reward read with that much to spare,
+as ours' ``--spec-margin`` trains), until ``--minutes`` of wall-clock from this
 process's start. Every ``--eval-every`` env steps it is scored on ``--eval-episodes``
 stochastic episodes (the same reset seeds each time), and the best policy so far is kept by
 our rule's order (SAT first, then MoS). At the end the best and the last policies are each
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -45,13 +47,13 @@ DC_FIELD = {"ant": "distance_from_origin"}
 NO_HEALTH_CHECK = ("halfcheetah", "swimmer")
 
 
-def make_env(env: str, semantics: str, spec, safety):
+def make_env(env: str, semantics: str, spec, safety, margin: float = 0.0):
     from envs.gym import make_stl_env
     from envs.specs import get_spec
 
     kwargs = {} if env in NO_HEALTH_CHECK else {"terminate_when_unhealthy": False}
     return make_stl_env(get_spec(env).gym_id, semantics=semantics, spec=spec, safety=safety,
-                        episode_steps=1000, **kwargs)
+                        episode_steps=1000, margin=margin, **kwargs)
 
 
 def score(model, env, episodes: int, first_seed: int, dc_field: str) -> dict:
@@ -88,6 +90,8 @@ def main(argv=None) -> int:
     parser.add_argument("--safety", default=None, help="default: the spec's always part")
     parser.add_argument("--minutes", type=float, required=True)
     parser.add_argument("--semantics", default="sss", help="of the training reward")
+    parser.add_argument("--spec-margin", type=float, default=0.0,
+                        help="the training reward's spec tightened by this much (signal units)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--eval-every", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
@@ -100,6 +104,8 @@ def main(argv=None) -> int:
         semantics(args.semantics)
     except ValueError as err:
         parser.error(f"--semantics: {err}")
+    if not (math.isfinite(args.spec_margin) and args.spec_margin >= 0):
+        parser.error(f"--spec-margin: must be a finite number >= 0, got {args.spec_margin}")
 
     import flax.serialization
     from sbx import CrossQ
@@ -109,8 +115,8 @@ def main(argv=None) -> int:
 
     os.makedirs(args.out, exist_ok=True)
     dc_field = DC_FIELD.get(args.env, "x_position")
-    train_env = make_env(args.env, args.semantics, args.spec, args.safety)
-    eval_env = make_env(args.env, "classical", args.spec, args.safety)
+    train_env = make_env(args.env, args.semantics, args.spec, args.safety, args.spec_margin)
+    eval_env = make_env(args.env, "classical", args.spec, args.safety)   # as written
     deadline = STARTED + 60 * args.minutes
     rows, kept = [], {}
 
@@ -161,7 +167,8 @@ def main(argv=None) -> int:
               [[row[c] for c in columns] for row in rows])
     write_json(os.path.join(args.out, "result.json"), {
         "learner": "sbx CrossQ [256, 256]", "env": args.env, "spec": args.spec,
-        "safety": args.safety, "semantics": args.semantics, "minutes": args.minutes,
+        "safety": args.safety, "semantics": args.semantics,
+        "spec_margin": args.spec_margin, "minutes": args.minutes,
         "seed": args.seed,
         "env_steps": int(model.num_timesteps), "trained_s": trained_s,
         "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,

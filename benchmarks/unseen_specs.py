@@ -128,8 +128,11 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
     for path in (ours, peer):
         shutil.rmtree(path, ignore_errors=True)
     os.makedirs(where, exist_ok=True)
-    # the peer is rewarded as ours is: the semantics the default gives the spec
-    reward = default_config(entry, minutes)["semantics"][0]
+    # the peer is rewarded as ours is: the semantics (and any margin) the default gives the
+    # spec; sbx's CrossQ keeps its own termination rules
+    config = default_config(entry, minutes)
+    reward = config["semantics"][0]
+    margin = ["--spec-margin", str(config["spec_margin"])] if config["spec_margin"] else []
     logs = {name: open(os.path.join(where, f"{name}.log"), "w") for name in ("ours", "peer")}
     try:
         procs = {
@@ -140,7 +143,7 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
                 ["taskset", "-c", str(cores[1]), sys.executable,
                  str(ROOT / "benchmarks" / "peer_sbx.py"), "--env", entry["env"],
                  *_spec_flags(entry), "--minutes", str(minutes), "--out", peer,
-                 "--semantics", reward, "--episodes", str(episodes)],
+                 "--semantics", reward, *margin, "--episodes", str(episodes)],
                 stdout=logs["peer"], stderr=subprocess.STDOUT, cwd=ROOT)}
         for name, proc in procs.items():
             if proc.wait() != 0:

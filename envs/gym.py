@@ -81,12 +81,14 @@ def mujoco_signals(spec: EnvSpec) -> Callable:
 
 
 def _resolve(known: Optional[EnvSpec], env, spec, semantics, safety, signal_names=None,
-             spec_form: str = "as-written"):
+             spec_form: str = "as-written", margin: float = 0.0):
     """``(reward formula, safety formula or None, semantics)`` of a wrapper, checked by
-    the one spec resolver, ``envs.specs.resolve_spec``."""
+    the one spec resolver, ``envs.specs.resolve_spec`` (both formulas tightened by
+    ``margin``)."""
     name = known.name if known is not None else repr(env)
     resolved = resolve_spec(name, semantics, spec, safety, spec_form, bench=known,
-                            signal_names=None if signal_names is None else tuple(signal_names))
+                            signal_names=None if signal_names is None else tuple(signal_names),
+                            margin=margin)
     return resolved.formula, resolved.safety, resolved.semantics
 
 
@@ -175,16 +177,22 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     the default spec as written or as the paper's code trained on it
     (``envs.specs.SPEC_FORMS``). ``terminate_when_unsafe``: end the episode
     (``terminated``, ``info["stl_unsafe"]``) at the first step whose safety value is
-    negative, as ``envs.make``'s option does for the Brax envs.
+    negative, as ``envs.make``'s option does for the Brax envs. ``margin``: train with room
+    to spare, as ``envs.make``'s option (``SACConfig.spec_margin``): the reward, and the
+    termination on the safety part, read the spec ``jaxstl.tightened`` by ``margin`` in the
+    signals' units, while ``info["stl_safety"]`` and the episode statistics score the spec
+    as written.
     """
 
     def __init__(self, env: gymnasium.Env, spec=None, signals: Optional[Callable] = None,
                  semantics="sss", safety=None, monitor: str = "host",
-                 spec_form: str = "as-written", terminate_when_unsafe: bool = False):
+                 spec_form: str = "as-written", terminate_when_unsafe: bool = False,
+                 margin: float = 0.0):
         # recorded so that gymnasium can re-create the wrapped env (env_checker does)
         gymnasium.utils.RecordConstructorArgs.__init__(
             self, spec=spec, signals=signals, semantics=semantics, safety=safety,
-            monitor=monitor, spec_form=spec_form, terminate_when_unsafe=terminate_when_unsafe)
+            monitor=monitor, spec_form=spec_form, terminate_when_unsafe=terminate_when_unsafe,
+            margin=margin)
         gymnasium.Wrapper.__init__(self, env)
         known = _known_spec(env)
         if spec is None and known is None:
@@ -192,12 +200,22 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
                              "signals=")
         if signals is None and known is None:
             raise ValueError("signals= is needed for an env outside the six benchmarks")
-        phi, safety, sem = _resolve(known, env, spec, semantics, safety,
-                                    known.signal_doc if signals is None else None, spec_form)
+        names = known.signal_doc if signals is None else None
+        phi, tight_safety, sem = _resolve(known, env, spec, semantics, safety, names, spec_form,
+                                          margin)
+        # what info["stl_safety"] and the episode's SAT report: the safety part as written
+        safety = tight_safety if not margin else \
+            _resolve(known, env, spec, semantics, safety, names, spec_form)[1]
         self.read_signals = mujoco_signals(known) if signals is None else signals
         check_unsafe_termination(terminate_when_unsafe, safety, phi)
         self.terminate_when_unsafe = bool(terminate_when_unsafe)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
+        self.margin = margin
+        # With a margin, the termination watches the tightened safety part: a monitor of
+        # its own, since the reported one scores the part as written.
+        self.termination_formula = tight_safety if terminate_when_unsafe else None
+        self._termination = (jaxstl.HostMonitor(tight_safety, "classical")
+                             if terminate_when_unsafe and margin else None)
         self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
         scored = _scored_spec(known, env, spec, safety, phi, sem)
         self._scored = None if scored is None else jaxstl.HostMonitor(scored, "classical")
@@ -222,6 +240,10 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
                 if restart:
                     self._scored.reset()
                 self._classical = self._scored.step(sig)
+            if self._termination is not None:
+                if restart:
+                    self._termination.reset()
+                self._termination_value = self._termination.step(sig)
             if self._bank.kind == "host":
                 reward_monitor, safety_monitor = self._host
                 if restart:
@@ -268,7 +290,9 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
         episode[2] += classical
         if self.safety_formula is not None:
             episode[3] = episode[3] and info["stl_safety"] > 0
-            if self.terminate_when_unsafe and info["stl_safety"] < 0:
+            watched = info["stl_safety"] if self._termination is None \
+                else self._termination_value
+            if self.terminate_when_unsafe and watched < 0:
                 info["stl_unsafe"], terminated = True, True
         if terminated or truncated:
             # like RecordEpisodeStatistics' info["episode"]: the paper's SAT and MoS of the
@@ -359,14 +383,18 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
     value per sub-env, when there is a safety part) and ``default_reward``, and at a
     step where sub-envs end their episodes, ``stl_episode`` (each ended sub-env's ``sat``,
     ``mos``, ``stl_return`` and ``length``, as :class:`STLReward` reports them) with the
-    ``_stl_episode`` mask of the ended ones; arguments as in :class:`STLReward`."""
+    ``_stl_episode`` mask of the ended ones; arguments as in :class:`STLReward` (``margin``
+    tightens the reward only: ``stl_safety`` and the statistics read the spec as written)."""
 
     def __init__(self, env: gymnasium.vector.VectorEnv, spec=None, semantics="sss",
-                 safety=None, monitor: str = "host", spec_form: str = "as-written"):
+                 safety=None, monitor: str = "host", spec_form: str = "as-written",
+                 margin: float = 0.0):
         super().__init__(env)
         known = _known_vector_spec(env)
-        phi, safety, sem = _resolve(known, env, spec, semantics, safety,
-                                    known.signal_doc if known is not None else None, spec_form)
+        names = known.signal_doc if known is not None else None
+        phi, _, sem = _resolve(known, env, spec, semantics, safety, names, spec_form, margin)
+        safety = _resolve(known, env, spec, semantics, safety, names, spec_form)[1]
+        self.margin = margin
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, self.num_envs, monitor)
         scored = _scored_spec(known, env, spec, safety, phi, sem)
@@ -501,7 +529,7 @@ class _VectorEpisodes:
 def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
                  spec_form: str = "as-written", signals=None,
                  episode_steps: Optional[int] = None, terminate_when_unsafe: bool = False,
-                 **gym_kwargs) -> STLReward:
+                 margin: float = 0.0, **gym_kwargs) -> STLReward:
     """The gymnasium env ``base_id`` (with ``gym_kwargs``) in :class:`STLReward`, as
     ``gymnasium.make("jaxstl/Hopper-v5", ...)`` builds it without the checker wrappers.
 
@@ -510,7 +538,7 @@ def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor:
     inner = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
     return STLReward(inner, spec=spec, signals=signals, semantics=semantics, safety=safety,
                      monitor=monitor, spec_form=spec_form,
-                     terminate_when_unsafe=terminate_when_unsafe)
+                     terminate_when_unsafe=terminate_when_unsafe, margin=margin)
 
 
 _STL_OPTIONS = "jaxstl_stl_options"
@@ -521,7 +549,7 @@ _STL_OPTIONS = "jaxstl_stl_options"
 def base_for_stl(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
                  spec_form: str = "as-written", signals=None,
                  episode_steps: Optional[int] = None, terminate_when_unsafe: bool = False,
-                 **gym_kwargs) -> gymnasium.Env:
+                 margin: float = 0.0, **gym_kwargs) -> gymnasium.Env:
     """The entry point of the ``jaxstl/<Env>-v5`` ids (``envs.gym_ids``): the gymnasium env
     ``base_id`` alone, with the STL options kept on it. Their registration applies
     :class:`STLReward` as an *additional wrapper*, which ``gymnasium.make`` puts outside
@@ -530,7 +558,7 @@ def base_for_stl(base_id: str, semantics="sss", spec=None, safety=None, monitor:
     env = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
     setattr(env, _STL_OPTIONS, dict(
         semantics=semantics, spec=spec, safety=safety, monitor=monitor, spec_form=spec_form,
-        signals=signals, terminate_when_unsafe=terminate_when_unsafe))
+        signals=signals, terminate_when_unsafe=terminate_when_unsafe, margin=margin))
     return env
 
 
@@ -542,7 +570,7 @@ def stl_reward_outside_time_limit(env: gymnasium.Env) -> STLReward:
 
 def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None,
              vectorization_mode: str = "sync", monitor: str = "host", signals=None,
-             spec_form: str = "as-written", **kwargs) -> STLVectorReward:
+             spec_form: str = "as-written", margin: float = 0.0, **kwargs) -> STLVectorReward:
     """``gymnasium.make_vec(env_id, num_envs, vectorization_mode)`` with every sub-env in
     :class:`STLSignals` and the vector env in :class:`STLVectorReward`."""
     known = None
@@ -552,8 +580,9 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
         pass
     name = known.name if known is not None else env_id
     names = tuple(known.signal_doc) if known and signals is None else None
+    # checked here, before the sub-envs start (a margin does not change the signals read)
     resolved = resolve_spec(name, semantics, spec, safety, spec_form, bench=known,
-                            signal_names=names)
+                            signal_names=names, margin=margin)
     # the sub-envs report what the reward, the safety part and the scored spec read
     scored = resolve_spec(name, "classical", spec, safety, bench=known, signal_names=names)
     reported = tuple(sorted(set(resolved.signals) | set(scored.signals)))
@@ -561,4 +590,4 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
     vec = gymnasium.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode,
                              wrappers=wrappers, **kwargs)
     return STLVectorReward(vec, spec=spec, semantics=semantics, safety=safety,
-                           monitor=monitor, spec_form=spec_form)
+                           monitor=monitor, spec_form=spec_form, margin=margin)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -146,3 +147,119 @@ def test_the_evaluations_score_the_spec_as_written(monkeypatch):
     assert not kwargs.get("margin")
     assert env.monitor.formula == jaxstl.parse(POINT_SPEC)
     assert str(env.safety_monitor.formula) == "(always[0,5] (abs(x) < 1.5))"
+
+
+# --- the gymnasium wrappers (the peer's path): the same margin, the same scoring ---------
+
+class _Sinking(gymnasium.Env):
+    """A body whose height ``z`` falls by 1/8 a step from 1 (exact in binary floats), so
+    that every robustness below is hand-computed."""
+
+    observation_space = gymnasium.spaces.Box(-10.0, 10.0, (1,), np.float64)
+    action_space = gymnasium.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.z = 1.0
+        return np.array([self.z]), {}
+
+    def step(self, action):
+        self.z -= 0.125
+        return np.array([self.z]), 0.0, False, self.z <= 0.0, {}
+
+
+def _height(env, obs, action):
+    return {"z": float(obs[0])}
+
+
+SINKING = "always[0,3](z > 0.5)"
+
+
+def _episode(env):
+    _, info = env.reset(seed=0)
+    rows = [(None, info["stl_safety"], False, info)]
+    while True:
+        _, reward, terminated, truncated, info = env.step(np.zeros(1, np.float32))
+        rows.append((reward, info["stl_safety"], terminated, info))
+        if terminated or truncated:
+            return rows
+
+
+@pytest.mark.parametrize("monitor", ["host", "jax"])
+def test_the_gym_reward_reads_the_tightened_spec_and_reports_the_written_one(monitor):
+    from envs.gym import STLReward
+
+    env = STLReward(_Sinking(), spec=SINKING, signals=_height, semantics="classical",
+                    monitor=monitor, margin=0.25)
+    rows = _episode(env)
+    # z after step t is 1 - t/8; the always part's online robustness is the newest z - 0.5
+    for t, (reward, safety, _, _) in enumerate(rows):
+        assert safety == pytest.approx(0.5 - t / 8)
+        if reward is not None:
+            assert reward == pytest.approx(0.5 - t / 8 - 0.25)
+    assert len(rows) == 9 and rows[-1][3]["stl_episode"]["sat"] == 0.0
+    assert env.formula == jaxstl.tightened(SINKING, 0.25)
+    assert env.safety_formula == jaxstl.parse(SINKING)
+
+
+def test_the_gym_termination_watches_the_tightened_safety_part():
+    from envs.gym import STLReward
+
+    env = STLReward(_Sinking(), spec=SINKING, signals=_height, semantics="classical",
+                    terminate_when_unsafe=True, margin=0.25)
+    rows = _episode(env)
+    # tightened, z > 0.75 first fails at z = 0.625 (step 3), where the spec as written holds
+    assert [r[2] for r in rows] == [False, False, False, True]
+    last = rows[-1][3]
+    assert last["stl_unsafe"] and last["stl_safety"] == pytest.approx(0.125)
+    assert last["stl_episode"]["sat"] == 1.0 and last["stl_episode"]["length"] == 3
+    # MoS scores the spec as written: the mean of 0.375, 0.25, 0.125
+    assert last["stl_episode"]["mos"] == pytest.approx(0.25)
+    # without the margin the same episode ends where the spec as written breaks (z = 0.375)
+    plain = _episode(STLReward(_Sinking(), spec=SINKING, signals=_height,
+                               semantics="classical", terminate_when_unsafe=True))
+    assert len(plain) == 6 and plain[-1][3]["stl_episode"]["sat"] == 0.0
+
+
+def test_the_vector_wrapper_tightens_the_reward_and_reports_the_written_safety():
+    from envs.gym import make_vec
+
+    if "jaxstl-test/Sinking-v0" not in gymnasium.registry:
+        gymnasium.register("jaxstl-test/Sinking-v0", entry_point=_Sinking)
+    vectors = {m: make_vec("jaxstl-test/Sinking-v0", 2, semantics="classical", spec=SINKING,
+                           signals=_height, margin=m) for m in (0.0, 0.25)}
+    for vec in vectors.values():
+        vec.reset(seed=0)
+    for _ in range(4):
+        (_, plain, _, _, plain_info), (_, tight, _, _, tight_info) = (
+            vec.step(np.zeros((2, 1), np.float32)) for vec in vectors.values())
+        np.testing.assert_allclose(tight, plain - 0.25)
+        np.testing.assert_array_equal(tight_info["stl_safety"], plain_info["stl_safety"])
+    for vec in vectors.values():
+        vec.close()
+
+
+@pytest.mark.parametrize("margin", [-0.1, math.nan, True])
+def test_the_gym_wrappers_refuse_a_bad_margin(margin):
+    from envs.gym import STLReward, make_vec
+
+    with pytest.raises(ValueError, match="spec margin must be a finite number"):
+        STLReward(_Sinking(), spec=SINKING, signals=_height, margin=margin)
+    # refused before any sub-env is made: the id is not even registered
+    with pytest.raises(ValueError, match="spec margin must be a finite number"):
+        make_vec("jaxstl-test/Unregistered-v0", 2, spec=SINKING, signals=_height,
+                 margin=margin)
+
+
+def test_the_registered_gym_ids_and_make_stl_env_hand_the_margin_on():
+    import envs                                  # registers the jaxstl/<Env>-v5 ids
+    from envs.gym import make_stl_env
+
+    assert "jaxstl/Hopper-v5" in envs.GYM_IDS
+    spec = "always[0,5](z > 0.8)"
+    for env in (gymnasium.make("jaxstl/Hopper-v5", spec=spec, semantics="classical",
+                               margin=0.1),
+                make_stl_env("Hopper-v5", spec=spec, semantics="classical", margin=0.1)):
+        assert env.get_wrapper_attr("formula") == jaxstl.tightened(spec, 0.1)
+        assert env.get_wrapper_attr("safety_formula") == jaxstl.parse(spec)
+        env.close()

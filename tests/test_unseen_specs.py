@@ -429,3 +429,40 @@ def test_a_run_records_the_commit_and_the_uncommitted_code_it_started_on(tmp_pat
     bare = tmp_path.parent / f"{tmp_path.name}-bare"
     bare.mkdir()
     assert code_state(bare) == {"commit": "unknown", "uncommitted": []}
+
+
+@pytest.mark.parametrize("margin, flags", [(0.0, []), (0.05, ["--spec-margin", "0.05"])])
+def test_the_peer_is_rewarded_with_the_semantics_and_margin_the_default_gives(
+        tmp_path, monkeypatch, margin, flags):
+    import unseen_specs
+
+    commands = []
+
+    class Done:
+        returncode = 0
+
+        def __init__(self, argv, **kwargs):
+            commands.append(argv)
+
+        def wait(self):
+            return 0
+
+    monkeypatch.setattr(unseen_specs.subprocess, "Popen", Done)
+    monkeypatch.setattr(unseen_specs, "default_config", lambda entry, minutes: {
+        "semantics": ["agm-unbounded", "sss"], "spec_margin": margin})
+    entry = {"name": "s", "env": "hopper", "spec": "always[0,5](z > 0.8)"}
+    unseen_specs.run_pair(entry, 1, 10, str(tmp_path / "s"), [0, 1])
+    (peer,) = [argv for argv in commands if any("peer_sbx.py" in a for a in argv)]
+    after = peer[peer.index("--semantics"):peer.index("--episodes")]
+    assert after == ["--semantics", "agm-unbounded", *flags]
+
+
+@pytest.mark.parametrize("margin", ["-0.1", "nan", "inf"])
+def test_the_peer_refuses_a_bad_margin_before_it_starts(margin, tmp_path, capsys):
+    import peer_sbx
+
+    with pytest.raises(SystemExit):
+        peer_sbx.main(["--env", "hopper", "--minutes", "1", "--out", str(tmp_path / "p"),
+                       "--spec-margin", margin])
+    assert "--spec-margin: must be a finite number >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "p").exists()
