@@ -414,27 +414,31 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     record = _record(where)
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
              f"Why: {record['why']}", "", *_header("run")]
-    counts = {"baselines": [0, 0], name: [0, 0]}   # specs run, specs at SAT >= 90 (best)
+    both = [0, 0, 0]         # specs both ran; of them at SAT >= 90 (best): baseline, candidate
     equal_steps = []
     for entry in suite:
         run_dir = os.path.join(where, entry["name"], "ours")
         base_label, base_dir = candidate_baseline(entry, out, run_dir)
         runs = (("baselines", base_label, base_dir), (name, name, run_dir))
         done = [ours_finished(path) for _, _, path in runs]
-        for (key, label, path), finished_run in zip(runs, done):
+        at_90 = []
+        for (_, label, path), finished_run in zip(runs, done):
             if not finished_run:
                 lines.append(_placeholder_row(entry, label, "not run yet"))
                 continue
             row, best_sat = _run_row(entry, _labelled(label, path), path)
             lines.append(row)
-            counts[key][0] += 1
-            counts[key][1] += best_sat >= 90
+            at_90.append(best_sat >= 90)
         if all(done):
+            both[0] += 1
+            both[1] += at_90[0]
+            both[2] += at_90[1]
             compared = at_equal_steps(base_dir, run_dir)
             if compared:
                 equal_steps.append(_equal_steps_line(entry, ("baseline", name), compared))
-    lines += ["", "; ".join(f"{label}: SAT >= 90 (best policy) on {n90} of {n} specs run"
-                            for label, (n, n90) in counts.items()) + "."]
+    # counted where both ran, so that a baseline's row never counts without its candidate's
+    lines += ["", f"On the {both[0]} of {len(suite)} specs both ran: SAT >= 90 (best policy) "
+                  f"on {both[1]} (baseline) and {both[2]} ({name})."]
     if equal_steps:
         lines += ["", "At equal env steps (machine-independent, unlike the minutes):", "",
                   *equal_steps]

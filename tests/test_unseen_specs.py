@@ -217,8 +217,9 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
                     f"| {first} | {suite[0]['env']} | budget | 3,000 | 99 / 3.5 | 92 / 3.5 | "
                     "no | 3.0 (3k) | not recorded |"]
     assert f"| {second} | {suite[1]['env']} | budget | not run yet |" in text
-    assert ("baselines: SAT >= 90 (best policy) on 1 of 2 specs run; budget: SAT >= 90 "
-            "(best policy) on 1 of 1 specs run.") in text
+    # counted over the specs both ran: the second's baseline (95) has no candidate beside it
+    assert (f"On the 1 of {len(suite)} specs both ran: SAT >= 90 (best policy) on 0 "
+            "(baseline) and 1 (budget).") in text
     # their evaluations during training at the env steps both made (1k and 2k of 3k):
     # the default at 9/10 or more at 2k only (0.2, 1.0), the candidate at neither (0.0, 0.5)
     assert (f"- {first}, over the env steps both runs made (to 2k, 2 evaluations of 10 "
