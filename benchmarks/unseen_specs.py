@@ -395,7 +395,8 @@ def at_equal_steps(base_dir: str, run_dir: str) -> Optional[dict]:
     sat = [np.array([b[s] for s in common]) for b in by_step]
     return {"evaluations": len(common), "to_steps": common[-1],
             "at_90": [int(sum(_at_90(x) for x in v)) for v in sat],
-            "mean_sat": [float(v.mean()) for v in sat]}
+            "mean_sat": [float(v.mean()) for v in sat],
+            "best_at": [read_ours(d)["best"]["policy_steps"] for d in (base_dir, run_dir)]}
 
 
 def _equal_steps_line(entry: dict, labels: tuple, compared: dict) -> str:
@@ -404,7 +405,18 @@ def _equal_steps_line(entry: dict, labels: tuple, compared: dict) -> str:
             f"{_kilo(compared['to_steps'])}, {compared['evaluations']} evaluations of 10 "
             f"episodes): at SAT >= 9/10 in {compared['at_90'][0]} ({base}) and "
             f"{compared['at_90'][1]} ({run}); mean SAT {compared['mean_sat'][0]:.0%} and "
-            f"{compared['mean_sat'][1]:.0%}.")
+            f"{compared['mean_sat'][1]:.0%}" + _best_at(compared) + ".")
+
+
+def _best_at(compared: dict) -> str:
+    """Where each run's best policy was chosen, flagged where beyond the steps both made: a
+    faster machine's run gets further in its minutes, and its best may come from there."""
+    at = compared["best_at"]
+    if any(n is None for n in at):
+        return ""
+    beyond = [n > compared["to_steps"] for n in at]
+    said = [f"{_kilo(n)}{' (beyond)' if b else ''}" for n, b in zip(at, beyond)]
+    return f"; best policies chosen at {said[0]} and {said[1]}"
 
 
 def candidate_table(suite: list, out: str, name: str) -> str:

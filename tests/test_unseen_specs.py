@@ -80,7 +80,8 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
     assert "s's spec: " in str(err.value) and "^" in str(err.value)   # the parser's caret
 
 
-def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_reward=None):
+def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_reward=None,
+               policy_steps=9000):
     """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
     evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
     peer's metrics.csv and result.json (its reward's semantics kept where given, as
@@ -92,7 +93,7 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_
         (ours / f"eval-{which}").mkdir(parents=True)
         (ours / f"eval-{which}" / "evaluation.json").write_text(json.dumps({"results": {
             "sss/seed0": {"SAT": {"count": sat}, "DC": {"mean": 3.5}, "MoS": {"mean": 0.1},
-                          "env_steps": 9000}, "random": {}}}))
+                          "env_steps": policy_steps}, "random": {}}}))
         with open(ours / f"eval-{which}" / "evaluation.csv", "w", newline="") as fh:
             writer = csv.writer(fh)       # 100 episodes, the first `sat` of them satisfied
             writer.writerow(["semantics", "seed", "episode", "SAT"])
@@ -207,7 +208,7 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     _fake_pair(tmp_path / second, ours_sat=[0.2], peer_sat=[1], best_sat=95, last_sat=93)
     where = open_candidate(str(tmp_path), "budget", ["--steps", "1000000"], "use the budget")
     _fake_pair(tmp_path / "scratch", ours_sat=[0.0, 0.5, 1.0], peer_sat=[1], best_sat=99,
-               last_sat=92)
+               last_sat=92, policy_steps=2000)
     shutil.copytree(tmp_path / "scratch" / "ours", tmp_path / where / first / "ours")
     text = candidate_table(suite, str(tmp_path), "budget")
     assert "`jaxstl train ... --steps 1000000`. Why: use the budget" in text
@@ -224,7 +225,7 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     # the default at 9/10 or more at 2k only (0.2, 1.0), the candidate at neither (0.0, 0.5)
     assert (f"- {first}, over the env steps both runs made (to 2k, 2 evaluations of 10 "
             "episodes): at SAT >= 9/10 in 1 (baseline) and 0 (budget); mean SAT 60% and "
-            "25%.") in text
+            "25%; best policies chosen at 9k (beyond) and 2k.") in text
     assert candidate_dir(str(tmp_path), "budget") == where
     # the docs' section: every candidate in the order first run
     later = open_candidate(str(tmp_path), "another", ["--n-step", "1"], "shorter returns")
@@ -270,7 +271,8 @@ def test_a_candidate_on_a_seed_is_set_beside_todays_default_on_that_seed(tmp_pat
     assert rows[1].startswith(f"| {first['name']} | {first['env']} | soft (100 min) | 4,000 | "
                               "97 / 3.5 | 96 / 3.5 | yes | 2.0 (2k) |")
     assert ("to 3k, 3 evaluations of 10 episodes): at SAT >= 9/10 in 0 (baseline) and 2 "
-            "(soft); mean SAT 3% and 67%.") in text
+            "(soft); mean SAT 3% and 67%; best policies chosen at 9k (beyond) and 9k "
+            "(beyond).") in text
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
