@@ -396,7 +396,24 @@ def at_equal_steps(base_dir: str, run_dir: str) -> Optional[dict]:
     return {"evaluations": len(common), "to_steps": common[-1],
             "at_90": [int(sum(_at_90(x) for x in v)) for v in sat],
             "mean_sat": [float(v.mean()) for v in sat],
-            "best_at": [read_ours(d)["best"]["policy_steps"] for d in (base_dir, run_dir)]}
+            "best_at": [read_ours(d)["best"]["policy_steps"] for d in (base_dir, run_dir)],
+            "speed": [_early_speed(d) for d in (base_dir, run_dir)]}
+
+
+EARLY_STEPS = 50_000
+"""The env steps over which a run's training speed is read (``_early_speed``): before a
+user spec's termination on its safety part starts (``agents.config.USER_SPEC_UNSAFE_FROM``),
+so that two settings' runs do the same work per step there and the speeds compare the
+machines."""
+
+
+def _early_speed(run_dir: str) -> Optional[float]:
+    """The median of a run's logged env steps per second over its first ``EARLY_STEPS``;
+    None where its metrics.csv logs none."""
+    with open(os.path.join(run_dir, "metrics.csv"), newline="") as fh:
+        speeds = [float(r["steps_per_s"]) for r in csv.DictReader(fh)
+                  if r.get("steps_per_s") and float(r["env_steps"]) <= EARLY_STEPS]
+    return float(np.median(speeds)) if speeds else None
 
 
 def _equal_steps_line(entry: dict, labels: tuple, compared: dict) -> str:
@@ -405,7 +422,15 @@ def _equal_steps_line(entry: dict, labels: tuple, compared: dict) -> str:
             f"{_kilo(compared['to_steps'])}, {compared['evaluations']} evaluations of 10 "
             f"episodes): at SAT >= 9/10 in {compared['at_90'][0]} ({base}) and "
             f"{compared['at_90'][1]} ({run}); mean SAT {compared['mean_sat'][0]:.0%} and "
-            f"{compared['mean_sat'][1]:.0%}" + _best_at(compared) + ".")
+            f"{compared['mean_sat'][1]:.0%}" + _best_at(compared) + _speeds(compared) + ".")
+
+
+def _speeds(compared: dict) -> str:
+    speed = compared["speed"]
+    if any(v is None for v in speed):
+        return ""
+    return (f"; training speed over the first {_kilo(EARLY_STEPS)} env steps {speed[0]:.0f} "
+            f"and {speed[1]:.0f} env steps/s")
 
 
 def _best_at(compared: dict) -> str:

@@ -81,7 +81,7 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
 
 
 def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_reward=None,
-               policy_steps=9000):
+               policy_steps=9000, speed=100):
     """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
     evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
     peer's metrics.csv and result.json (its reward's semantics kept where given, as
@@ -103,10 +103,11 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_
                                                             "semantics": ["sss"]}))
     with open(ours / "metrics.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
-        writer.writerow(["env_steps", "eval_SAT", "eval_DC", "wall_s"])
+        writer.writerow(["env_steps", "eval_SAT", "eval_DC", "steps_per_s", "wall_s"])
         for i, sat in enumerate(ours_sat):
-            writer.writerow([1000 * (i + 1), "", "", 60 * i + 30])     # a training row
-            writer.writerow([1000 * (i + 1), sat, 2.0 * i, 60 * (i + 1)])
+            # a training row (its speed varies around `speed`), then the evaluation's
+            writer.writerow([1000 * (i + 1), "", "", speed + (-1) ** i * 10 * i, 60 * i + 30])
+            writer.writerow([1000 * (i + 1), sat, 2.0 * i, "", 60 * (i + 1)])
     peer.mkdir()
     with open(peer / "metrics.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
@@ -208,7 +209,7 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     _fake_pair(tmp_path / second, ours_sat=[0.2], peer_sat=[1], best_sat=95, last_sat=93)
     where = open_candidate(str(tmp_path), "budget", ["--steps", "1000000"], "use the budget")
     _fake_pair(tmp_path / "scratch", ours_sat=[0.0, 0.5, 1.0], peer_sat=[1], best_sat=99,
-               last_sat=92, policy_steps=2000)
+               last_sat=92, policy_steps=2000, speed=250)
     shutil.copytree(tmp_path / "scratch" / "ours", tmp_path / where / first / "ours")
     text = candidate_table(suite, str(tmp_path), "budget")
     assert "`jaxstl train ... --steps 1000000`. Why: use the budget" in text
@@ -225,7 +226,8 @@ def test_the_candidate_table_sets_each_run_beside_the_default(tmp_path):
     # the default at 9/10 or more at 2k only (0.2, 1.0), the candidate at neither (0.0, 0.5)
     assert (f"- {first}, over the env steps both runs made (to 2k, 2 evaluations of 10 "
             "episodes): at SAT >= 9/10 in 1 (baseline) and 0 (budget); mean SAT 60% and "
-            "25%; best policies chosen at 9k (beyond) and 2k.") in text
+            "25%; best policies chosen at 9k (beyond) and 2k; training speed over the first 50k "
+            "env steps 95 and 250 env steps/s.") in text    # medians of 100, 90 and 250, 240, 270
     assert candidate_dir(str(tmp_path), "budget") == where
     # the docs' section: every candidate in the order first run
     later = open_candidate(str(tmp_path), "another", ["--n-step", "1"], "shorter returns")
@@ -272,7 +274,7 @@ def test_a_candidate_on_a_seed_is_set_beside_todays_default_on_that_seed(tmp_pat
                               "97 / 3.5 | 96 / 3.5 | yes | 2.0 (2k) |")
     assert ("to 3k, 3 evaluations of 10 episodes): at SAT >= 9/10 in 0 (baseline) and 2 "
             "(soft); mean SAT 3% and 67%; best policies chosen at 9k (beyond) and 9k "
-            "(beyond).") in text
+            "(beyond); training speed") in text
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
