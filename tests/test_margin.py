@@ -255,7 +255,7 @@ def test_the_registered_gym_ids_and_make_stl_env_hand_the_margin_on():
     import envs                                  # registers the jaxstl/<Env>-v5 ids
     from envs.gym import make_stl_env
 
-    assert "jaxstl/Hopper-v5" in envs.GYM_IDS
+    assert envs.GYM_IDS["hopper"] == "jaxstl/Hopper-v5"
     spec = "always[0,5](z > 0.8)"
     for env in (gymnasium.make("jaxstl/Hopper-v5", spec=spec, semantics="classical",
                                margin=0.1),
