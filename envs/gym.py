@@ -92,6 +92,19 @@ def _resolve(known: Optional[EnvSpec], env, spec, semantics, safety, signal_name
     return resolved.formula, resolved.safety, resolved.semantics
 
 
+def _resolve_with_margin(known: Optional[EnvSpec], env, spec, semantics, safety, signal_names,
+                        spec_form: str, margin: float):
+    """``(reward formula, safety part trained on, safety part as written, semantics)`` of a
+    wrapper: the reward and the trained safety part tightened by ``margin``
+    (:func:`_resolve`); the part as written, which ``info["stl_safety"]`` and SAT report,
+    resolved a second time only where there is a margin."""
+    phi, trained, sem = _resolve(known, env, spec, semantics, safety, signal_names, spec_form,
+                                 margin)
+    written = trained if not margin else \
+        _resolve(known, env, spec, semantics, safety, signal_names, spec_form)[1]
+    return phi, trained, written, sem
+
+
 def _scored_spec(known: Optional[EnvSpec], env, spec, safety, phi, sem):
     """What the wrappers' episode statistics score: the spec as written under classical
     semantics (whatever the reward's semantics and form), as agents.evaluate does; None
@@ -200,20 +213,15 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
                              "signals=")
         if signals is None and known is None:
             raise ValueError("signals= is needed for an env outside the six benchmarks")
-        names = known.signal_doc if signals is None else None
-        phi, tight_safety, sem = _resolve(known, env, spec, semantics, safety, names, spec_form,
-                                          margin)
-        # what info["stl_safety"] and the episode's SAT report: the safety part as written
-        safety = tight_safety if not margin else \
-            _resolve(known, env, spec, semantics, safety, names, spec_form)[1]
+        phi, tight_safety, safety, sem = _resolve_with_margin(
+            known, env, spec, semantics, safety, known.signal_doc if signals is None else None,
+            spec_form, margin)
         self.read_signals = mujoco_signals(known) if signals is None else signals
         check_unsafe_termination(terminate_when_unsafe, safety, phi)
         self.terminate_when_unsafe = bool(terminate_when_unsafe)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
-        self.margin = margin
         # With a margin, the termination watches the tightened safety part: a monitor of
         # its own, since the reported one scores the part as written.
-        self.termination_formula = tight_safety if terminate_when_unsafe else None
         self._termination = (jaxstl.HostMonitor(tight_safety, "classical")
                              if terminate_when_unsafe and margin else None)
         self._bank = _MonitorBank(phi, safety, sem, 1, monitor)
@@ -391,10 +399,9 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
                  margin: float = 0.0):
         super().__init__(env)
         known = _known_vector_spec(env)
-        names = known.signal_doc if known is not None else None
-        phi, _, sem = _resolve(known, env, spec, semantics, safety, names, spec_form, margin)
-        safety = _resolve(known, env, spec, semantics, safety, names, spec_form)[1]
-        self.margin = margin
+        phi, _, safety, sem = _resolve_with_margin(
+            known, env, spec, semantics, safety,
+            known.signal_doc if known is not None else None, spec_form, margin)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, self.num_envs, monitor)
         scored = _scored_spec(known, env, spec, safety, phi, sem)
