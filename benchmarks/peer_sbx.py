@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
@@ -104,8 +103,12 @@ def main(argv=None) -> int:
         semantics(args.semantics)
     except ValueError as err:
         parser.error(f"--semantics: {err}")
-    if not (math.isfinite(args.spec_margin) and args.spec_margin >= 0):
-        parser.error(f"--spec-margin: must be a finite number >= 0, got {args.spec_margin}")
+    from envs.specs import check_spec_margin
+
+    try:                                      # and a bad margin, the same way
+        check_spec_margin(args.spec_margin)
+    except ValueError as err:
+        parser.error(f"--spec-margin: {err}")
 
     import flax.serialization
     from sbx import CrossQ

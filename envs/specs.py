@@ -270,6 +270,14 @@ def check_unsafe_termination(terminate_when_unsafe: bool, safety, spec) -> None:
                          f"{spec} has no top-level always part: pass safety=... (--safety)")
 
 
+def check_spec_margin(margin) -> None:
+    """Refuse a spec margin (``resolve_spec``'s, ``--spec-margin``'s) that is not a finite
+    number >= 0, naming it."""
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) \
+            or not (math.isfinite(margin) and margin >= 0):
+        raise ValueError(f"a spec margin must be a finite number >= 0, got {margin!r}")
+
+
 def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
                  spec_form: str = "as-written", *, bench: Optional[EnvSpec] = None,
                  default_spec=None, default_safety=None,
@@ -312,9 +320,7 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
             safety = always_part(formula)
     safety = None if safety is None else parse(safety)
     if margin:
-        if isinstance(margin, bool) or not isinstance(margin, (int, float)) \
-                or not (math.isfinite(margin) and margin > 0):
-            raise ValueError(f"a spec margin must be a finite number >= 0, got {margin!r}")
+        check_spec_margin(margin)
         formula = jaxstl.tightened(formula, margin)
         safety = None if safety is None else jaxstl.tightened(safety, margin)
     if agm_scales is not None:

@@ -469,5 +469,5 @@ def test_the_peer_refuses_a_bad_margin_before_it_starts(margin, tmp_path, capsys
     with pytest.raises(SystemExit):
         peer_sbx.main(["--env", "hopper", "--minutes", "1", "--out", str(tmp_path / "p"),
                        "--spec-margin", margin])
-    assert "--spec-margin: must be a finite number >= 0" in capsys.readouterr().err
+    assert "--spec-margin: a spec margin must be a finite number >= 0" in capsys.readouterr().err
     assert not (tmp_path / "p").exists()
