@@ -382,6 +382,13 @@ def candidate_baseline(entry: dict, out: str, run_dir: str) -> tuple[str, str]:
     return "default", os.path.join(out, entry["name"], "ours")
 
 
+def _same_seed(base_dir: str, run_dir: str) -> bool:
+    """Whether two finished runs trained on one seed, by their config.json (a run without a
+    full config counts as seed 0, the default's)."""
+    seeds = [(_saved_config(d) or {}).get("seed", 0) for d in (base_dir, run_dir)]
+    return seeds[0] == seeds[1]
+
+
 def at_equal_steps(base_dir: str, run_dir: str) -> Optional[dict]:
     """The two runs' evaluations during training (10 episodes each) at the env steps both
     made: how many, up to which step, and how many of each run's were at SAT >= 90% with
@@ -452,6 +459,7 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
              f"Why: {record['why']}", "", *_header("run")]
     both = [0, 0, 0]         # specs both ran; of them at SAT >= 90 (best): baseline, candidate
+    other_seed = []          # specs whose baseline ran another seed than the candidate's run
     equal_steps = []
     for entry in suite:
         run_dir = os.path.join(where, entry["name"], "ours")
@@ -466,7 +474,9 @@ def candidate_table(suite: list, out: str, name: str) -> str:
             row, best_sat = _run_row(entry, _labelled(label, path), path)
             lines.append(row)
             at_90.append(best_sat >= 90)
-        if all(done):
+        if all(done) and not _same_seed(base_dir, run_dir):
+            other_seed.append(entry["name"])
+        elif all(done):
             both[0] += 1
             both[1] += at_90[0]
             both[2] += at_90[1]
@@ -476,6 +486,10 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     # counted where both ran, so that a baseline's row never counts without its candidate's
     lines += ["", f"On the {both[0]} of {len(suite)} specs both ran: SAT >= 90 (best policy) "
                   f"on {both[1]} (baseline) and {both[2]} ({name})."]
+    if other_seed:
+        lines[-1] += (f" Not counted: {', '.join(other_seed)}, where no run of today's "
+                      "default has the candidate's seed and the baseline is the main table's "
+                      "run of another seed (seeds swing SAT widely).")
     if equal_steps:
         lines += ["", "At equal env steps (machine-independent, unlike the minutes):", "",
                   *equal_steps]
@@ -575,6 +589,9 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
     over_seeds = seeds_table(runs)
     if over_seeds:
         lines += ["", over_seeds]
+    settings = settings_table(suite, out, runs)
+    if settings:
+        lines += ["", "**Settings tried on held-out seeds.** " + settings]
     return "\n".join(lines)
 
 
@@ -622,6 +639,118 @@ def seeds_table(runs: list) -> str:
         "interval over seeds is the bootstrap's: it reaches from about one seed's value to "
         "the other's. A run ends at its budget of minutes, so its env steps are its "
         "machine's speed (the machine column above)."])
+
+
+def _setting_and_seed(flags: list[str]) -> tuple[tuple, Optional[int]]:
+    """A candidate's flags less its ``--seed N`` (the setting it tries), and N (None where
+    its flags name no seed)."""
+    setting, seed, rest = [], None, list(flags)
+    while rest:
+        flag = rest.pop(0)
+        if flag == "--seed" and rest:
+            seed = int(rest.pop(0))
+        elif flag.startswith("--seed="):
+            seed = int(flag.split("=", 1)[1])
+        else:
+            setting.append(flag)
+    return tuple(setting), seed
+
+
+def held_out_settings(out: str) -> dict:
+    """``{setting: [(candidate, seed), ...]}``: the settings tried by candidates on held-out
+    seeds (none of ``CHOSEN_ON_SEEDS``), a setting being a candidate's flags less its seed,
+    in the order the candidates were first run; the first candidate of a seed kept."""
+    groups = {}
+    for name in candidate_names(out):
+        setting, seed = _setting_and_seed(_record(candidate_dir(out, name))["flags"])
+        if setting and seed is not None and seed not in CHOSEN_ON_SEEDS:
+            members = groups.setdefault(setting, [])
+            if seed not in (s for _, s in members):
+                members.append((name, seed))
+    return groups
+
+
+SAME_TIME_S = 600
+"""Two runs count as made at the same time when both ended within this many seconds of
+each other on machines of one name (their ``spec.json``): then neither machine's speed nor
+its load favours one of them."""
+
+
+def _same_time(first: str, second: str) -> bool:
+    """Whether the runs ``first`` and ``second`` (their ``ours`` directories) were made at
+    the same time on one machine, from what their ``spec.json`` kept."""
+    records = [_spec_record(os.path.dirname(d)) for d in (first, second)]
+    if not all(r.get("date") and r.get("machine") for r in records):
+        return False
+    ends = [time.mktime(time.strptime(r["date"], "%Y-%m-%d %H:%M")) for r in records]
+    return (records[0]["machine"] == records[1]["machine"]
+            and abs(ends[0] - ends[1]) <= SAME_TIME_S)
+
+
+def setting_pairs(entry: dict, out: str, members: list, defaults: dict) -> list:
+    """``[(seed, setting's run_dir, today's default's run_dir), ...]``: the seeds on which a
+    setting's candidates (``members``) and today's default (``defaults``, from
+    ``todays_default_runs``) both finished ``entry``, a run never its own baseline."""
+    pairs = []
+    for name, seed in members:
+        run_dir = os.path.join(candidate_dir(out, name), entry["name"], "ours")
+        found = defaults.get(seed)
+        if (found and ours_finished(run_dir)
+                and os.path.realpath(found[1]) != os.path.realpath(run_dir)):
+            pairs.append((seed, run_dir, found[1]))
+    return pairs
+
+
+def settings_table(suite: list, out: str, runs: list) -> str:
+    """Per setting tried on held-out seeds (``held_out_settings``) and spec, the setting's
+    runs beside today's default's on the same seeds (``runs``: ``(entry,
+    todays_default_runs(entry, ...))`` pairs): SAT of the best and the last policy as the
+    mean over those seeds with its two-stage bootstrap interval, the probability that a seed
+    of the setting beats a seed of the default on the best policy's SAT, and the count of
+    (spec, seed) pairs at SAT >= 90; '' where no setting has a pair."""
+    from intervals import improvement_interval
+
+    parts = []
+    for setting, members in held_out_settings(out).items():
+        lines = ["| spec | seeds | at the same time | SAT best: setting | SAT best: default | "
+                 "P(setting > default), best | SAT last: setting | SAT last: default |",
+                 "|---|---|---|---|---|---|---|---|"]
+        pairs_total, at_90 = 0, [0, 0]
+        for entry, defaults in runs:
+            pairs = setting_pairs(entry, out, members, defaults)
+            if not pairs:
+                continue
+            pairs_total += len(pairs)
+            sat = {(which, side): [episode_sat(p[1 + side], which) for p in pairs]
+                   for which in ("best", "last") for side in (0, 1)}
+            for side in (0, 1):
+                at_90[side] += sum(100 * v.mean() >= 90 for v in sat["best", side])
+            p, low, high = improvement_interval(sat["best", 0], sat["best", 1])
+            same = ", ".join("yes" if _same_time(s, d) else "no" for _, s, d in pairs)
+            lines.append(
+                f"| {entry['name']} | {', '.join(str(q[0]) for q in pairs)} | {same} | "
+                f"{_interval_cell(sat['best', 0])} | {_interval_cell(sat['best', 1])} | "
+                f"{p:.2f} [{low:.2f}, {high:.2f}] | {_interval_cell(sat['last', 0])} | "
+                f"{_interval_cell(sat['last', 1])} |")
+        if not pairs_total:
+            continue
+        names = ", ".join(name for name, _ in members)
+        parts.append("\n".join([
+            f"Setting `{shlex.join(setting)}` (candidates {names}), beside today's default "
+            "on the same held-out seeds:", "", *lines, "",
+            f"Over the {pairs_total} (spec, seed) pairs: SAT >= 90 (best policy) in "
+            f"{at_90[0]} (the setting) and {at_90[1]} (today's default)."]))
+    if not parts:
+        return ""
+    return "\n\n".join(parts + [
+        "Means over the seeds listed, with 95% two-stage bootstrap intervals (seeds, then "
+        "each seed's 100 episodes: benchmarks/intervals.py); with one seed only the episodes "
+        "vary. P(setting > default) is the probability that a seed of the setting scores "
+        "above a seed of the default (rliable's probability of improvement), 0.5 for a tie. "
+        "\"At the same time\": both runs of the seed ended within "
+        f"{SAME_TIME_S // 60} minutes of each other on one machine (their spec.json), "
+        "else their machines' speeds differ (the candidate tables compare them at equal env "
+        "steps)."])
 
 
 def _at_90(sat: float) -> bool:

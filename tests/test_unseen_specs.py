@@ -275,6 +275,22 @@ def test_a_candidate_on_a_seed_is_set_beside_todays_default_on_that_seed(tmp_pat
     assert ("to 3k, 3 evaluations of 10 episodes): at SAT >= 9/10 in 0 (baseline) and 2 "
             "(soft); mean SAT 3% and 67%; best policies chosen at 9k (beyond) and 9k "
             "(beyond); training speed") in text
+    assert (f"On the 1 of {len(suite)} specs both ran: SAT >= 90 (best policy) on 0 "
+            "(baseline) and 1 (soft).") in text and "Not counted" not in text
+    # a seed with no run of today's default falls back to the main table's run of seed 0,
+    # shown but not counted against the candidate
+    lone = open_candidate(str(tmp_path), "soft3", ["--semantics", "softmax", "--seed", "3"],
+                          "a sound semantics")
+    _fake_pair(tmp_path / lone / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=97,
+               last_sat=96, config={**today, "seed": 3, "semantics": ["softmax"]})
+    assert candidate_baseline(first, str(tmp_path), os.path.join(lone, first["name"], "ours")) \
+        == ("default", str(tmp_path / first["name"] / "ours"))
+    text = candidate_table(suite, str(tmp_path), "soft3")
+    assert f"| {first['name']} | {first['env']} | soft3 | 1,000 | 97 / 3.5 |" in text
+    assert (f"On the 0 of {len(suite)} specs both ran: SAT >= 90 (best policy) on 0 "
+            f"(baseline) and 0 (soft3). Not counted: {first['name']}, where no run of "
+            "today's default") in text
+    assert "At equal env steps" not in text
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
@@ -471,3 +487,59 @@ def test_the_peer_refuses_a_bad_margin_before_it_starts(margin, tmp_path, capsys
                        "--spec-margin", margin])
     assert "--spec-margin: a spec margin must be a finite number >= 0" in capsys.readouterr().err
     assert not (tmp_path / "p").exists()
+
+
+def test_a_setting_tried_on_held_out_seeds_is_set_beside_the_default_on_those_seeds(tmp_path):
+    """A setting (a candidate's flags less its seed) tried on several held-out seeds is read
+    per spec over the seeds where today's default ran too: means with intervals, the
+    probability of improvement, the count at SAT >= 90 and whether each pair ran at once."""
+    from unseen_specs import (MINUTES, _setting_and_seed, default_config, held_out_settings,
+                              open_candidate, settings_table, todays_default_runs)
+
+    assert _setting_and_seed(["--seed", "5", "--spec-margin", "0.05"]) == \
+        (("--spec-margin", "0.05"), 5)
+    assert _setting_and_seed(["--seed=4", "--n-step", "3"]) == (("--n-step", "3"), 4)
+    assert _setting_and_seed(["--n-step", "3"]) == (("--n-step", "3"), None)
+    suite = load_suite()
+    first, second = suite[0], suite[1]
+    today = default_config(first, MINUTES)
+
+    def run(candidate, flags, entry, best, seed, config=None, date="2026-12-24 12:00"):
+        where = open_candidate(str(tmp_path), candidate, flags, "why")
+        _fake_pair(tmp_path / where / entry["name"], ours_sat=[1.0], peer_sat=[1],
+                   best_sat=best, last_sat=best - 10,
+                   config={**(config or default_config(entry, MINUTES)), "seed": seed})
+        (tmp_path / where / entry["name"] / "spec.json").write_text(json.dumps(
+            {"machine": "box", "date": date}))
+
+    run("default-seed4", ["--seed", "4"], first, 80, 4, date="2026-12-20 10:00")
+    run("default-seed5", ["--seed", "5"], first, 60, 5)
+    run("default-seed5", ["--seed", "5"], second, 95, 5)
+    margin = {**today, "spec_margin": 0.05}
+    run("margin-seed4", ["--seed", "4", "--spec-margin", "0.05"], first, 90, 4, margin)
+    run("margin-seed5", ["--seed", "5", "--spec-margin", "0.05"], first, 100, 5, margin,
+        date="2026-12-24 12:05")
+    # seed 1 chose settings: its run of the setting is left out
+    run("margin-seed1", ["--seed", "1", "--spec-margin", "0.05"], first, 0, 1, margin)
+    # a setting whose run is today's default's own run on its seed has nothing beside it
+    run("same-seed4", ["--seed", "4", "--n-step", "1"], second, 50, 4)
+    assert held_out_settings(str(tmp_path)) == {
+        ("--spec-margin", "0.05"): [("margin-seed4", 4), ("margin-seed5", 5)],
+        ("--n-step", "1"): [("same-seed4", 4)]}
+    runs = [(e, todays_default_runs(e, str(tmp_path), MINUTES)) for e in suite]
+    text = settings_table(suite, str(tmp_path), runs)
+    row = next(line for line in text.splitlines() if line.startswith(f"| {first['name']} |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1:3] == ["4, 5", "no, yes"]        # seed 4's runs ended days apart
+    assert cells[3].startswith("95 [") and cells[4].startswith("70 [")
+    assert cells[5].startswith("1.00 [")            # each margin seed above each default seed
+    assert cells[6].startswith("85 [") and cells[7].startswith("60 [")
+    assert "Over the 2 (spec, seed) pairs: SAT >= 90 (best policy) in 2 (the setting) and 0 " \
+        "(today's default)." in text
+    assert f"| {second['name']} |" not in text and "--n-step 1" not in text
+    assert "margin-seed1" not in text
+    # nothing to set beside: no section
+    (tmp_path / "candidates" / "default-seed4" / "candidate.json").unlink()
+    (tmp_path / "candidates" / "default-seed5" / "candidate.json").unlink()
+    runs = [(e, todays_default_runs(e, str(tmp_path), MINUTES)) for e in suite]
+    assert settings_table(suite, str(tmp_path), runs) == ""
