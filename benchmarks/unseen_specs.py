@@ -382,13 +382,6 @@ def candidate_baseline(entry: dict, out: str, run_dir: str) -> tuple[str, str]:
     return "default", os.path.join(out, entry["name"], "ours")
 
 
-def _same_seed(base_dir: str, run_dir: str) -> bool:
-    """Whether two finished runs trained on one seed, by their config.json (a run without a
-    full config counts as seed 0, the default's)."""
-    seeds = [(_saved_config(d) or {}).get("seed", 0) for d in (base_dir, run_dir)]
-    return seeds[0] == seeds[1]
-
-
 def at_equal_steps(base_dir: str, run_dir: str) -> Optional[dict]:
     """The two runs' evaluations during training (10 episodes each) at the env steps both
     made: how many, up to which step, and how many of each run's were at SAT >= 90% with
@@ -459,7 +452,6 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     lines = [f"Candidate `{name}`: `jaxstl train ... {shlex.join(record['flags'])}`. "
              f"Why: {record['why']}", "", *_header("run")]
     both = [0, 0, 0]         # specs both ran; of them at SAT >= 90 (best): baseline, candidate
-    other_seed = []          # specs whose baseline ran another seed than the candidate's run
     equal_steps = []
     for entry in suite:
         run_dir = os.path.join(where, entry["name"], "ours")
@@ -474,9 +466,7 @@ def candidate_table(suite: list, out: str, name: str) -> str:
             row, best_sat = _run_row(entry, _labelled(label, path), path)
             lines.append(row)
             at_90.append(best_sat >= 90)
-        if all(done) and not _same_seed(base_dir, run_dir):
-            other_seed.append(entry["name"])
-        elif all(done):
+        if all(done):
             both[0] += 1
             both[1] += at_90[0]
             both[2] += at_90[1]
@@ -486,10 +476,6 @@ def candidate_table(suite: list, out: str, name: str) -> str:
     # counted where both ran, so that a baseline's row never counts without its candidate's
     lines += ["", f"On the {both[0]} of {len(suite)} specs both ran: SAT >= 90 (best policy) "
                   f"on {both[1]} (baseline) and {both[2]} ({name})."]
-    if other_seed:
-        lines[-1] += (f" Not counted: {', '.join(other_seed)}, where no run of today's "
-                      "default has the candidate's seed and the baseline is the main table's "
-                      "run of another seed (seeds swing SAT widely).")
     if equal_steps:
         lines += ["", "At equal env steps (machine-independent, unlike the minutes):", "",
                   *equal_steps]

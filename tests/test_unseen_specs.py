@@ -277,20 +277,6 @@ def test_a_candidate_on_a_seed_is_set_beside_todays_default_on_that_seed(tmp_pat
             "(beyond); training speed") in text
     assert (f"On the 1 of {len(suite)} specs both ran: SAT >= 90 (best policy) on 0 "
             "(baseline) and 1 (soft).") in text and "Not counted" not in text
-    # a seed with no run of today's default falls back to the main table's run of seed 0,
-    # shown but not counted against the candidate
-    lone = open_candidate(str(tmp_path), "soft3", ["--semantics", "softmax", "--seed", "3"],
-                          "a sound semantics")
-    _fake_pair(tmp_path / lone / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=97,
-               last_sat=96, config={**today, "seed": 3, "semantics": ["softmax"]})
-    assert candidate_baseline(first, str(tmp_path), os.path.join(lone, first["name"], "ours")) \
-        == ("default", str(tmp_path / first["name"] / "ours"))
-    text = candidate_table(suite, str(tmp_path), "soft3")
-    assert f"| {first['name']} | {first['env']} | soft3 | 1,000 | 97 / 3.5 |" in text
-    assert (f"On the 0 of {len(suite)} specs both ran: SAT >= 90 (best policy) on 0 "
-            f"(baseline) and 0 (soft3). Not counted: {first['name']}, where no run of "
-            "today's default") in text
-    assert "At equal env steps" not in text
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
