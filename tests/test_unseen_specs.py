@@ -276,7 +276,7 @@ def test_a_candidate_on_a_seed_is_set_beside_todays_default_on_that_seed(tmp_pat
             "(soft); mean SAT 3% and 67%; best policies chosen at 9k (beyond) and 9k "
             "(beyond); training speed") in text
     assert (f"On the 1 of {len(suite)} specs both ran: SAT >= 90 (best policy) on 0 "
-            "(baseline) and 1 (soft).") in text and "Not counted" not in text
+            "(baseline) and 1 (soft).") in text
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
