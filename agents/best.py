@@ -13,14 +13,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from agents.evaluate import rollout_program, selection_key
+from agents.evaluate import rescore_keys, rollout_program, selection_key
 from agents.metrics_log import EVAL_COLUMNS
 from agents.policies import load_policy, write_policy
 from agents.program import return_freed_memory
 from agents.rundir import policy_file, read_json
 
-__all__ = ["BestPolicies", "choose_best", "last_below_best", "compare_evaluations",
-           "HOLD_BAND"]
+__all__ = ["BestPolicies", "choose_best", "final_choice", "evaluation_program",
+           "rescored_episodes", "last_below_best", "compare_evaluations", "HOLD_BAND"]
 
 
 def _sat(result: dict) -> float:
@@ -53,6 +53,36 @@ def choose_best(incumbent: Optional[dict], top_mos: float, candidate: dict,
     return bool(ties and candidate["DC"] > incumbent["DC"]), top
 
 
+def final_choice(best: dict, last: dict, tie_band: float) -> bool:
+    """Whether the last policy replaces the best at the end of training, from the two
+    policies' scores (``{MoS, SAT, DC}``) on the same fresh episodes: by
+    :func:`choose_best`'s rule with the best as the incumbent, so that the last must score
+    better than the best, not as well."""
+    replace, _ = choose_best(best, best["MoS"], last, tie_band)
+    return replace
+
+
+def evaluation_program(config):
+    """The rollout program of the evaluations during training and of the final choice: every
+    semantics of ``config`` (the physics vmapped over them: five programs compiled the
+    physics five times, benchmarks/trainer_footprint.py) and seeds, ``eval_episodes``
+    stochastic episodes, called as ``program(actors [semantics, seed, ...], key)``. Gym's
+    unhealthy termination is off whatever the training used: a fall is then a violation the
+    spec sees, not an early exit (the protocol of results/satisfy/)."""
+    protocol = config.replace(terminate_when_unhealthy=False)
+    return rollout_program(protocol, tuple(config.semantics), config.eval_episodes,
+                           config.scored_steps, over_seeds=True)
+
+
+def rescored_episodes(program, actors, config) -> dict:
+    """``{metric: [semantics, seed, episodes]}``: ``actors`` (``[semantics, seed, ...]``)
+    on the final choice's ``config.rescore_episodes`` fresh episodes, in batches of the
+    evaluation ``program``'s ``eval_episodes``."""
+    keys = rescore_keys(config.seed, config.rescore_episodes // config.eval_episodes)
+    batches = [jax.device_get(program(actors, key)[0]) for key in keys]
+    return {m: np.concatenate([b[m] for b in batches], axis=-1) for m in EVAL_COLUMNS}
+
+
 class BestPolicies:
     """Evaluates every run's actor during training (``eval_episodes`` stochastic episodes
     of ``episode_length`` steps, the classical robustness of the spec as written) and keeps,
@@ -72,20 +102,15 @@ class BestPolicies:
         # per semantics, per seed: the env steps at which its actor was rolled back to the
         # best (config.rollback_band)
         self.rolled_back = [[[] for _ in range(cfg.seeds)] for _ in cfg.semantics]
+        # per semantics, per seed: the final choice's record (rescore), or None
+        self.rescored = [[None] * cfg.seeds for _ in cfg.semantics]
         self.program = None      # the rollout program of every semantics, compiled (compile())
         self.compile_s = 0.0     # the seconds its compile took
         self._compiling: Optional[threading.Thread] = None
         self._compile_error: Optional[BaseException] = None
 
     def _program(self):
-        cfg = self.trainer.config
-        # gym's unhealthy termination off whatever the training used: a fall is then a
-        # violation the spec sees, not an early exit (the protocol of results/satisfy/)
-        protocol = cfg.replace(terminate_when_unhealthy=False)
-        # one program for every semantics (the physics vmapped over them): five programs
-        # compiled the physics five times (benchmarks/trainer_footprint.py)
-        return rollout_program(protocol, tuple(cfg.semantics), cfg.eval_episodes,
-                               cfg.scored_steps, over_seeds=True)
+        return evaluation_program(self.trainer.config)
 
     @staticmethod
     def _actors(runs):
@@ -127,10 +152,10 @@ class BestPolicies:
     # -- checkpointed state
     def host_state(self) -> list:
         """The choices so far, JSON-able: per semantics, per seed, ``[step, result, top
-        MoS, env steps of its rollbacks]`` or None."""
-        return [[None if b is None else [b[1], b[2], b[0], list(back)]
-                 for b, back in zip(per_seed, backs)]
-                for per_seed, backs in zip(self.best, self.rolled_back)]
+        MoS, env steps of its rollbacks, the final choice's record or None]`` or None."""
+        return [[None if b is None else [b[1], b[2], b[0], list(back), record]
+                 for b, back, record in zip(per_seed, backs, records)]
+                for per_seed, backs, records in zip(self.best, self.rolled_back, self.rescored)]
 
     def checkpoint_params(self, runs) -> list:
         """The best actors per semantics (seed axis first); the current actors stand in for
@@ -146,6 +171,7 @@ class BestPolicies:
                     step, result, top = entry[:3]
                     self.best[s][i] = (float(top), int(step), result)
                     self.rolled_back[s][i] = [int(n) for n in entry[3]] if len(entry) > 3 else []
+                    self.rescored[s][i] = entry[4] if len(entry) > 4 else None
             if any(b is not None for b in self.best[s]):
                 self.params[s] = jax.tree.map(np.array, params[s])
 
@@ -165,6 +191,7 @@ class BestPolicies:
                     self.best[s][i] = (entry.get("top_MoS", entry["result"]["MoS"]),
                                        entry["env_steps"], entry["result"])
                     self.rolled_back[s][i] = list(entry.get("rolled_back_at", []))
+                    self.rescored[s][i] = entry.get("rescored")
             self.params[s] = jax.tree.map(lambda *x: np.stack(x), *params[name])
 
     def evaluate(self, runs, env_steps: int) -> list:
@@ -196,6 +223,7 @@ class BestPolicies:
                     self.best[s][i] = (top, previous[1], previous[2])
                 else:
                     self.best[s][i] = (top, env_steps, result)
+                    self.rescored[s][i] = None    # a final choice made before: of another
                     chosen = jax.tree.map(lambda x, i=i: np.asarray(x[i]), actors)
                     if self.params[s] is None:
                         self.params[s] = jax.tree.map(
@@ -208,6 +236,57 @@ class BestPolicies:
         if improved and self.run_dir is not None:
             self.write()
         return out
+
+    def rescore(self, runs, results: list, env_steps: int) -> list:
+        """The final choice (``config.rescore_episodes``): every run whose best actor was
+        chosen before ``env_steps`` (and not just put back) has it and its last actor scored
+        again, on the same fresh episodes (:func:`agents.evaluate.rescore_keys`); where the
+        last scores better (:func:`final_choice`), it becomes the best, with its evaluation in
+        ``results`` (:meth:`evaluate`'s, at ``env_steps``) as what it was chosen on.
+
+        Why: the best is the highest of some 30 scores of the same 10 episodes, and the
+        highest of noisy scores favours the policy that was lucky on those episodes (a
+        halfcheetah-level best chosen at 10 of 10 at 70k env steps scored 86 of 100 fresh
+        episodes, the run's last 98: candidate margin-seed5). Returns one line per run
+        rescored."""
+        cfg = self.trainer.config
+        todo = [(s, i) for s in range(len(cfg.semantics)) for i in range(cfg.seeds)
+                if self.best[s][i] is not None and self.best[s][i][1] != env_steps
+                and env_steps not in self.rolled_back[s][i]]
+        if not cfg.rescore_episodes or not todo:
+            return []
+        if self.program is None:
+            self._wait()
+        if self.program is None:
+            self.compile(runs)
+        best_actors = jax.tree.map(lambda *x: np.stack(x), *self.checkpoint_params(runs))
+        was = rescored_episodes(self.program, best_actors, cfg)
+        now = rescored_episodes(self.program, self._actors(runs), cfg)
+        said = []
+        for s, i in todo:
+            before = {m: float(np.mean(was[m][s, i])) for m in EVAL_COLUMNS}
+            after = {m: float(np.mean(now[m][s, i])) for m in EVAL_COLUMNS}
+            step = self.best[s][i][1]
+            keep_last = final_choice(before, after, cfg.best_tie_band)
+            self.rescored[s][i] = {"episodes": cfg.rescore_episodes,
+                                   "best": {**before, "env_steps": step},
+                                   "last": {**after, "env_steps": int(env_steps)},
+                                   "kept": "last" if keep_last else "best"}
+            if keep_last:
+                result = results[s][i]
+                self.best[s][i] = (result["MoS"], int(env_steps), result)
+                actor = jax.tree.map(lambda x, i=i: np.asarray(x[i]),
+                                     jax.device_get(runs[s].learner.actor_params))
+                for leaf, new in zip(jax.tree.leaves(self.params[s]), jax.tree.leaves(actor)):
+                    leaf[i] = new
+            said.append(f"{cfg.semantics[s]}/seed{cfg.seed + i}: the final choice, on "
+                        f"{cfg.rescore_episodes} fresh episodes: the best (at {step:,} env "
+                        f"steps) SAT {_sat(before):.0%}, the last (at {env_steps:,}) "
+                        f"{_sat(after):.0%}: the {'last' if keep_last else 'best'} is kept "
+                        "as the best")
+        if self.run_dir is not None:
+            self.write()
+        return said
 
     def roll_back(self, runs, results: list, env_steps: int) -> tuple:
         """The guard against late collapse (``config.rollback_band``): every run whose SAT
@@ -251,10 +330,15 @@ class BestPolicies:
         cfg = self.trainer.config
         chosen = {f"{name}/seed{cfg.seed + i}": {
                       "env_steps": b[1], "result": b[2], "top_MoS": b[0],
-                      **({"rolled_back_at": list(back)} if back else {})}
+                      **({"rolled_back_at": list(back)} if back else {}),
+                      **({"rescored": record} if record else {})}
                   for s, name in enumerate(cfg.semantics)
-                  for i, (b, back) in enumerate(zip(self.best[s], self.rolled_back[s]))
+                  for i, (b, back, record) in enumerate(zip(self.best[s], self.rolled_back[s],
+                                                            self.rescored[s]))
                   if b is not None}
+        final = (f"; at the end, the best and the last scored again on {cfg.rescore_episodes} "
+                 "fresh episodes by the same rule, the last kept where it scores better"
+                 if cfg.rescore_episodes else "")
         if any(p is None for p in self.params):
             return
         write_policy(self.run_dir, self.trainer, self.params, {
@@ -263,7 +347,7 @@ class BestPolicies:
             "env_steps": max(entry["env_steps"] for entry in chosen.values()),
             "criterion": "highest SAT rate, then highest MoS, where MoS within "
                          f"{cfg.best_tie_band:g} x the top MoS ties and the larger DC wins; "
-                         f"over {cfg.eval_episodes} stochastic episodes",
+                         f"over {cfg.eval_episodes} stochastic episodes{final}",
             "chosen": chosen}, best=True)
 
 

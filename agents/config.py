@@ -200,6 +200,11 @@ class SACConfig:
         "Guard against late collapse: an actor whose evaluation's SAT falls below its best "
         "policy's by more than this is put back to the best (its optimiser state reset); "
         "0: never.")
+    rescore_episodes: int = _field(
+        0,
+        "Final choice: fresh episodes (a multiple of eval_episodes) on which the best policy "
+        "and the last are scored again at the end of training, the better kept as the best "
+        "(0: off).")
 
     @property
     def scored_steps(self) -> int:
@@ -434,7 +439,7 @@ FIELD_GROUPS = {
             "termination_value", "spec_margin", "solver_iterations", "ls_iterations", "frame_skip",
             "reset_noise_scale", "keyframe", "ant_model"),
     "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band",
-                   "rollback_band"),
+                   "rollback_band", "rescore_episodes"),
 }
 """Every config field in one group: the sections of ``jaxstl train --help``."""
 """Preset name -> (env name -> field values)."""
@@ -550,6 +555,14 @@ def validate(config: SACConfig) -> SACConfig:
         _fail("rollback_band", band, "must lie in [0, 1) (a SAT rate; 0: never roll back)")
     if band and not config.eval_every:
         _fail("rollback_band", band, "needs evaluations during training (eval_every > 0)")
+    rescore = config.rescore_episodes
+    if isinstance(rescore, bool) or not isinstance(rescore, int) or rescore < 0:
+        _fail("rescore_episodes", rescore, "must be a non-negative integer (0: off)")
+    if rescore and not config.eval_every:
+        _fail("rescore_episodes", rescore, "needs evaluations during training (eval_every > 0)")
+    if rescore % config.eval_episodes:
+        _fail("rescore_episodes", rescore, f"must be a multiple of eval_episodes "
+              f"({config.eval_episodes}): its episodes are batches of the evaluation program")
     for name in ("adam_beta1", "renorm_momentum"):
         value = getattr(config, name)
         if not isinstance(value, (int, float)) or not 0 <= value < 1:

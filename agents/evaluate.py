@@ -267,6 +267,20 @@ def selection_key(seed: int = 0) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(seed), SELECTION_STREAM)
 
 
+RESCORE_STREAM = 0x2E5C02E
+"""Folded into ``PRNGKey(seed)`` for the final choice between the best policy and the last
+(``config.rescore_episodes``, :mod:`agents.best`): episodes that neither the evaluations
+during training chose on nor :func:`evaluate` later scores on."""
+
+
+def rescore_keys(seed: int, rounds: int) -> list:
+    """The keys of the final choice's ``rounds`` batches of episodes for the run whose first
+    seed is ``seed``: one batch per call of the evaluation program, so that the choice reuses
+    the program the evaluations during training compiled."""
+    root = jax.random.fold_in(jax.random.PRNGKey(seed), RESCORE_STREAM)
+    return [jax.random.fold_in(root, r) for r in range(rounds)]
+
+
 def _trained_steps(meta: dict, label: str) -> int:
     """The env steps a saved actor had trained for: for a best policy, the step it was
     chosen at (``chosen``), else how far the run trained."""

@@ -131,8 +131,10 @@ def latest_checkpoint(run_dir: str) -> Optional[int]:
     return max(steps) if steps else None
 
 
-RESUMABLE_FIELDS = ("total_steps", "time_budget_min", "checkpoint_every", "driver")
-"""What a resumed run may change: anything else would no longer continue the same run."""
+RESUMABLE_FIELDS = ("total_steps", "time_budget_min", "checkpoint_every", "driver",
+                    "rescore_episodes")
+"""What a resumed run may change: anything else would no longer continue the same run (the
+final choice only picks among the actors the run trained)."""
 
 
 def resume_config(saved: SACConfig, changes: dict, run_dir: str) -> SACConfig:

@@ -188,7 +188,9 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                 # no evaluation has run: its compile is still ahead, and costs about a chunk's
                 evaluation = took["chunk"]
             left = budget_s - wall - (evaluation if evaluating_now else 0.0)
-            return left < took["chunk"] + evaluation + took["save"]
+            # the final choice scores two actors on rescore_episodes more (BestPolicies.rescore)
+            final_choice = 2 * evaluation * config.rescore_episodes / config.eval_episodes
+            return left < took["chunk"] + evaluation + took["save"] + final_choice
 
         final = done_steps >= config.total_steps or out_of_time(wall_before)
         if final and done_steps < config.total_steps:
@@ -228,8 +230,10 @@ def _train(config, run_dir, continuing, progress, on_chunk, trainer, started):
                     took["evaluate"] = time.perf_counter() - eval_start
                     if best.compile_s != compiled_before:   # it compiled the programs first
                         took["evaluate"] = max(took["evaluate"] - best.compile_s, 0.0)
-                    runs, rolled_back = best.roll_back(runs, results, done_steps)
-                    for line in rolled_back:
+                    runs, said = best.roll_back(runs, results, done_steps)
+                    if final:   # the best and the last scored again on fresh episodes
+                        said = said + best.rescore(runs, results, done_steps)
+                    for line in said:
                         print(line, file=sys.stderr, flush=True)
                     flat = [r for per_seed in results for r in per_seed]
                     wall = wall_before + time.perf_counter() - start

@@ -28,17 +28,21 @@ TINY = dict(semantics="sss", seeds=2, total_steps=800, learning_starts=400, log_
             eval_episodes=2, rollback_band=0.2)
 
 
-@pytest.fixture(scope="module")
-def trained():
-    """A tiny trainer and its runs after one training chunk (the actors have moved, Adam's
-    moments are not zero)."""
+def trained_runs(fields: dict) -> tuple:
+    """A tiny trainer of the point env's ``fields`` and its runs after one training chunk
+    (the actors have moved, Adam's moments are not zero)."""
     from agents.train import prepare
 
-    trainer = prepare(config_from("quick", "point", **TINY))
+    trainer = prepare(config_from("quick", "point", **fields))
     runs = trainer.init()
     runs, _ = trainer.chunk(runs, False, 0)
     runs, _ = trainer.chunk(runs, True, 400)
     return trainer, runs
+
+
+@pytest.fixture(scope="module")
+def trained():
+    return trained_runs(TINY)
 
 
 def _result(sat: float) -> dict:
