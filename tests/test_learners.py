@@ -574,8 +574,12 @@ def test_one_resume_check_for_train_and_compare():
         resume_config(saved, {"total_steps": 3200, "batch_size": 32}, "d")
     with pytest.raises(ConfigError, match="'n_step'"):
         resume_config(saved, saved.replace(n_step=3).to_dict(), "d")
-    assert set(RESUMABLE_FIELDS) == {"total_steps", "time_budget_min", "checkpoint_every", "driver"}
+    assert set(RESUMABLE_FIELDS) == {"total_steps", "time_budget_min", "checkpoint_every", "driver",
+                                     "rescore_episodes"}
     assert resume_config(saved, {"time_budget_min": 20.0}, "d").time_budget_min == 20.0
+    # the final choice picks among the actors trained: a resumed run may turn it on
+    evaluated = saved.replace(eval_every=400)
+    assert resume_config(evaluated, {"rescore_episodes": 30}, "d").rescore_episodes == 30
 
 
 # ---- the best-policy rule -----------------------------------------------------------------------
