@@ -20,7 +20,8 @@ from agents.program import return_freed_memory
 from agents.rundir import policy_file, read_json
 
 __all__ = ["BestPolicies", "choose_best", "final_choice", "evaluation_program",
-           "rescored_episodes", "last_below_best", "compare_evaluations", "HOLD_BAND"]
+           "rescored_episodes", "episode_means", "last_is_best", "last_below_best",
+           "compare_evaluations", "HOLD_BAND"]
 
 
 def _sat(result: dict) -> float:
@@ -51,6 +52,19 @@ def choose_best(incumbent: Optional[dict], top_mos: float, candidate: dict,
         return True, top
     ties = candidate["MoS"] >= top - band
     return bool(ties and candidate["DC"] > incumbent["DC"]), top
+
+
+def episode_means(per_episode: dict, s: int, i: int) -> dict:
+    """``{MoS, SAT, DC}``: the means over its episodes of semantics ``s``, seed ``i`` in an
+    evaluation program's output (``{metric: [semantics, seed, episodes]}``)."""
+    return {m: float(np.mean(per_episode[m][s][i])) for m in EVAL_COLUMNS}
+
+
+def last_is_best(chosen: dict, last_steps: int) -> bool:
+    """Whether a run's last actor, trained to ``last_steps``, is its best one (``chosen``: its
+    entry in policy/best/policy.json or the like): chosen at that step, or put back to the
+    best there (config.rollback_band)."""
+    return last_steps == chosen["env_steps"] or last_steps in chosen.get("rolled_back_at", [])
 
 
 def final_choice(best: dict, last: dict, tie_band: float) -> bool:
@@ -141,6 +155,14 @@ class BestPolicies:
         else:
             work()
 
+    def _ready(self, runs) -> None:
+        """The rollout program compiled: the background compile waited for, or a compile
+        now where none ran."""
+        if self.program is None:
+            self._wait()
+        if self.program is None:
+            self.compile(runs)
+
     def _wait(self) -> None:
         if self._compiling is not None:
             self._compiling.join()
@@ -202,18 +224,14 @@ class BestPolicies:
         # made the maximum over noisy 10-episode scores reward the luckiest draw
         key = selection_key(cfg.seed)
         out, improved = [], False
-        if self.program is None:
-            self._wait()
-        if self.program is None:
-            self.compile(runs)
+        self._ready(runs)
         every, _ = self.program(self._actors(runs), key)
         every = jax.device_get(every)
         for s, (name, run) in enumerate(zip(cfg.semantics, runs)):
-            metrics = {m: v[s] for m, v in every.items()}
             actors = jax.device_get(run.learner.actor_params)
             per_seed = []
             for i in range(cfg.seeds):
-                result = {m: float(np.mean(metrics[m][i])) for m in EVAL_COLUMNS}
+                result = episode_means(every, s, i)
                 per_seed.append(result)
                 previous = self.best[s][i]
                 replace, top = choose_best(None if previous is None else previous[2],
@@ -251,21 +269,18 @@ class BestPolicies:
         rescored."""
         cfg = self.trainer.config
         todo = [(s, i) for s in range(len(cfg.semantics)) for i in range(cfg.seeds)
-                if self.best[s][i] is not None and self.best[s][i][1] != env_steps
-                and env_steps not in self.rolled_back[s][i]]
+                if self.best[s][i] is not None and not last_is_best(
+                    {"env_steps": self.best[s][i][1], "rolled_back_at": self.rolled_back[s][i]},
+                    env_steps)]
         if not cfg.rescore_episodes or not todo:
             return []
-        if self.program is None:
-            self._wait()
-        if self.program is None:
-            self.compile(runs)
+        self._ready(runs)
         best_actors = jax.tree.map(lambda *x: np.stack(x), *self.checkpoint_params(runs))
         was = rescored_episodes(self.program, best_actors, cfg)
         now = rescored_episodes(self.program, self._actors(runs), cfg)
         said = []
         for s, i in todo:
-            before = {m: float(np.mean(was[m][s, i])) for m in EVAL_COLUMNS}
-            after = {m: float(np.mean(now[m][s, i])) for m in EVAL_COLUMNS}
+            before, after = episode_means(was, s, i), episode_means(now, s, i)
             step = self.best[s][i][1]
             keep_last = final_choice(before, after, cfg.best_tie_band)
             self.rescored[s][i] = {"episodes": cfg.rescore_episodes,
@@ -398,9 +413,7 @@ def last_below_best(run_dir: str, band: float = HOLD_BAND) -> list[str]:
         if entry is None:
             continue
         best = _sat(entry["result"])
-        # an actor rolled back at its last evaluation is the best one (config.rollback_band)
-        rolled_back = steps in entry.get("rolled_back_at", [])
-        if sat < best - band and steps != entry["env_steps"] and not rolled_back:
+        if sat < best - band and not last_is_best(entry, steps):
             lines.append(f"{label}: the last policy satisfied {sat:.0%} of the evaluation "
                          f"episodes at {steps:,} env steps, the best one {best:.0%} (kept "
                          f"at {entry['env_steps']:,}): use --policy best")

@@ -63,10 +63,14 @@ def _record_path(run_dir: str, episodes: int) -> str:
     return str(RESULTS / "runs" / f"{digest}.json")
 
 
-def _reported(run_dir: str, which: str, label: str) -> dict:
-    """The SAT count and episodes of ``jaxstl evaluate``'s scoring of a policy."""
+def _evaluation(run_dir: str, which: str) -> dict:
+    """``jaxstl evaluate``'s summary of the run's ``which`` policies."""
     with open(os.path.join(run_dir, f"eval-{which}", "evaluation.json")) as fh:
-        summary = json.load(fh)
+        return json.load(fh)
+
+
+def _reported(summary: dict, label: str) -> dict:
+    """The SAT count and episodes of one policy in an evaluation summary."""
     return {"SAT": summary["results"][label]["SAT"]["count"], "episodes": summary["episodes"]}
 
 
@@ -81,10 +85,8 @@ def _stacked(params: dict, names) -> dict:
 
 def replay(run_dir: str, episodes: int) -> list[dict]:
     """The final choice of every (semantics, seed) of ``run_dir``: one record each."""
-    import numpy as np
-
-    from agents.best import evaluation_program, final_choice, rescored_episodes
-    from agents.metrics_log import EVAL_COLUMNS
+    from agents.best import (episode_means, evaluation_program, final_choice, last_is_best,
+                             rescored_episodes)
     from agents.policies import load_policy
 
     config, best_meta, best_params = load_policy(run_dir, which="best")
@@ -95,25 +97,24 @@ def replay(run_dir: str, episodes: int) -> list[dict]:
     program = evaluation_program(config.replace(seed=0))
     was = rescored_episodes(program, _stacked(best_params, names), config)
     now = rescored_episodes(program, _stacked(last_params, names), config)
+    reported = {which: _evaluation(run_dir, which) for which in ("best", "last")}
+    last_steps = int(last_meta["env_steps"])
     records = []
     for s, name in enumerate(names):
         for i in range(config.seeds):
             label = f"{name}/seed{config.seed + i}"
             chosen = best_meta["chosen"][label]
-            last_steps = int(last_meta["env_steps"])
-            same = (chosen["env_steps"] == last_steps
-                    or last_steps in chosen.get("rolled_back_at", []))
-            before = {m: float(np.mean(was[m][s, i])) for m in EVAL_COLUMNS}
-            after = {m: float(np.mean(now[m][s, i])) for m in EVAL_COLUMNS}
+            same = last_is_best(chosen, last_steps)
+            before, after = episode_means(was, s, i), episode_means(now, s, i)
             kept = "best" if same or not final_choice(before, after, config.best_tie_band) \
                 else "last"
             records.append({
                 "run": _name(run_dir), "label": label, "env": config.env,
                 "seed": config.seed + i, "episodes": episodes, "same_actor": same,
                 "best": {"env_steps": int(chosen["env_steps"]), "rescored": before,
-                         "reported": _reported(run_dir, "best", label)},
+                         "reported": _reported(reported["best"], label)},
                 "last": {"env_steps": last_steps, "rescored": after,
-                         "reported": _reported(run_dir, "last", label)},
+                         "reported": _reported(reported["last"], label)},
                 "kept": kept})
     return records
 
@@ -194,7 +195,8 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=EPISODES,
                         help="fresh episodes a policy (a multiple of the run's eval_episodes)")
     parser.add_argument("--shard", default="0/1",
-                        help="K/N: replay the runs whose index is K modulo N")
+                        help="K/N: replay the runs of every N-th spec from the K-th (in "
+                             "name order), so that two shards on two cores share no program")
     parser.add_argument("--report", action="store_true", help="only tabulate what is there")
     args = parser.parse_args(argv)
     try:
