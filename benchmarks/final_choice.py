@@ -33,6 +33,7 @@ import glob
 import hashlib
 import json
 import os
+import time
 
 from _common import ROOT, write_section
 from jaxstl.atomic import write_json, write_text
@@ -211,6 +212,7 @@ def main(argv=None) -> None:
     if missing:
         parser.error(f"no run directory {missing[0]!r}")
     if not args.report:
+        from agents.machine import machine_name
         from jaxstl import xla_cpu
 
         xla_cpu.apply()     # as jaxstl train compiles its evaluations
@@ -225,7 +227,10 @@ def main(argv=None) -> None:
                 continue
             records = replay(run, args.episodes)
             os.makedirs(os.path.dirname(path), exist_ok=True)
-            write_json(path, {"records": records})
+            # the machine, as the runs' own spec.json keep theirs: rollouts on two CPUs of
+            # other instruction sets need not agree to the bit
+            write_json(path, {"records": records, "machine": machine_name(),
+                              "date": time.strftime("%Y-%m-%d %H:%M")})
             for r in records:
                 print(f"{r['run']} {r['label']}: kept the {r['kept']}", flush=True)
     _write_report()

@@ -48,6 +48,7 @@ import csv
 import io
 import json
 import os
+import pathlib
 import queue
 import shlex
 import shutil
@@ -122,8 +123,24 @@ def _evaluate_ours(run_dir: str, which: str, episodes: int) -> list[str]:
     return [*JAXSTL, "evaluate", run_dir, "--policy", which, "--episodes", str(episodes)]
 
 
-def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> None:
-    """Both learners on one spec at once, one core each; then ours evaluated."""
+def seed_dir(out: str, seed: int) -> str:
+    """Where the pairs of ``seed`` are: ``OUT`` for seed 0 (the main table's), else
+    ``OUT/seed-N``."""
+    return out if seed == 0 else os.path.join(out, f"seed-{seed}")
+
+
+def pair_seeds(out: str) -> list[int]:
+    """The seeds other than 0 with pairs under ``OUT/seed-N``, in order."""
+    root = pathlib.Path(out)
+    found = [int(p.name[len("seed-"):]) for p in root.glob("seed-*")
+             if p.is_dir() and p.name[len("seed-"):].isdigit()] if root.is_dir() else []
+    return sorted(found)
+
+
+def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores,
+             seed: int = 0) -> None:
+    """Both learners on one spec at once, one core each, both on ``seed``; then ours
+    evaluated."""
     ours, peer = os.path.join(where, "ours"), os.path.join(where, "peer")
     for path in (ours, peer):
         shutil.rmtree(path, ignore_errors=True)
@@ -137,13 +154,15 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores) -> N
     try:
         procs = {
             "ours": subprocess.Popen(
-                ["taskset", "-c", str(cores[0]), *_train_ours(entry, minutes, ours)],
+                ["taskset", "-c", str(cores[0]),
+                 *_train_ours(entry, minutes, ours, ["--seed", str(seed)] if seed else [])],
                 stdout=logs["ours"], stderr=subprocess.STDOUT, cwd=ROOT),
             "peer": subprocess.Popen(
                 ["taskset", "-c", str(cores[1]), sys.executable,
                  str(ROOT / "benchmarks" / "peer_sbx.py"), "--env", entry["env"],
                  *_spec_flags(entry), "--minutes", str(minutes), "--out", peer,
-                 "--semantics", reward, *margin, "--episodes", str(episodes)],
+                 "--semantics", reward, *margin, "--episodes", str(episodes),
+                 "--seed", str(seed)],
                 stdout=logs["peer"], stderr=subprocess.STDOUT, cwd=ROOT)}
         for name, proc in procs.items():
             if proc.wait() != 0:
@@ -527,18 +546,27 @@ candidates default-seed2, softmax-seed2, agm-seed2, agm-unbounded-seed2). Runs o
 default on other seeds are its held-out measure."""
 
 
+def _ours_runs(entry: dict, out: str, plain: bool = False) -> list:
+    """``[(label, run_dir), ...]``: ours' runs of ``entry``: the main table's, each other
+    seed's pair (``OUT/seed-N``), then each candidate's (with ``plain``, only those whose
+    flags name a seed at most: runs with no setting of their own)."""
+    runs = [("the default's run", os.path.join(out, entry["name"], "ours"))]
+    runs += [(f"the pair of seed {n}", os.path.join(seed_dir(out, n), entry["name"], "ours"))
+             for n in pair_seeds(out)]
+    return runs + [(f"candidate {n}", os.path.join(candidate_dir(out, n), entry["name"], "ours"))
+                   for n in candidate_names(out) if not plain
+                   or not _setting_and_seed(_record(candidate_dir(out, n))["flags"])[0]]
+
+
 def todays_default_runs(entry: dict, out: str, minutes: float) -> dict:
     """``{seed: (label, run_dir)}``: per seed, a finished run of ``entry`` whose config is
-    exactly today's default's but for the seed: the main table's run, else a candidate's
-    (the first candidate run that matches).
+    exactly today's default's but for the seed: the main table's run or a seed's pair, else
+    a candidate's (the first candidate run that matches).
     A run is deterministic given its config and machine, so such a run is the default's run
     as it stands, whichever command made it."""
     config = default_config(entry, minutes)
-    runs = [("the default's run", os.path.join(out, entry["name"], "ours"))]
-    runs += [(f"candidate {n}", os.path.join(candidate_dir(out, n), entry["name"], "ours"))
-             for n in candidate_names(out)]
     found = {}
-    for label, run_dir in runs:
+    for label, run_dir in _ours_runs(entry, out):
         was = _saved_config(run_dir) if ours_finished(run_dir) else None
         if was is not None and all(was.get(k) == v for k, v in config.items()
                                    if k not in ("seeds", "seed")):
@@ -575,9 +603,9 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
     over_seeds = seeds_table(runs)
     if over_seeds:
         lines += ["", over_seeds]
-    settings = settings_table(suite, out, runs)
+    settings = settings_table(suite, out)
     if settings:
-        lines += ["", "**Settings tried on held-out seeds.** " + settings]
+        lines += ["", "**Settings tried beside a baseline.** " + settings]
     return "\n".join(lines)
 
 
@@ -642,14 +670,14 @@ def _setting_and_seed(flags: list[str]) -> tuple[tuple, Optional[int]]:
     return tuple(setting), seed
 
 
-def held_out_settings(out: str) -> dict:
-    """``{setting: [(candidate, seed), ...]}``: the settings tried by candidates on held-out
-    seeds (none of ``CHOSEN_ON_SEEDS``), a setting being a candidate's flags less its seed,
-    in the order the candidates were first run; the first candidate of a seed kept."""
+def tried_settings(out: str) -> dict:
+    """``{setting: [(candidate, seed), ...]}``: the settings tried by candidates that name a
+    seed, a setting being a candidate's flags less its seed, in the order the candidates
+    were first run; the first candidate of a seed kept."""
     groups = {}
     for name in candidate_names(out):
         setting, seed = _setting_and_seed(_record(candidate_dir(out, name))["flags"])
-        if setting and seed is not None and seed not in CHOSEN_ON_SEEDS:
+        if setting and seed is not None:
             members = groups.setdefault(setting, [])
             if seed not in (s for _, s in members):
                 members.append((name, seed))
@@ -673,70 +701,128 @@ def _same_time(first: str, second: str) -> bool:
             and abs(ends[0] - ends[1]) <= SAME_TIME_S)
 
 
-def setting_pairs(entry: dict, out: str, members: list, defaults: dict) -> list:
-    """``[(seed, setting's run_dir, today's default's run_dir), ...]``: the seeds on which a
-    setting's candidates (``members``) and today's default (``defaults``, from
-    ``todays_default_runs``) both finished ``entry``, a run never its own baseline."""
+def setting_fields(entry: dict, setting: tuple) -> frozenset:
+    """The config fields that a setting's flags give on ``jaxstl train``'s command line."""
+    from agents.cli import build_parser, fields_given
+
+    parser = build_parser()
+
+    def given(flags) -> set:
+        argv = _train_ours(entry, MINUTES, os.devnull, list(flags))[len(JAXSTL):]
+        return set(fields_given(parser.parse_args(argv)))
+
+    return frozenset(given(setting) - given(()))
+
+
+_NOT_A_SETTING = ("seed", "seeds")
+"""Config fields that two runs of one setting may differ in."""
+
+
+def _config_difference(first: dict, second: dict) -> set:
+    return {k for k in first.keys() | second.keys()
+            if k not in _NOT_A_SETTING and first.get(k) != second.get(k)}
+
+
+def baseline_run(entry: dict, out: str, run_dir: str, fields: frozenset) -> Optional[tuple]:
+    """``(label, run_dir, differing fields)``: the run that a setting's run (``run_dir``,
+    finished) is set beside on ``entry``: a finished run with no setting of its own (the
+    main table's, or a candidate's whose flags name a seed at most) on the same seed, whose
+    config.json differs from the setting run's in some of the setting's ``fields`` and in
+    nothing else. Configs, not flags, decide, so the pair stays when the default changes;
+    the first such run is taken, None where there is none."""
+    mine = _saved_config(run_dir)
+    if mine is None:
+        return None
+    for label, other in _ours_runs(entry, out, plain=True):
+        if os.path.realpath(other) == os.path.realpath(run_dir) or not ours_finished(other):
+            continue
+        theirs = _saved_config(other)
+        if theirs is None or theirs.get("seed") != mine.get("seed"):
+            continue
+        differ = _config_difference(mine, theirs)
+        if differ and differ <= fields:
+            return label, other, differ
+    return None
+
+
+def setting_pairs(entry: dict, out: str, members: list, fields: frozenset) -> list:
+    """``[(seed, setting's run_dir, baseline's run_dir, baseline's label), ...]``: the seeds
+    on which a setting's candidates (``members``) finished ``entry`` and have a baseline run
+    (``baseline_run``)."""
     pairs = []
     for name, seed in members:
         run_dir = os.path.join(candidate_dir(out, name), entry["name"], "ours")
-        found = defaults.get(seed)
-        if (found and ours_finished(run_dir)
-                and os.path.realpath(found[1]) != os.path.realpath(run_dir)):
-            pairs.append((seed, run_dir, found[1]))
+        found = baseline_run(entry, out, run_dir, fields) if ours_finished(run_dir) else None
+        if found:
+            pairs.append((seed, run_dir, found[1], found[0]))
     return pairs
 
 
-def settings_table(suite: list, out: str, runs: list) -> str:
-    """Per setting tried on held-out seeds (``held_out_settings``) and spec, the setting's
-    runs beside today's default's on the same seeds (``runs``: ``(entry,
-    todays_default_runs(entry, ...))`` pairs): SAT of the best and the last policy as the
-    mean over those seeds with its two-stage bootstrap interval, the probability that a seed
-    of the setting beats a seed of the default on the best policy's SAT, and the count of
-    (spec, seed) pairs at SAT >= 90; '' where no setting has a pair."""
+def settings_table(suite: list, out: str) -> str:
+    """Per setting tried on named seeds (``tried_settings``) and spec, the setting's runs
+    beside their baselines on the same seeds (``baseline_run``: configs that differ in the
+    setting alone): SAT of the best and the last policy as the mean over those seeds with
+    its two-stage bootstrap interval, the probability that a seed of the setting beats a
+    seed of the baseline on the best policy's SAT, and the count of (spec, seed) pairs at
+    SAT >= 90; the seeds a setting of the default was chosen on (``CHOSEN_ON_SEEDS``)
+    marked; '' where no setting has a pair."""
     from intervals import improvement_interval
 
     parts = []
-    for setting, members in held_out_settings(out).items():
-        lines = ["| spec | seeds | at the same time | SAT best: setting | SAT best: default | "
-                 "P(setting > default), best | SAT last: setting | SAT last: default |",
-                 "|---|---|---|---|---|---|---|---|"]
-        pairs_total, at_90 = 0, [0, 0]
-        for entry, defaults in runs:
-            pairs = setting_pairs(entry, out, members, defaults)
+    for setting, members in tried_settings(out).items():
+        lines = ["| spec | seeds | at the same time | env steps: setting / baseline | "
+                 "SAT best: setting | SAT best: baseline | P(setting > baseline), best | "
+                 "SAT last: setting | SAT last: baseline |",
+                 "|---|---|---|---|---|---|---|---|---|"]
+        pairs_total, at_90, baselines, chosen = 0, [0, 0], {}, set()
+        fields = setting_fields(suite[0], setting)
+        for entry in suite:
+            pairs = setting_pairs(entry, out, members, fields)
             if not pairs:
                 continue
             pairs_total += len(pairs)
+            for _, _, _, label in pairs:
+                baselines[label] = None
+            chosen.update(p[0] for p in pairs if p[0] in CHOSEN_ON_SEEDS)
             sat = {(which, side): [episode_sat(p[1 + side], which) for p in pairs]
                    for which in ("best", "last") for side in (0, 1)}
             for side in (0, 1):
                 at_90[side] += sum(100 * v.mean() >= 90 for v in sat["best", side])
             p, low, high = improvement_interval(sat["best", 0], sat["best", 1])
-            same = ", ".join("yes" if _same_time(s, d) else "no" for _, s, d in pairs)
+            same = ", ".join("yes" if _same_time(q[1], q[2]) else "no" for q in pairs)
+            seeds = ", ".join(f"{q[0]}*" if q[0] in CHOSEN_ON_SEEDS else str(q[0])
+                              for q in pairs)
+            steps = ", ".join(" / ".join(_kilo(_ours_curve(d)["end"][0]) for d in q[1:3])
+                              for q in pairs)
             lines.append(
-                f"| {entry['name']} | {', '.join(str(q[0]) for q in pairs)} | {same} | "
+                f"| {entry['name']} | {seeds} | {same} | {steps} | "
                 f"{_interval_cell(sat['best', 0])} | {_interval_cell(sat['best', 1])} | "
                 f"{p:.2f} [{low:.2f}, {high:.2f}] | {_interval_cell(sat['last', 0])} | "
                 f"{_interval_cell(sat['last', 1])} |")
         if not pairs_total:
             continue
         names = ", ".join(name for name, _ in members)
+        marked = (f" Seeds marked * are seeds a setting of today's default was chosen on "
+                  f"({', '.join(map(str, sorted(chosen)))}); the others are held out."
+                  if chosen else " Every seed here is held out.")
         parts.append("\n".join([
-            f"Setting `{shlex.join(setting)}` (candidates {names}), beside today's default "
-            "on the same held-out seeds:", "", *lines, "",
+            f"Setting `{shlex.join(setting)}` (candidates {names}), beside runs on the same "
+            f"seeds whose configs differ from its own in {', '.join(sorted(fields))} alone "
+            f"({', '.join(baselines)}):", "", *lines, "",
             f"Over the {pairs_total} (spec, seed) pairs: SAT >= 90 (best policy) in "
-            f"{at_90[0]} (the setting) and {at_90[1]} (today's default)."]))
+            f"{at_90[0]} (the setting) and {at_90[1]} (the baseline).{marked}"]))
     if not parts:
         return ""
     return "\n\n".join(parts + [
         "Means over the seeds listed, with 95% two-stage bootstrap intervals (seeds, then "
         "each seed's 100 episodes: benchmarks/intervals.py); with one seed only the episodes "
-        "vary. P(setting > default) is the probability that a seed of the setting scores "
-        "above a seed of the default (rliable's probability of improvement), 0.5 for a tie. "
+        "vary. P(setting > baseline) is the probability that a seed of the setting scores "
+        "above a seed of the baseline (rliable's probability of improvement), 0.5 for a tie. "
         "\"At the same time\": both runs of the seed ended within "
         f"{SAME_TIME_S // 60} minutes of each other on one machine (their spec.json), "
-        "else their machines' speeds differ (the candidate tables compare them at equal env "
-        "steps)."])
+        "else their machines' speeds (or loads) differ and so do the env steps they "
+        "reached, one pair per seed in the column's order (the candidate tables compare them "
+        "at equal env steps)."])
 
 
 def _at_90(sat: float) -> bool:
@@ -831,12 +917,15 @@ def _ours_label(run_dir: str) -> str:
     with open(os.path.join(run_dir, "config.json")) as fh:
         config = json.load(fh)
     model = f", Ant model {config.get('ant_model', 'brax')}" if config.get("env") == "ant" else ""
-    return f"ours (default preset, {'+'.join(config['semantics'])} reward{model})"
+    margin = f", margin {config['spec_margin']:g}" if config.get("spec_margin") else ""
+    return f"ours (default preset, {'+'.join(config['semantics'])} reward{margin}{model})"
 
 
 def _peer_label(run_dir: str) -> str:
     with open(os.path.join(run_dir, "result.json")) as fh:     # (sss before it was kept)
-        return f"sbx CrossQ ({json.load(fh).get('semantics', 'sss')} reward)"
+        result = json.load(fh)
+    margin = f", margin {result['spec_margin']:g}" if result.get("spec_margin") else ""
+    return f"sbx CrossQ ({result.get('semantics', 'sss')} reward{margin})"
 
 
 def read_ours(run_dir: str) -> dict:
@@ -892,11 +981,12 @@ def _kilo(steps: int) -> str:
     return f"{steps / 1000:.0f}k" if steps >= 1000 else str(steps)
 
 
-def table(suite: list, out: str, minutes: float, episodes: int) -> str:
+def table(suite: list, out: str, minutes: float, episodes: int, seed: int = 0) -> str:
+    """The pairs of ``seed`` (``seed_dir``), ours beside the peer, spec by spec."""
     lines = _header("learner")
     done = 0
     for entry in suite:
-        where = os.path.join(out, entry["name"])
+        where = os.path.join(seed_dir(out, seed), entry["name"])
         if not finished(where):
             lines.append(_placeholder_row(entry, "not run yet"))
             continue
@@ -909,9 +999,32 @@ def table(suite: list, out: str, minutes: float, episodes: int) -> str:
     lines += ["", f"{done} of {len(suite)} specs run. Each row: {minutes:g} minutes of "
               f"wall-clock, one core each, both learners at the same time; SAT out of "
               f"{episodes} stochastic episodes with gym's termination off, DC in metres. "
-              "`python benchmarks/unseen_specs.py`; the runs are under "
-              "`results/unseen-specs/`."]
+              f"`python benchmarks/unseen_specs.py{f' --seed {seed}' if seed else ''}`; the "
+              f"runs are under `{_shown(seed_dir(out, seed))}/`."]
     return "\n".join(lines)
+
+
+def _shown(path: str) -> str:
+    """A path as the docs name it: from the repository's root where it is inside it."""
+    path = os.path.abspath(path)
+    return os.path.relpath(path, ROOT) if path.startswith(str(ROOT) + os.sep) else path
+
+
+def write_seed_tables(suite: list, out: str, minutes: float, episodes: int,
+                      docs: bool) -> None:
+    """Each other seed's pairs (``OUT/seed-N``): its table in ``OUT/seed-N/README.md``, and
+    all of them in docs/benchmarks.md's ``unseen-seeds`` section where ``docs``."""
+    parts = []
+    for seed in pair_seeds(out):
+        text = table(suite, out, minutes, episodes, seed)
+        write_text(os.path.join(seed_dir(out, seed), "README.md"),
+                   f"# Specs no one tuned to, seed {seed}: ours against sbx's CrossQ\n\n"
+                   "The benchmark's pairs on one more seed, both learners on it; the main "
+                   f"table is seed 0's, `{_shown(os.path.join(out, 'README.md'))}`.\n\n"
+                   + text + "\n")
+        parts.append(f"**Seed {seed}.**\n\n{text}")
+    if docs:
+        write_readme_section("unseen-seeds", "\n\n".join(parts) or "No other seed run yet.")
 
 
 def main(argv=None) -> int:
@@ -931,7 +1044,12 @@ def main(argv=None) -> int:
                         help="with --candidate: the jaxstl train flags it adds, given with "
                              "'=' as they start with '--', e.g. --flags='--steps 1000000'")
     parser.add_argument("--why", default="", help="with --candidate: why it is tried (kept)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="the pairs' seed, both learners' (not 0: under OUT/seed-N, a "
+                             "table of their own; a --candidate names its seed in --flags)")
     args = parser.parse_args(argv)
+    if args.seed < 0:
+        raise SystemExit(f"--seed takes a seed >= 0, got {args.seed}")
     suite = load_suite()
     if args.only:
         unknown = set(args.only) - {e["name"] for e in suite}
@@ -946,25 +1064,30 @@ def main(argv=None) -> int:
         if not 1 <= len(cores) <= 2 or len(set(cores)) != len(cores):
             raise SystemExit(f"--cores with --candidate takes one or two distinct cores, "
                              f"got {args.cores!r}")
+        if args.seed:
+            raise SystemExit("--seed is for the pairs; a --candidate names its seed in "
+                             "--flags (e.g. --flags='--seed 6')")
         return main_candidate(args, suite, cores)
     if len(cores) != 2:
         raise SystemExit(f"--cores takes two cores (ours, the peer), got {args.cores!r}")
     if args.flags or args.why:
         raise SystemExit("--flags and --why describe a --candidate")
+    pairs_out = seed_dir(args.out, args.seed)
     if not args.table:
         for entry in suite:
-            where = os.path.join(args.out, entry["name"])
+            where = os.path.join(pairs_out, entry["name"])
             if (args.only and entry["name"] not in args.only) or finished(where):
                 continue
             start, code = time.perf_counter(), code_state()
             print(f"{entry['name']}: {entry['env']}: {entry['spec']}", file=sys.stderr,
                   flush=True)
             _warn_if_uncommitted(code)
-            run_pair(entry, args.minutes, args.episodes, where, cores)
+            run_pair(entry, args.minutes, args.episodes, where, cores, args.seed)
             write_json(os.path.join(where, "spec.json"), {
-                **entry, "minutes": args.minutes, "episodes": args.episodes,
+                **entry, "minutes": args.minutes, "episodes": args.episodes, "seed": args.seed,
                 "machine": _machine(), **code, "took_s": time.perf_counter() - start,
                 "date": time.strftime("%Y-%m-%d %H:%M")})
+    write_seed_tables(suite, args.out, args.minutes, args.episodes, not args.no_docs)
     text = table(suite, args.out, args.minutes, args.episodes)
     os.makedirs(args.out, exist_ok=True)
     curves = plot_curves(suite, args.out, os.path.join(args.out, "curves.png"))

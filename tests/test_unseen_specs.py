@@ -438,9 +438,9 @@ def test_a_run_records_the_commit_and_the_uncommitted_code_it_started_on(tmp_pat
     assert code_state(bare) == {"commit": "unknown", "uncommitted": []}
 
 
-@pytest.mark.parametrize("margin, flags", [(0.0, []), (0.05, ["--spec-margin", "0.05"])])
-def test_the_peer_is_rewarded_with_the_semantics_and_margin_the_default_gives(
-        tmp_path, monkeypatch, margin, flags):
+@pytest.fixture
+def started(monkeypatch) -> list:
+    """The argv of every process the benchmark starts, each done at once with status 0."""
     import unseen_specs
 
     commands = []
@@ -455,13 +455,64 @@ def test_the_peer_is_rewarded_with_the_semantics_and_margin_the_default_gives(
             return 0
 
     monkeypatch.setattr(unseen_specs.subprocess, "Popen", Done)
+    return commands
+
+
+@pytest.mark.parametrize("margin, flags", [(0.0, []), (0.05, ["--spec-margin", "0.05"])])
+def test_the_peer_is_rewarded_with_the_semantics_and_margin_the_default_gives(
+        tmp_path, monkeypatch, started, margin, flags):
+    import unseen_specs
+
     monkeypatch.setattr(unseen_specs, "default_config", lambda entry, minutes: {
         "semantics": ["agm-unbounded", "sss"], "spec_margin": margin})
     entry = {"name": "s", "env": "hopper", "spec": "always[0,5](z > 0.8)"}
     unseen_specs.run_pair(entry, 1, 10, str(tmp_path / "s"), [0, 1])
-    (peer,) = [argv for argv in commands if any("peer_sbx.py" in a for a in argv)]
+    (peer,) = [argv for argv in started if any("peer_sbx.py" in a for a in argv)]
     after = peer[peer.index("--semantics"):peer.index("--episodes")]
     assert after == ["--semantics", "agm-unbounded", *flags]
+
+
+def test_the_pairs_on_another_seed_run_both_learners_on_it_under_a_folder_of_their_own(
+        tmp_path, started):
+    """--seed N: both learners get --seed N, the pairs go to OUT/seed-N with a table of
+    their own, and their ours runs count as today's default's on seed N; a --candidate
+    names its seed in its flags, and a negative seed is refused before anything runs."""
+    import unseen_specs
+    from unseen_specs import (MINUTES, default_config, pair_seeds, seed_dir, table,
+                              todays_default_runs, write_seed_tables)
+
+    entry = {"name": "s", "env": "hopper", "spec": "always[0,5](z > 0.8)"}
+    unseen_specs.run_pair(entry, 1, 10, str(tmp_path / "s"), [0, 1], seed=6)
+    ours, peer = started[0], started[1]
+    assert ours[ours.index("--seed") + 1] == "6" and peer[peer.index("--seed") + 1] == "6"
+    started.clear()
+    unseen_specs.run_pair(entry, 1, 10, str(tmp_path / "s"), [0, 1])
+    assert "--seed" not in started[0] and started[1][started[1].index("--seed") + 1] == "0"
+
+    out = tmp_path / "out"
+    assert seed_dir(str(out), 0) == str(out) and pair_seeds(str(out)) == []
+    assert seed_dir(str(out), 6) == str(out / "seed-6")
+    suite = load_suite()
+    first = suite[0]
+    _fake_pair(out / "seed-6" / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=93,
+               last_sat=91, config={**default_config(first, MINUTES), "seed": 6})
+    (out / "seed-x").mkdir()                                        # not a seed: passed over
+    assert pair_seeds(str(out)) == [6]
+    assert todays_default_runs(first, str(out), MINUTES) == {
+        6: ("the pair of seed 6", str(out / "seed-6" / first["name"] / "ours"))}
+    text = table(suite, str(out), MINUTES, 100, seed=6)
+    assert f"| {first['name']} | {first['env']} | ours (default preset, " in text
+    assert "93 / 3.5 | 91 / 3.5 | yes |" in text and "--seed 6`" in text
+    assert "1 of 8 specs run" in text and table(suite, str(out), MINUTES, 100) != text
+    write_seed_tables(suite, str(out), MINUTES, 100, docs=False)
+    readme = (out / "seed-6" / "README.md").read_text()
+    assert readme.startswith("# Specs no one tuned to, seed 6") and text in readme
+    for argv, says in ((["--seed", "-1"], "--seed takes a seed >= 0"),
+                       (["--seed", "6", "--candidate", "c", "--flags=--seed 6", "--why", "w"],
+                        "a --candidate names its seed in --flags")):
+        with pytest.raises(SystemExit, match=says):
+            unseen_specs.main([*argv, "--out", str(tmp_path / "refused")])
+    assert not (tmp_path / "refused").exists()
 
 
 @pytest.mark.parametrize("margin", ["-0.1", "nan", "inf"])
@@ -475,12 +526,17 @@ def test_the_peer_refuses_a_bad_margin_before_it_starts(margin, tmp_path, capsys
     assert not (tmp_path / "p").exists()
 
 
-def test_a_setting_tried_on_held_out_seeds_is_set_beside_the_default_on_those_seeds(tmp_path):
-    """A setting (a candidate's flags less its seed) tried on several held-out seeds is read
-    per spec over the seeds where today's default ran too: means with intervals, the
-    probability of improvement, the count at SAT >= 90 and whether each pair ran at once."""
-    from unseen_specs import (MINUTES, _setting_and_seed, default_config, held_out_settings,
-                              open_candidate, settings_table, todays_default_runs)
+def test_a_setting_is_set_beside_the_runs_whose_configs_differ_in_it_alone(
+        tmp_path, monkeypatch):
+    """A setting (a candidate's flags less its seed) tried on several seeds is read per spec
+    beside the run of the same seed whose config differs from its own in the setting's
+    fields alone: means with intervals, the probability of improvement, the count at SAT >=
+    90, whether each pair ran at once, their env steps, the seeds settings were chosen on
+    marked. Configs decide, not today's default, so the table stays when the default
+    changes."""
+    import unseen_specs
+    from unseen_specs import (CHOSEN_ON_SEEDS, MINUTES, _setting_and_seed, default_config,
+                              open_candidate, setting_fields, settings_table, tried_settings)
 
     assert _setting_and_seed(["--seed", "5", "--spec-margin", "0.05"]) == \
         (("--spec-margin", "0.05"), 5)
@@ -488,44 +544,61 @@ def test_a_setting_tried_on_held_out_seeds_is_set_beside_the_default_on_those_se
     assert _setting_and_seed(["--n-step", "3"]) == (("--n-step", "3"), None)
     suite = load_suite()
     first, second = suite[0], suite[1]
-    today = default_config(first, MINUTES)
+    assert setting_fields(first, ("--spec-margin", "0.05")) == {"spec_margin"}
+    assert setting_fields(first, ("--steps", "1000000", "--n-step", "3")) == \
+        {"total_steps", "n_step"}
+    today = {**default_config(first, MINUTES), "spec_margin": 0.0}
+    held = [s for s in range(3, 20) if s not in CHOSEN_ON_SEEDS][:2]
+    chosen = CHOSEN_ON_SEEDS[0]
 
-    def run(candidate, flags, entry, best, seed, config=None, date="2026-12-24 12:00"):
+    def run(candidate, flags, entry, best, seed, config, date="2026-12-24 12:00"):
         where = open_candidate(str(tmp_path), candidate, flags, "why")
         _fake_pair(tmp_path / where / entry["name"], ours_sat=[1.0], peer_sat=[1],
-                   best_sat=best, last_sat=best - 10,
-                   config={**(config or default_config(entry, MINUTES)), "seed": seed})
+                   best_sat=best, last_sat=best - 10, config={**config, "seed": seed})
         (tmp_path / where / entry["name"] / "spec.json").write_text(json.dumps(
             {"machine": "box", "date": date}))
 
-    run("default-seed4", ["--seed", "4"], first, 80, 4, date="2026-12-20 10:00")
-    run("default-seed5", ["--seed", "5"], first, 60, 5)
-    run("default-seed5", ["--seed", "5"], second, 95, 5)
     margin = {**today, "spec_margin": 0.05}
-    run("margin-seed4", ["--seed", "4", "--spec-margin", "0.05"], first, 90, 4, margin)
-    run("margin-seed5", ["--seed", "5", "--spec-margin", "0.05"], first, 100, 5, margin,
+    a, b = held
+    run(f"default-seed{a}", ["--seed", str(a)], first, 80, a, today, date="2026-12-20 10:00")
+    run(f"default-seed{b}", ["--seed", str(b)], first, 60, b, today)
+    run(f"default-seed{b}", ["--seed", str(b)], second, 95, b, today)
+    run(f"margin-seed{a}", ["--seed", str(a), "--spec-margin", "0.05"], first, 90, a, margin)
+    run(f"margin-seed{b}", ["--seed", str(b), "--spec-margin", "0.05"], first, 100, b, margin,
         date="2026-12-24 12:05")
-    # seed 1 chose settings: its run of the setting is left out
-    run("margin-seed1", ["--seed", "1", "--spec-margin", "0.05"], first, 0, 1, margin)
-    # a setting whose run is today's default's own run on its seed has nothing beside it
-    run("same-seed4", ["--seed", "4", "--n-step", "1"], second, 50, 4)
-    assert held_out_settings(str(tmp_path)) == {
-        ("--spec-margin", "0.05"): [("margin-seed4", 4), ("margin-seed5", 5)],
-        ("--n-step", "1"): [("same-seed4", 4)]}
-    runs = [(e, todays_default_runs(e, str(tmp_path), MINUTES)) for e in suite]
-    text = settings_table(suite, str(tmp_path), runs)
+    # on a seed a setting was chosen on: in, and marked
+    run(f"default-seed{chosen}", ["--seed", str(chosen)], first, 20, chosen, today)
+    run(f"margin-seed{chosen}", ["--seed", str(chosen), "--spec-margin", "0.05"], first, 30,
+        chosen, margin)
+    # its second spec's baseline differs in a field that is not the setting's: no pair
+    run(f"margin-seed{b}", ["--seed", str(b), "--spec-margin", "0.05"], second, 40, b,
+        {**margin, "n_step": 7})
+    # a setting whose run's config equals its seed's baseline has nothing beside it
+    run(f"same-seed{a}", ["--seed", str(a), "--n-step", str(today["n_step"])], second, 50, a,
+        today)
+    tried = tried_settings(str(tmp_path))
+    assert {k: sorted(v) for k, v in tried.items()} == {
+        ("--spec-margin", "0.05"): sorted([(f"margin-seed{a}", a), (f"margin-seed{b}", b),
+                                           (f"margin-seed{chosen}", chosen)]),
+        ("--n-step", str(today["n_step"])): [(f"same-seed{a}", a)]}
+    order = [seed for _, seed in tried["--spec-margin", "0.05"]]     # (the candidates' order)
+    text = settings_table(suite, str(tmp_path))
     row = next(line for line in text.splitlines() if line.startswith(f"| {first['name']} |"))
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[1:3] == ["4, 5", "no, yes"]        # seed 4's runs ended days apart
-    assert cells[3].startswith("95 [") and cells[4].startswith("70 [")
-    assert cells[5].startswith("1.00 [")            # each margin seed above each default seed
-    assert cells[6].startswith("85 [") and cells[7].startswith("60 [")
-    assert "Over the 2 (spec, seed) pairs: SAT >= 90 (best policy) in 2 (the setting) and 0 " \
-        "(today's default)." in text
-    assert f"| {second['name']} |" not in text and "--n-step 1" not in text
-    assert "margin-seed1" not in text
+    assert cells[1] == ", ".join(f"{s}*" if s == chosen else str(s) for s in order)
+    assert cells[2] == ", ".join("no" if s == a else "yes" for s in order)  # a's: days apart
+    assert cells[3] == "1k / 1k, 1k / 1k, 1k / 1k"
+    assert cells[4].startswith("73 [") and cells[5].startswith("53 [")
+    assert cells[7].startswith("63 [") and cells[8].startswith("43 [")
+    assert "in spec_margin alone" in text
+    assert "Over the 3 (spec, seed) pairs: SAT >= 90 (best policy) in 2 (the setting) and 0 " \
+        "(the baseline)." in text
+    assert f"a setting of today's default was chosen on ({chosen})" in text
+    assert f"| {second['name']} |" not in text and "--n-step" not in text
+    # the default changes: the pairs stay
+    monkeypatch.setattr(unseen_specs, "default_config", lambda entry, minutes: margin)
+    assert settings_table(suite, str(tmp_path)) == text
     # nothing to set beside: no section
-    (tmp_path / "candidates" / "default-seed4" / "candidate.json").unlink()
-    (tmp_path / "candidates" / "default-seed5" / "candidate.json").unlink()
-    runs = [(e, todays_default_runs(e, str(tmp_path), MINUTES)) for e in suite]
-    assert settings_table(suite, str(tmp_path), runs) == ""
+    for seed in (a, b, chosen):
+        (tmp_path / "candidates" / f"default-seed{seed}" / "candidate.json").unlink()
+    assert settings_table(suite, str(tmp_path)) == ""
