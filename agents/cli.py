@@ -190,12 +190,14 @@ def _say_what_spec_changed(preset: str, config: SACConfig, given: dict) -> None:
     changed = [f"{name} {getattr(config, name)!r} (the preset's: "
                f"{getattr(preset_values, name)!r})"
                for name in ("semantics", "spec_form", "terminate_when_unsafe",
-                            "terminate_when_unsafe_from", "termination_value", "total_steps")
+                            "terminate_when_unsafe_from", "termination_value", "total_steps",
+                            "spec_margin")
                if name not in given and getattr(config, name) != getattr(preset_values, name)]
     if changed:
         print(f"note: with --spec, {'; '.join(changed)}: the preset's settings are for the "
               "paper's specs (pass --semantics, --spec-form, --[no-]terminate-when-unsafe, "
-              "--terminate-when-unsafe-from, --termination-value or --steps to choose)",
+              "--terminate-when-unsafe-from, --termination-value, --steps or --spec-margin "
+              "to choose)",
               file=sys.stderr)
 
 

@@ -175,7 +175,7 @@ class SACConfig:
     spec: str = _field(
         "",
         "STL spec of the reward over the env's signals (empty: the env's paper spec); "
-        "trained and scored as written.")
+        "trained as written, tightened by spec_margin, and scored as written.")
     safety: str = _field(
         "",
         "The safety part that SAT scores (empty: the paper's for the paper's spec, else the "
@@ -709,6 +709,39 @@ def _user_spec_semantics(env: str, overrides: dict) -> dict:
     return {"semantics": USER_SPEC_SEMANTICS}
 
 
+USER_SPEC_MARGIN = 0.05
+"""With a spec of your own on a benchmark env: how much room to spare its reward is trained
+with, in each signal's units (``_user_spec_margin``)."""
+
+
+def _user_spec_margin(env: str, overrides: dict) -> dict:
+    """The room to spare (``spec_margin``) for a spec of your own on one of the six benchmark
+    envs, where you give none: ``USER_SPEC_MARGIN``. Every predicate of the reward (and of a
+    termination on the safety part) is read tightened by it, ``z > 0.8`` as ``z > 0.85``;
+    evaluations score the spec as written. An env of your own keeps none: not measured there.
+
+    The idea: a policy trained on the spec as written is paid as soon as it is inside a
+    threshold, so it may keep to the line, where a stochastic episode's noise breaks it
+    (the idea as such is not measured; the effect is). On the held-out suite
+    (docs/benchmarks.md, candidates margin-seed4 and margin-seed5 beside default-seed4 and
+    default-seed5: 30 minutes a run, one core each, seed 5's two runs at the same time on
+    one machine), over the 14 (spec, seed) pairs both finished,
+    best policies at SAT >= 90 of 100 on 10 against 9 and last policies on 11 against 6:
+    ant-gentle 77 -> 99 and 76 -> 97, ant-reach 71 -> 77 and 37 -> 79 (still short of 90),
+    and the last policy held where the default's fell (hopper-gentle 2 -> 100, hopper-brisk
+    57 -> 100, walker2d-capped 70 -> 99, seed 5). It cost hopper-gentle's best policy on
+    seed 4 (100 -> 71, its last 100) and halfcheetah-level's on seed 5 (97 -> 86, its last
+    98). Chosen on seeds 4 (screened) and 5 (tested, by a rule written down before its last
+    three specs ended); 0.05 is the one margin tried, and it is one number in every
+    signal's units (the suite's thresholds: 0.1 to 2 m, m/s, rad and effort).
+    """
+    from envs.specs import ENV_SPECS  # here, not at import: the CLI parses before the rl check
+
+    if "spec_margin" in overrides or env not in ENV_SPECS:
+        return {}
+    return {"spec_margin": USER_SPEC_MARGIN}
+
+
 USER_SPEC_STEPS = 1_000_000
 """With a spec of your own and a time budget, the env steps a run may take at most: the
 paper's SAC budget (``_user_spec_steps``)."""
@@ -753,6 +786,7 @@ def config_from(preset: str = "quick", env: str = "hopper", **overrides) -> SACC
         if not is_own_model(env):
             values.update(_user_spec_termination(env, values, overrides))
             values.update(_user_spec_semantics(env, overrides))
+            values.update(_user_spec_margin(env, overrides))
         values.update(_user_spec_steps(values, overrides))
     if "terminate_when_unsafe" not in overrides and is_own_model(env):
         # a file of your own has no health check but its spec's safety part: a violation

@@ -389,15 +389,28 @@ def _labelled(label: str, run_dir: str) -> str:
 
 
 def candidate_baseline(entry: dict, out: str, run_dir: str) -> tuple[str, str]:
-    """``(label, run_dir)`` of the run a candidate's run on ``entry`` is set beside: today's
-    default on the candidate run's seed (a setting is measured against the default of its own
-    seed, as seeds swing SAT widely), where such a run exists and is not the candidate's own;
-    else the main table's run."""
+    """``(label, run_dir)`` of the run a candidate's run on ``entry`` is set beside, on the
+    candidate run's seed (a setting is measured on its own seed, as seeds swing SAT
+    widely), never the candidate's own: the run whose config differs from it in the
+    candidate's setting alone (``baseline_run``); else today's default; else a run with no
+    setting of its own; else the main table's run."""
     config = _saved_config(run_dir) if ours_finished(run_dir) else None
     if config is not None:
-        found = todays_default_runs(entry, out, MINUTES).get(config["seed"])
+        seed = config["seed"]
+        setting, _ = _setting_and_seed(_record(os.path.dirname(os.path.dirname(run_dir)))
+                                       ["flags"])
+        found = baseline_run(entry, out, run_dir, setting_fields(entry, setting)) \
+            if setting else None
+        if found:
+            return f"{found[0]}, seed {seed}, without the setting", found[1]
+        found = todays_default_runs(entry, out, MINUTES).get(seed)
         if found and os.path.realpath(found[1]) != os.path.realpath(run_dir):
-            return f"today's default, seed {config['seed']} ({found[0]})", found[1]
+            return f"today's default, seed {seed} ({found[0]})", found[1]
+        for label, other in _ours_runs(entry, out, plain=True)[1:]:   # (the main run: below)
+            theirs = _saved_config(other) if ours_finished(other) else None
+            if (theirs and theirs.get("seed") == seed
+                    and os.path.realpath(other) != os.path.realpath(run_dir)):
+                return f"an earlier default, seed {seed} ({label})", other
     return "default", os.path.join(out, entry["name"], "ours")
 
 
@@ -537,13 +550,16 @@ def _saved_config(run_dir: str) -> Optional[dict]:
         return None
 
 
-CHOSEN_ON_SEEDS = (0, 1, 2)
-"""The seeds whose runs chose a setting of the default: seed 0 every setting but one (each
+CHOSEN_ON_SEEDS = (0, 1, 2, 4, 5)
+"""The seeds whose runs chose a setting of the default: seed 0 every setting but three (each
 spec's main-table run and every candidate's run whose flags name no seed), seed 1 the
 time budget's rule for a spec of one's own (candidate ``budget-seed1``, Walker2d), seed 2
 the reward's semantics for a spec of one's own (``agents.config.USER_SPEC_SEMANTICS``:
-candidates default-seed2, softmax-seed2, agm-seed2, agm-unbounded-seed2). Runs of today's
-default on other seeds are its held-out measure."""
+candidates default-seed2, softmax-seed2, agm-seed2, agm-unbounded-seed2), seeds 4 and 5 its
+margin (``agents.config.USER_SPEC_MARGIN``: candidates margin-seed4 and margin-seed5 beside
+default-seed4 and default-seed5; 4 screened it, 5 tested it by a rule written before its
+last three specs ended). Runs of today's default on other seeds are its held-out measure:
+seed 3's runs are an earlier default's (no margin), so that is seed 6 on."""
 
 
 def _ours_runs(entry: dict, out: str, plain: bool = False) -> list:

@@ -287,6 +287,22 @@ def test_a_spec_of_ones_own_on_a_benchmark_env_is_rewarded_under_unbounded_agm()
     assert config_from("crossq", "point", spec="eventually[0,3](v > 0.2)").semantics == ("sss",)
 
 
+def test_a_spec_of_ones_own_on_a_benchmark_env_is_trained_with_room_to_spare():
+    """--spec on a benchmark env: the reward reads the spec tightened by USER_SPEC_MARGIN
+    where no margin is given; a margin given stays (0 too); the paper's spec and an env of
+    one's own keep none."""
+    from agents.config import USER_SPEC_MARGIN
+
+    assert USER_SPEC_MARGIN == 0.05
+    spec = "eventually[0,30](vx > 0.5) and always[0,50](z > 0.9)"
+    for env in ("hopper", "walker2d", "ant", "halfcheetah", "humanoid", "swimmer"):
+        assert config_from("crossq", env).spec_margin == 0.0, env
+        assert config_from("crossq", env, spec=spec).spec_margin == USER_SPEC_MARGIN, env
+        assert config_from("crossq", env, spec=spec, spec_margin=0.0).spec_margin == 0.0, env
+        assert config_from("crossq", env, spec=spec, spec_margin=0.2).spec_margin == 0.2, env
+    assert config_from("crossq", "point", spec="eventually[0,3](v > 0.2)").spec_margin == 0.0
+
+
 def test_memory_check_refuses_before_building(monkeypatch):
     from agents import train as run
 

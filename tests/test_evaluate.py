@@ -608,6 +608,7 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
                           "('sss',)); spec_form 'as-written' (the preset's: 'as-coded')")
     assert "terminate_when_unsafe False (the preset's: True)" in err
     assert "termination_value" not in err          # Swimmer has no gym check to end on
+    assert "spec_margin 0.05 (the preset's: 0.0)" in err
     args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
                                       "eventually[0,5](vx > 0.5) and always[0,5](z > 0.9)"])
     assert config_from_args(args)[0].termination_value == "absorbing"
@@ -623,6 +624,10 @@ def test_spec_says_what_it_changed_in_the_preset(capsys):
     assert config_from_args(args)[0].termination_value == "zero"
     err = capsys.readouterr().err
     assert "termination_value" not in err and "semantics (" not in err   # given: not said
+    args = build_parser().parse_args(["train", "--env", "hopper", "--spec",
+                                      "eventually[0,5](v > 0.5)", "--spec-margin", "0"])
+    assert config_from_args(args)[0].spec_margin == 0.0
+    assert "spec_margin" not in capsys.readouterr().err
     args = build_parser().parse_args(["train", "--env", "walker2d", "--spec",
                                       "eventually[0,5](vx > 0.5)", "--time-budget-min", "30"])
     assert config_from_args(args)[0].total_steps == 1_000_000

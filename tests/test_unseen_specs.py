@@ -277,6 +277,33 @@ def test_a_candidate_on_a_seed_is_set_beside_todays_default_on_that_seed(tmp_pat
             "(beyond); training speed") in text
     assert (f"On the 1 of {len(suite)} specs both ran: SAT >= 90 (best policy) on 0 "
             "(baseline) and 1 (soft).") in text
+    # a setting whose config differs from a plain run's in it alone is set beside that run,
+    # even where today's default is another run on the seed (the default changed since)
+    old = open_candidate(str(tmp_path), "old-default-seed2", ["--seed", "2"], "before")
+    _fake_pair(tmp_path / old / first["name"], ours_sat=[0.5], peer_sat=[1], best_sat=40,
+               last_sat=40, config={**today, "seed": 2, "n_step": 7})
+    tried = open_candidate(str(tmp_path), "nstep", ["--n-step", "7", "--seed", "2"], "why")
+    _fake_pair(tmp_path / tried / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=60,
+               last_sat=60, config={**today, "seed": 2, "n_step": 7, "spec_margin": 0.3})
+    mine = os.path.join(tried, first["name"], "ours")
+    assert candidate_baseline(first, str(tmp_path), mine)[0] == (
+        "today's default, seed 2 (candidate default-seed2)")    # differs in spec_margin too
+    (tmp_path / tried / first["name"] / "ours" / "config.json").write_text(json.dumps(
+        {**today, "seed": 2, "n_step": 7, "gamma": 0.5}))
+    assert candidate_baseline(first, str(tmp_path), mine)[0] == (
+        "today's default, seed 2 (candidate default-seed2)")    # gamma is not its setting
+    (tmp_path / tried / first["name"] / "ours" / "config.json").write_text(json.dumps(
+        {**today, "seed": 2, "n_step": today["n_step"]}))
+    assert candidate_baseline(first, str(tmp_path), mine) == (
+        "candidate old-default-seed2, seed 2, without the setting",
+        os.path.join(old, first["name"], "ours"))
+    # no run of today's default on the seed: a plain run of that seed, not seed 0's
+    for d in (held, tried):
+        (tmp_path / d / first["name"] / "ours" / "config.json").write_text(json.dumps(
+            {**today, "seed": 2, "gamma": 0.5}))
+    assert candidate_baseline(first, str(tmp_path), run_dir) == (
+        "an earlier default, seed 2 (candidate default-seed2)",
+        os.path.join(held, first["name"], "ours"))
 
 
 def test_a_candidate_runs_as_many_specs_at_once_as_cores_one_core_each(monkeypatch):
