@@ -146,7 +146,8 @@ class SACConfig:
     spec_margin: float = _field(
         0.0, "Train with room to spare: the reward, and a termination on the safety part, "
              "read every predicate tightened by this much in its signal's units (z < 1 as "
-             "z < 1 - m); evaluations score the spec as written. 0: as written.")
+             "z < 1 - m); evaluations score the spec as written. 0: as written (the "
+             "default but for a spec of your own on a benchmark env: 0.05, USER_SPEC_MARGIN).")
     termination_value: str = _field(
         "zero", "What a terminated training episode bootstraps from: 'zero', or 'absorbing' "
                 "(its last reward, where negative, held for ever), so that ending early never "
