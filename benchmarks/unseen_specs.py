@@ -132,9 +132,8 @@ def seed_dir(out: str, seed: int) -> str:
 def pair_seeds(out: str) -> list[int]:
     """The seeds other than 0 with pairs under ``OUT/seed-N``, in order."""
     root = pathlib.Path(out)
-    found = [int(p.name[len("seed-"):]) for p in root.glob("seed-*")
-             if p.is_dir() and p.name[len("seed-"):].isdigit()] if root.is_dir() else []
-    return sorted(found)
+    names = [p.name.removeprefix("seed-") for p in root.glob("seed-*") if p.is_dir()]
+    return sorted(int(n) for n in names if n.isdigit())
 
 
 def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores,
@@ -406,10 +405,9 @@ def candidate_baseline(entry: dict, out: str, run_dir: str) -> tuple[str, str]:
         found = todays_default_runs(entry, out, MINUTES).get(seed)
         if found and os.path.realpath(found[1]) != os.path.realpath(run_dir):
             return f"today's default, seed {seed} ({found[0]})", found[1]
-        for label, other in _ours_runs(entry, out, plain=True)[1:]:   # (the main run: below)
-            theirs = _saved_config(other) if ours_finished(other) else None
-            if (theirs and theirs.get("seed") == seed
-                    and os.path.realpath(other) != os.path.realpath(run_dir)):
+        main = os.path.realpath(os.path.join(out, entry["name"], "ours"))
+        for label, other, _ in _plain_runs_on_seed(entry, out, run_dir, seed):
+            if os.path.realpath(other) != main:              # (the main run: below)
                 return f"an earlier default, seed {seed} ({label})", other
     return "default", os.path.join(out, entry["name"], "ours")
 
@@ -739,6 +737,18 @@ def _config_difference(first: dict, second: dict) -> set:
             if k not in _NOT_A_SETTING and first.get(k) != second.get(k)}
 
 
+def _plain_runs_on_seed(entry: dict, out: str, run_dir: str, seed: int):
+    """``(label, run_dir, config)`` of each finished run of ``entry`` with no setting of its
+    own (``_ours_runs(plain=True)``, in its order) on ``seed``, ``run_dir`` itself left
+    out: the runs a setting's run may be set beside."""
+    for label, other in _ours_runs(entry, out, plain=True):
+        if os.path.realpath(other) == os.path.realpath(run_dir) or not ours_finished(other):
+            continue
+        theirs = _saved_config(other)
+        if theirs is not None and theirs.get("seed") == seed:
+            yield label, other, theirs
+
+
 def baseline_run(entry: dict, out: str, run_dir: str, fields: frozenset) -> Optional[tuple]:
     """``(label, run_dir, differing fields)``: the run that a setting's run (``run_dir``,
     finished) is set beside on ``entry``: a finished run with no setting of its own (the
@@ -749,12 +759,7 @@ def baseline_run(entry: dict, out: str, run_dir: str, fields: frozenset) -> Opti
     mine = _saved_config(run_dir)
     if mine is None:
         return None
-    for label, other in _ours_runs(entry, out, plain=True):
-        if os.path.realpath(other) == os.path.realpath(run_dir) or not ours_finished(other):
-            continue
-        theirs = _saved_config(other)
-        if theirs is None or theirs.get("seed") != mine.get("seed"):
-            continue
+    for label, other, theirs in _plain_runs_on_seed(entry, out, run_dir, mine.get("seed")):
         differ = _config_difference(mine, theirs)
         if differ and differ <= fields:
             return label, other, differ
