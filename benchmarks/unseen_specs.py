@@ -1005,24 +1005,51 @@ def _kilo(steps: int) -> str:
 def table(suite: list, out: str, minutes: float, episodes: int, seed: int = 0) -> str:
     """The pairs of ``seed`` (``seed_dir``), ours beside the peer, spec by spec."""
     lines = _header("learner")
-    done = 0
+    done = {}                                   # spec: (ours' result, the peer's)
     for entry in suite:
         where = os.path.join(seed_dir(out, seed), entry["name"])
         if not finished(where):
             lines.append(_placeholder_row(entry, "not run yet"))
             continue
-        done += 1
         ours = os.path.join(where, "ours")
         peer = os.path.join(where, "peer")
-        for learner, result in ((_ours_label(ours), read_ours(ours)),
-                                (_peer_label(peer), read_peer(peer))):
+        done[entry["name"]] = (read_ours(ours), read_peer(peer))
+        for learner, result in zip((_ours_label(ours), _peer_label(peer)), done[entry["name"]]):
             lines.append(_result_row(entry, learner, result, machine_of(where)))
-    lines += ["", f"{done} of {len(suite)} specs run. Each row: {minutes:g} minutes of "
+    lines += ["", f"{len(done)} of {len(suite)} specs run. Each row: {minutes:g} minutes of "
               f"wall-clock, one core each, both learners at the same time; SAT out of "
               f"{episodes} stochastic episodes with gym's termination off, DC in metres. "
               f"`python benchmarks/unseen_specs.py{f' --seed {seed}' if seed else ''}`; the "
               f"runs are under `{_shown(seed_dir(out, seed))}/`."]
+    if done:
+        lines += ["", targets_line(done, len(suite), seed)]
     return "\n".join(lines)
+
+
+def _satisfies(result: dict, which: str) -> bool:
+    """Whether a learner's ``which`` policy (``read_ours``/``read_peer``) satisfied the spec
+    in 90 or more of its episodes; a learner without that policy did not."""
+    return result[which] is not None and _at_90(result[which]["SAT"] / 100)
+
+
+def targets_line(done: dict, suite_size: int, seed: int) -> str:
+    """The issue's two targets read off one seed's pairs (``{spec: (ours, peer)}``): the
+    specs where ours' best policy reaches SAT >= 90, and those where the peer's does while
+    ours' does not; the same for the last policies; whether the seed is held out."""
+    kind = ("a seed settings were chosen on" if seed in CHOSEN_ON_SEEDS else
+            "held out: no setting was chosen on it")
+    said = []
+    for which in ("best", "last"):
+        ours = sum(_satisfies(o, which) for o, _ in done.values())
+        peer = sum(_satisfies(p, which) for _, p in done.values())
+        only_peer = [name for name, (o, p) in done.items()
+                     if _satisfies(p, which) and not _satisfies(o, which)]
+        said.append(f"{which} policies: ours at SAT >= 90 on {ours} of {len(done)}, the peer "
+                    f"on {peer}; the peer there where ours is not: "
+                    f"{', '.join(only_peer) or 'none'}")
+    return (f"**The targets on seed {seed}** ({kind}). The targets: ours' best policy at SAT "
+            f">= 90 on 7 of the {suite_size} specs, and no spec where the peer's is and ours' "
+            f"is not. {'. '.join(s[0].upper() + s[1:] for s in said)}.")
 
 
 def _shown(path: str) -> str:

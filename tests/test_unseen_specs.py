@@ -81,7 +81,7 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
 
 
 def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_reward=None,
-               policy_steps=9000, speed=100):
+               policy_steps=9000, speed=100, peer_final=(40, 30)):
     """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
     evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
     peer's metrics.csv and result.json (its reward's semantics kept where given, as
@@ -115,7 +115,7 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_
         for i, sat in enumerate(peer_sat):
             writer.writerow([2000 * (i + 1), 90 * (i + 1), sat, 10, 1.0 * i, 0.0])
     final = {w: {"SAT": s, "DC": {"mean": 1.5}, "MoS": {"mean": 0.0}, "policy_steps": 4000}
-             for w, s in (("best", 40), ("last", 30))}
+             for w, s in zip(("best", "last"), peer_final)}
     kept = {} if peer_reward is None else {"semantics": peer_reward}
     (peer / "result.json").write_text(json.dumps({"env_steps": 8000, "trained_s": 1800.0,
                                                   "final": final, **kept}))
@@ -531,6 +531,27 @@ def test_the_pairs_on_another_seed_run_both_learners_on_it_under_a_folder_of_the
     assert f"| {first['name']} | {first['env']} | ours (default preset, " in text
     assert "93 / 3.5 | 91 / 3.5 | yes |" in text and "--seed 6`" in text
     assert "1 of 8 specs run" in text and table(suite, str(out), MINUTES, 100) != text
+    # the issue's targets read off the seed: 93 and 91 are at 90, the peer's 40 and 30 not
+    assert ("**The targets on seed 6** (held out: no setting was chosen on it). " in text
+            and "Best policies: ours at SAT >= 90 on 1 of 1, the peer on 0; the peer there "
+            "where ours is not: none. Last policies: ours at SAT >= 90 on 1 of 1" in text)
+    # a spec where the peer satisfies and ours does not is named, best and last apart
+    second = suite[1]
+    _fake_pair(out / "seed-6" / second["name"], ours_sat=[1.0], peer_sat=[1], best_sat=89,
+               last_sat=95, config={**default_config(second, MINUTES), "seed": 6},
+               peer_final=(90, 12))
+    text = table(suite, str(out), MINUTES, 100, seed=6)
+    assert (f"Best policies: ours at SAT >= 90 on 1 of 2, the peer on 1; the peer there where "
+            f"ours is not: {second['name']}. Last policies: ours at SAT >= 90 on 2 of 2, the "
+            "peer on 0; the peer there where ours is not: none." in text)
+    # a seed a setting was chosen on says so; a seed with no pair run yet has no targets
+    from unseen_specs import read_ours, read_peer, targets_line
+    where = out / "seed-6" / first["name"]
+    line = targets_line({"x": (read_ours(str(where / "ours")), read_peer(str(where / "peer")))},
+                        8, seed=5)
+    assert line.startswith("**The targets on seed 5** (a seed settings were chosen on). "
+                           "The targets: ")
+    assert "The targets" not in table(suite, str(tmp_path / "none"), MINUTES, 100, seed=7)
     write_seed_tables(suite, str(out), MINUTES, 100, docs=False)
     readme = (out / "seed-6" / "README.md").read_text()
     assert readme.startswith("# Specs no one tuned to, seed 6") and text in readme
