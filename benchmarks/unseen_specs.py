@@ -1022,28 +1022,31 @@ def table(suite: list, out: str, minutes: float, episodes: int, seed: int = 0) -
               f"`python benchmarks/unseen_specs.py{f' --seed {seed}' if seed else ''}`; the "
               f"runs are under `{_shown(seed_dir(out, seed))}/`."]
     if done:
-        lines += ["", targets_line(done, len(suite), seed)]
+        lines += ["", targets_line(done, len(suite), seed, episodes)]
     return "\n".join(lines)
 
 
-def _satisfies(result: dict, which: str) -> bool:
-    """Whether a learner's ``which`` policy (``read_ours``/``read_peer``) satisfied the spec
-    in 90 or more of its episodes; a learner without that policy did not."""
-    return result[which] is not None and _at_90(result[which]["SAT"] / 100)
+def _satisfies(result: dict, which: str, episodes: int) -> bool:
+    """Whether a learner's ``which`` policy (``read_ours``/``read_peer``: its SAT a count of
+    ``episodes``) satisfied the spec in 90% of them or more; a learner without that policy
+    did not."""
+    return result[which] is not None and _at_90(result[which]["SAT"] / episodes)
 
 
-def targets_line(done: dict, suite_size: int, seed: int) -> str:
-    """The issue's two targets read off one seed's pairs (``{spec: (ours, peer)}``): the
-    specs where ours' best policy reaches SAT >= 90, and those where the peer's does while
-    ours' does not; the same for the last policies; whether the seed is held out."""
+def targets_line(done: dict, suite_size: int, seed: int, episodes: int) -> str:
+    """The issue's two targets read off one seed's pairs (``{spec: (ours, peer)}``, each
+    scored on ``episodes``): the specs where ours' best policy reaches SAT >= 90%, and those
+    where the peer's does while ours' does not; the same for the last policies; whether the
+    seed is held out."""
     kind = ("a seed settings were chosen on" if seed in CHOSEN_ON_SEEDS else
             "held out: no setting was chosen on it")
     said = []
     for which in ("best", "last"):
-        ours = sum(_satisfies(o, which) for o, _ in done.values())
-        peer = sum(_satisfies(p, which) for _, p in done.values())
-        only_peer = [name for name, (o, p) in done.items()
-                     if _satisfies(p, which) and not _satisfies(o, which)]
+        met = {name: (_satisfies(o, which, episodes), _satisfies(p, which, episodes))
+               for name, (o, p) in done.items()}
+        ours = sum(o for o, _ in met.values())
+        peer = sum(p for _, p in met.values())
+        only_peer = [name for name, (o, p) in met.items() if p and not o]
         said.append(f"{which} policies: ours at SAT >= 90 on {ours} of {len(done)}, the peer "
                     f"on {peer}; the peer there where ours is not: "
                     f"{', '.join(only_peer) or 'none'}")

@@ -548,9 +548,13 @@ def test_the_pairs_on_another_seed_run_both_learners_on_it_under_a_folder_of_the
     from unseen_specs import read_ours, read_peer, targets_line
     where = out / "seed-6" / first["name"]
     line = targets_line({"x": (read_ours(str(where / "ours")), read_peer(str(where / "peer")))},
-                        8, seed=5)
+                        8, seed=5, episodes=100)
     assert line.startswith("**The targets on seed 5** (a seed settings were chosen on). "
                            "The targets: ")
+    # SAT is a count of the episodes scored: 93 of 200 is not 90%
+    scored_on_200 = targets_line({"x": (read_ours(str(where / "ours")),
+                                        read_peer(str(where / "peer")))}, 8, 6, episodes=200)
+    assert "Best policies: ours at SAT >= 90 on 0 of 1, the peer on 0" in scored_on_200
     assert "The targets" not in table(suite, str(tmp_path / "none"), MINUTES, 100, seed=7)
     write_seed_tables(suite, str(out), MINUTES, 100, docs=False)
     readme = (out / "seed-6" / "README.md").read_text()
