@@ -374,11 +374,13 @@ def _placeholder_row(entry: dict, *cells: str) -> str:
     return "| " + " | ".join(filled) + " |" + " |" * (9 - len(filled))
 
 
-def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, int]:
-    """A finished run of ours as a row of ``_header("run")``, and its best policy's SAT."""
+def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, bool]:
+    """A finished run of ours as a row of ``_header("run")``, and whether its best policy
+    satisfied the spec in 90% of the episodes it was scored on or more (a share of them, not
+    a count, so that a run scored on other than 100 episodes is judged as the rest)."""
     result = read_ours(run_dir)
     return (_result_row(entry, label, result, machine_of(os.path.dirname(run_dir))),
-            result["best"]["SAT"])
+            _at_90(episode_sat(run_dir, "best").mean()))
 
 
 def _labelled(label: str, run_dir: str) -> str:
@@ -493,9 +495,9 @@ def candidate_table(suite: list, out: str, name: str) -> str:
             if not finished_run:
                 lines.append(_placeholder_row(entry, label, "not run yet"))
                 continue
-            row, best_sat = _run_row(entry, _labelled(label, path), path)
+            row, best_at_90 = _run_row(entry, _labelled(label, path), path)
             lines.append(row)
-            at_90.append(best_sat >= 90)
+            at_90.append(best_at_90)
         if all(done):
             both[0] += 1
             both[1] += at_90[0]
@@ -600,11 +602,11 @@ def todays_default_table(suite: list, out: str, minutes: float) -> str:
             lines.append(_placeholder_row(entry, "none with today's config"))
             continue
         for seed, (label, run_dir) in found.items():
-            row, best_sat = _run_row(entry, f"{label}, seed {seed}", run_dir)
+            row, best_at_90 = _run_row(entry, f"{label}, seed {seed}", run_dir)
             lines.append(row)
             count = counts.setdefault(seed, [0, 0])
             count[0] += 1
-            count[1] += best_sat >= 90
+            count[1] += best_at_90
     said = []
     for seed, (have, at_90) in sorted(counts.items()):
         kind = ("a seed its settings were chosen on" if seed in CHOSEN_ON_SEEDS

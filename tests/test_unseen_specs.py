@@ -81,7 +81,7 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
 
 
 def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_reward=None,
-               policy_steps=9000, speed=100, peer_final=(40, 30)):
+               policy_steps=9000, speed=100, peer_final=(40, 30), episodes=100):
     """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
     evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
     peer's metrics.csv and result.json (its reward's semantics kept where given, as
@@ -95,9 +95,9 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_
             "sss/seed0": {"SAT": {"count": sat}, "DC": {"mean": 3.5}, "MoS": {"mean": 0.1},
                           "env_steps": policy_steps}, "random": {}}}))
         with open(ours / f"eval-{which}" / "evaluation.csv", "w", newline="") as fh:
-            writer = csv.writer(fh)       # 100 episodes, the first `sat` of them satisfied
+            writer = csv.writer(fh)  # `episodes` episodes, the first `sat` of them satisfied
             writer.writerow(["semantics", "seed", "episode", "SAT"])
-            writer.writerows([["sss", 0, i, float(i < sat)] for i in range(100)]
+            writer.writerows([["sss", 0, i, float(i < sat)] for i in range(episodes)]
                              + [["random", "", i, 1.0] for i in range(100)])
     (ours / "config.json").write_text(json.dumps(config or {"env": "hopper",
                                                             "semantics": ["sss"]}))
@@ -427,6 +427,28 @@ def test_todays_default_is_the_run_whose_config_it_reproduces(tmp_path, monkeypa
     # once the main run is today's too, it is the one named
     (tmp_path / first["name"] / "ours" / "config.json").write_text(json.dumps(today))
     assert todays_default_run(first, 30.0)[0] == "the default's run"
+
+
+def test_todays_default_counts_a_share_of_the_episodes_scored_not_a_count(tmp_path):
+    """93 satisfied of 200 episodes is 46.5%, short of 90, though 93 is a count above 90;
+    95 of 100 is at 90; the "before and after" table of a candidate judges alike."""
+    from unseen_specs import candidate_table, default_config, open_candidate, \
+        todays_default_table
+
+    suite = load_suite()
+    first, second = suite[0], suite[1]
+    _fake_pair(tmp_path / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=93,
+               last_sat=93, config=default_config(first, 30.0), episodes=200)
+    _fake_pair(tmp_path / second["name"], ours_sat=[1.0], peer_sat=[1], best_sat=95,
+               last_sat=95, config=default_config(second, 30.0))
+    text = todays_default_table(suite, str(tmp_path), 30.0)
+    assert "SAT >= 90 (best policy) on 1 of the 2 specs with a run" in text
+    where = open_candidate(str(tmp_path), "fix", ["--n-step", "3"], "why")
+    _fake_pair(tmp_path / where / first["name"], ours_sat=[1.0], peer_sat=[1], best_sat=190,
+               last_sat=190, config={**default_config(first, 30.0), "n_step": 3},
+               episodes=200)
+    compared = candidate_table(suite, str(tmp_path), "fix")
+    assert "SAT >= 90 (best policy) on 0 (baseline) and 1 (fix)" in compared
 
 
 def test_a_run_records_the_commit_and_the_uncommitted_code_it_started_on(tmp_path, capsys):
