@@ -86,3 +86,15 @@ def test_no_page_points_outside_the_repository():
                                      "an earlier session"])
 def test_the_stale_words_check_can_fail(planted):
     assert _outside_refs(f"Some text; {planted}.", _tracked())
+
+
+def test_the_gymnasium_page_gives_the_trainers_reward_for_a_spec_of_your_own():
+    """docs/gymnasium.md tells a wrapper user how to reward as ``jaxstl train`` does for a
+    spec of their own; the sentence must follow the constants when they change."""
+    from agents.config import USER_SPEC_MARGIN, USER_SPEC_SEMANTICS
+
+    text = " ".join((ROOT / "docs" / "gymnasium.md").read_text().split())
+    (semantics,) = USER_SPEC_SEMANTICS
+    assert (f'STLReward(env, spec=..., semantics="{semantics}", margin={USER_SPEC_MARGIN:g})'
+            in text)
+    assert f"`{semantics}` and `--spec-margin {USER_SPEC_MARGIN:g}`" in text
