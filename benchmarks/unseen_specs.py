@@ -1021,6 +1021,8 @@ def table(suite: list, out: str, minutes: float, episodes: int, seed: int = 0) -
     lines += ["", f"{len(done)} of {len(suite)} specs run. Each row: {minutes:g} minutes of "
               f"wall-clock, one core each, both learners at the same time; SAT out of "
               f"{episodes} stochastic episodes with gym's termination off, DC in metres. "
+              "'To SAT >= 90%': the first evaluation during training (10 episodes) at 9 of "
+              f"10 or more, which the best policy's {episodes} episodes need not repeat. "
               f"`python benchmarks/unseen_specs.py{f' --seed {seed}' if seed else ''}`; the "
               f"runs are under `{_shown(seed_dir(out, seed))}/`."]
     if done:

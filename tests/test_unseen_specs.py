@@ -150,6 +150,7 @@ def test_the_table_and_curves_read_what_both_learners_left(tmp_path):
                        "30 / 1.5 | no | 4.5 (6k) | 2-core Box |")
     assert f"| {second} | {suite[1]['env']} | not run yet |" in text
     assert f"1 of {len(suite)} specs run." in text
+    assert "the first evaluation during training (10 episodes) at 9 of 10 or more" in text
     # an Ant row names the model it trained on (the preset's changed between the suite's
     # runs), and each row the semantics of its reward (so did the default's)
     ant = next(e for e in suite if e["env"] == "ant")
