@@ -380,7 +380,7 @@ def _run_row(entry: dict, label: str, run_dir: str) -> tuple[str, bool]:
     a count, so that a run scored on other than 100 episodes is judged as the rest)."""
     result = read_ours(run_dir)
     return (_result_row(entry, label, result, machine_of(os.path.dirname(run_dir))),
-            _at_90(episode_sat(run_dir, "best").mean()))
+            _satisfies(result, "best"))
 
 
 def _labelled(label: str, run_dir: str) -> str:
@@ -959,9 +959,11 @@ def read_ours(run_dir: str) -> dict:
     out["to_sat90_s"], out["to_sat90_steps"] = _first_at_90(curve)
     for which in ("best", "last"):
         with open(evaluation_file(run_dir, which, "evaluation.json")) as fh:
-            results = json.load(fh)["results"]
+            evaluation = json.load(fh)
+        results = evaluation["results"]
         r = results[next(k for k in results if k != "random")]
-        out[which] = {"SAT": r["SAT"]["count"], "DC": r["DC"]["mean"], "MoS": r["MoS"]["mean"],
+        out[which] = {"SAT": r["SAT"]["count"], "episodes": evaluation["episodes"],
+                      "DC": r["DC"]["mean"], "MoS": r["MoS"]["mean"],
                       "policy_steps": r.get("env_steps")}
     return out
 
@@ -973,8 +975,8 @@ def read_peer(out_dir: str) -> dict:
     out["to_sat90_s"], out["to_sat90_steps"] = _first_at_90(_peer_curve(out_dir))
     for which in ("best", "last"):
         r = result["final"].get(which)
-        out[which] = None if r is None else {"SAT": r["SAT"], "DC": r["DC"]["mean"],
-                                             "MoS": r["MoS"]["mean"],
+        out[which] = None if r is None else {"SAT": r["SAT"], "episodes": r["episodes"],
+                                             "DC": r["DC"]["mean"], "MoS": r["MoS"]["mean"],
                                              "policy_steps": r["policy_steps"]}
     return out
 
@@ -1026,27 +1028,29 @@ def table(suite: list, out: str, minutes: float, episodes: int, seed: int = 0) -
               f"`python benchmarks/unseen_specs.py{f' --seed {seed}' if seed else ''}`; the "
               f"runs are under `{_shown(seed_dir(out, seed))}/`."]
     if done:
-        lines += ["", targets_line(done, len(suite), seed, episodes)]
+        lines += ["", targets_line(done, len(suite), seed)]
     return "\n".join(lines)
 
 
-def _satisfies(result: dict, which: str, episodes: int) -> bool:
-    """Whether a learner's ``which`` policy (``read_ours``/``read_peer``: its SAT a count of
-    ``episodes``) satisfied the spec in 90% of them or more; a learner without that policy
-    did not."""
-    return result[which] is not None and _at_90(result[which]["SAT"] / episodes)
+def _satisfies(result: dict, which: str) -> bool:
+    """Whether a learner's ``which`` policy (``read_ours``/``read_peer``) satisfied the spec
+    in 90% of the episodes it was scored on or more (a share of its own episodes, not a count,
+    so that a policy scored on other than 100 is judged as the rest); a learner without that
+    policy did not."""
+    policy = result[which]
+    return policy is not None and _at_90(policy["SAT"] / policy["episodes"])
 
 
-def targets_line(done: dict, suite_size: int, seed: int, episodes: int) -> str:
+def targets_line(done: dict, suite_size: int, seed: int) -> str:
     """The issue's two targets read off one seed's pairs (``{spec: (ours, peer)}``, each
-    scored on ``episodes``): the specs where ours' best policy reaches SAT >= 90%, and those
-    where the peer's does while ours' does not; the same for the last policies; whether the
-    seed is held out."""
+    policy judged on its own episodes: ``_satisfies``): the specs where ours' best policy
+    reaches SAT >= 90%, and those where the peer's does while ours' does not; the same for
+    the last policies; whether the seed is held out."""
     kind = ("a seed settings were chosen on" if seed in CHOSEN_ON_SEEDS else
             "held out: no setting was chosen on it")
     said = []
     for which in ("best", "last"):
-        met = {name: (_satisfies(o, which, episodes), _satisfies(p, which, episodes))
+        met = {name: (_satisfies(o, which), _satisfies(p, which))
                for name, (o, p) in done.items()}
         ours = sum(o for o, _ in met.values())
         peer = sum(p for _, p in met.values())

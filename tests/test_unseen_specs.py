@@ -81,19 +81,22 @@ def test_a_spec_that_does_not_parse_is_refused_with_the_parsers_message(tmp_path
 
 
 def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_reward=None,
-               policy_steps=9000, speed=100, peer_final=(40, 30), episodes=100):
+               policy_steps=9000, speed=100, peer_final=(40, 30), episodes=100,
+               peer_episodes=100):
     """A finished spec's directories as the benchmark leaves them: ours' metrics.csv (one
-    evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations, and the
-    peer's metrics.csv and result.json (its reward's semantics kept where given, as
-    peer_sbx.py has kept it since it took --semantics)."""
+    evaluation row per entry of ``ours_sat``, a minute apart) with both evaluations (each on
+    ``episodes``), and the peer's metrics.csv and result.json (its final policies scored on
+    ``peer_episodes``; its reward's semantics kept where given, as peer_sbx.py has kept it
+    since it took --semantics)."""
     import csv
 
     ours, peer = where / "ours", where / "peer"
     for which, sat in (("best", best_sat), ("last", last_sat)):
         (ours / f"eval-{which}").mkdir(parents=True)
-        (ours / f"eval-{which}" / "evaluation.json").write_text(json.dumps({"results": {
-            "sss/seed0": {"SAT": {"count": sat}, "DC": {"mean": 3.5}, "MoS": {"mean": 0.1},
-                          "env_steps": policy_steps}, "random": {}}}))
+        (ours / f"eval-{which}" / "evaluation.json").write_text(json.dumps({
+            "episodes": episodes, "results": {
+                "sss/seed0": {"SAT": {"count": sat}, "DC": {"mean": 3.5}, "MoS": {"mean": 0.1},
+                              "env_steps": policy_steps}, "random": {}}}))
         with open(ours / f"eval-{which}" / "evaluation.csv", "w", newline="") as fh:
             writer = csv.writer(fh)  # `episodes` episodes, the first `sat` of them satisfied
             writer.writerow(["semantics", "seed", "episode", "SAT"])
@@ -114,8 +117,8 @@ def _fake_pair(where, ours_sat, peer_sat, best_sat, last_sat, config=None, peer_
         writer.writerow(["env_steps", "wall_s", "SAT", "episodes", "DC", "MoS"])
         for i, sat in enumerate(peer_sat):
             writer.writerow([2000 * (i + 1), 90 * (i + 1), sat, 10, 1.0 * i, 0.0])
-    final = {w: {"SAT": s, "DC": {"mean": 1.5}, "MoS": {"mean": 0.0}, "policy_steps": 4000}
-             for w, s in zip(("best", "last"), peer_final)}
+    final = {w: {"SAT": s, "episodes": peer_episodes, "DC": {"mean": 1.5}, "MoS": {"mean": 0.0},
+                 "policy_steps": 4000} for w, s in zip(("best", "last"), peer_final)}
     kept = {} if peer_reward is None else {"semantics": peer_reward}
     (peer / "result.json").write_text(json.dumps({"env_steps": 8000, "trained_s": 1800.0,
                                                   "final": final, **kept}))
@@ -571,13 +574,19 @@ def test_the_pairs_on_another_seed_run_both_learners_on_it_under_a_folder_of_the
     from unseen_specs import read_ours, read_peer, targets_line
     where = out / "seed-6" / first["name"]
     line = targets_line({"x": (read_ours(str(where / "ours")), read_peer(str(where / "peer")))},
-                        8, seed=5, episodes=100)
+                        8, seed=5)
     assert line.startswith("**The targets on seed 5** (a seed settings were chosen on). "
                            "The targets: ")
-    # SAT is a count of the episodes scored: 93 of 200 is not 90%
-    scored_on_200 = targets_line({"x": (read_ours(str(where / "ours")),
-                                        read_peer(str(where / "peer")))}, 8, 6, episodes=200)
-    assert "Best policies: ours at SAT >= 90 on 0 of 1, the peer on 0" in scored_on_200
+    # SAT is a count of the episodes each policy was scored on, read from its own files: 93
+    # of 200 is not 90%, 180 of 200 is, whatever the other learner was scored on
+    on_200 = tmp_path / "on-200"
+    _fake_pair(on_200, ours_sat=[1.0], peer_sat=[1], best_sat=93, last_sat=93,
+               episodes=200, peer_final=(180, 179), peer_episodes=200)
+    scored_on_200 = targets_line({"x": (read_ours(str(on_200 / "ours")),
+                                        read_peer(str(on_200 / "peer")))}, 8, 6)
+    assert ("Best policies: ours at SAT >= 90 on 0 of 1, the peer on 1; the peer there where "
+            "ours is not: x. Last policies: ours at SAT >= 90 on 0 of 1, the peer on 0"
+            in scored_on_200)
     assert "The targets" not in table(suite, str(tmp_path / "none"), MINUTES, 100, seed=7)
     write_seed_tables(suite, str(out), MINUTES, 100, docs=False)
     readme = (out / "seed-6" / "README.md").read_text()
