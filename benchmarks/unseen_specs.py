@@ -810,7 +810,7 @@ def settings_table(suite: list, out: str) -> str:
             sat = {(which, side): [episode_sat(p[1 + side], which) for p in pairs]
                    for which in ("best", "last") for side in (0, 1)}
             for side in (0, 1):
-                at_90[side] += sum(100 * v.mean() >= 90 for v in sat["best", side])
+                at_90[side] += sum(_at_90(v.mean()) for v in sat["best", side])
             p, low, high = improvement_interval(sat["best", 0], sat["best", 1])
             same = ", ".join("yes" if _same_time(q[1], q[2]) else "no" for q in pairs)
             seeds = ", ".join(f"{q[0]}*" if q[0] in CHOSEN_ON_SEEDS else str(q[0])
@@ -1069,10 +1069,87 @@ def _shown(path: str) -> str:
     return os.path.relpath(path, ROOT) if path.startswith(str(ROOT) + os.sep) else path
 
 
+def peer_episode_sat(out_dir: str, which: str) -> Optional[np.ndarray]:
+    """Per episode, 1.0 where the peer's ``which`` policy satisfied the safety part, None
+    where it has no such policy. peer_sbx.py keeps the count of its ``episodes`` alone, and
+    as the episodes are exchangeable the bootstrap needs no more than that: its first SAT
+    episodes satisfied, the rest not."""
+    with open(os.path.join(out_dir, "result.json")) as fh:
+        policy = json.load(fh)["final"].get(which)
+    if policy is None:
+        return None
+    return (np.arange(policy["episodes"]) < policy["SAT"]).astype(float)
+
+
+def held_out_pairs(suite: list, out: str) -> dict:
+    """``{spec: [(seed, ours' run, the peer's run), ...]}``: each spec's finished pairs on
+    the held-out seeds (``pair_seeds`` less ``CHOSEN_ON_SEEDS``), in seed order; a spec
+    without one left out."""
+    held = [seed for seed in pair_seeds(out) if seed not in CHOSEN_ON_SEEDS]
+    found = {}
+    for entry in suite:
+        for seed in held:
+            where = os.path.join(seed_dir(out, seed), entry["name"])
+            if finished(where):
+                found.setdefault(entry["name"], []).append(
+                    (seed, os.path.join(where, "ours"), os.path.join(where, "peer")))
+    return found
+
+
+def held_out_pairs_table(suite: list, out: str) -> str:
+    """Both learners over the held-out seeds, spec by spec: SAT of the best and the last
+    policy as the mean over seeds with its 95% two-stage bootstrap interval, and the
+    probability that a seed of ours scores above a seed of the peer (``improvement_interval``);
+    then the issue's second target over every (spec, seed) pair: where the peer's best policy
+    is at SAT >= 90 and ours' is not. '' where no held-out seed has a finished pair."""
+    from intervals import LEVEL, improvement_interval
+
+    pairs = held_out_pairs(suite, out)
+    if not pairs:
+        return ""
+    lines = [f"| spec | held-out seeds | SAT best: ours [{LEVEL:.0%} interval] | SAT best: peer | "
+             "P(ours > peer), best | SAT last: ours | SAT last: peer | P(ours > peer), last |",
+             "|---|---|---|---|---|---|---|---|"]
+    at_90, peer_only, total = [0, 0], [], 0
+    for entry in suite:
+        found = pairs.get(entry["name"], [])
+        if not found:
+            continue
+        cells = []
+        for which in ("best", "last"):
+            ours = [episode_sat(o, which) for _, o, _ in found]
+            peer = [peer_episode_sat(p, which) for _, _, p in found]
+            if any(sat is None for sat in peer):
+                cells += [_interval_cell(ours), "-", "-"]
+                continue
+            p, low, high = improvement_interval(ours, peer)
+            cells += [_interval_cell(ours), _interval_cell(peer),
+                      f"{p:.2f} [{low:.2f}, {high:.2f}]"]
+        for seed, o, p in found:
+            met = (_satisfies(read_ours(o), "best"), _satisfies(read_peer(p), "best"))
+            total += 1
+            at_90[0] += met[0]
+            at_90[1] += met[1]
+            if met[1] and not met[0]:
+                peer_only.append(f"{entry['name']} (seed {seed})")
+        seeds = ", ".join(str(seed) for seed, _, _ in found)
+        lines.append(f"| {entry['name']} | {seeds} | " + " | ".join(cells) + " |")
+    return "\n".join(lines + [
+        "", f"Over the {total} (spec, held-out seed) pairs: the best policy at SAT >= 90 in "
+        f"{at_90[0]} (ours) and {at_90[1]} (the peer); the peer's there where ours' is not: "
+        f"{', '.join(peer_only) or 'none'}. Means over the seeds listed, with 95% two-stage "
+        "bootstrap intervals (seeds, then each seed's 100 episodes: benchmarks/intervals.py); "
+        "with one seed only the episodes vary. P(ours > peer) is the probability that a seed "
+        "of ours scores above a seed of the peer (rliable's probability of improvement), 0.5 "
+        "for a tie. The peer keeps a count of its episodes, not each one, which is all the "
+        "bootstrap needs (its episodes are exchangeable)."])
+
+
 def write_seed_tables(suite: list, out: str, minutes: float, episodes: int,
                       docs: bool) -> None:
     """Each other seed's pairs (``OUT/seed-N``): its table in ``OUT/seed-N/README.md``, and
-    all of them in docs/benchmarks.md's ``unseen-seeds`` section where ``docs``."""
+    all of them in docs/benchmarks.md's ``unseen-seeds`` section where ``docs``, followed by
+    both learners over the held-out seeds (``held_out_pairs_table``)."""
     parts = []
     for seed in pair_seeds(out):
         text = table(suite, out, minutes, episodes, seed)
@@ -1082,6 +1159,9 @@ def write_seed_tables(suite: list, out: str, minutes: float, episodes: int,
                    f"table is seed 0's, `{_shown(os.path.join(out, 'README.md'))}`.\n\n"
                    + text + "\n")
         parts.append(f"**Seed {seed}.**\n\n{text}")
+    over_seeds = held_out_pairs_table(suite, out)
+    if over_seeds:
+        parts.append(f"**Both learners over the held-out seeds.**\n\n{over_seeds}")
     if docs:
         write_readme_section("unseen-seeds", "\n\n".join(parts) or "No other seed run yet.")
 

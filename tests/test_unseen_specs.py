@@ -686,3 +686,40 @@ def test_a_setting_is_set_beside_the_runs_whose_configs_differ_in_it_alone(
     for seed in (a, b, chosen):
         (tmp_path / "candidates" / f"default-seed{seed}" / "candidate.json").unlink()
     assert settings_table(suite, str(tmp_path)) == ""
+
+
+def test_both_learners_over_the_held_out_seeds_with_intervals(tmp_path):
+    """Seeds 6 and 7 are held out, seed 5 is not and stays out; the probability that ours
+    beats the peer is the share of seed pairs (hand-counted: 93 and 85 against 40 and 90 wins
+    3 of 4), and a (spec, seed) pair where only the peer reaches 90 is named."""
+    from unseen_specs import MINUTES, held_out_pairs_table, peer_episode_sat, write_seed_tables
+
+    out = tmp_path / "out"
+    suite = load_suite()
+    first, second = suite[0], suite[1]
+    assert held_out_pairs_table(suite, str(out)) == ""
+    for seed, ours, peer in ((5, 0, 100), (6, 93, 40), (7, 85, 90)):
+        _fake_pair(out / f"seed-{seed}" / first["name"], ours_sat=[1.0], peer_sat=[1],
+                   best_sat=ours, last_sat=ours, peer_final=(peer, peer))
+    _fake_pair(out / "seed-6" / second["name"], ours_sat=[1.0], peer_sat=[1], best_sat=100,
+               last_sat=100, peer_final=(100, 100))
+    result = out / "seed-6" / second["name"] / "peer" / "result.json"
+    kept = json.loads(result.read_text())
+    del kept["final"]["best"]             # peer_sbx.py keeps no best policy when none was saved
+    result.write_text(json.dumps(kept))
+    assert peer_episode_sat(str(out / "seed-7" / first["name"] / "peer"), "best").sum() == 90
+    assert peer_episode_sat(str(result.parent), "best") is None
+    text = held_out_pairs_table(suite, str(out))
+    row = next(line for line in text.splitlines() if line.startswith(f"| {first['name']} |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "6, 7"                                            # seed 5 left out
+    assert cells[2].startswith("89 [") and cells[3].startswith("65 [")
+    assert cells[4].startswith("0.75 [") and cells[7].startswith("0.75 [")
+    second_row = next(line for line in text.splitlines()
+                      if line.startswith(f"| {second['name']} |"))
+    assert "| 100 [100, 100] | - | - | 100 [100, 100] | 100 [100, 100] | 0.50 [" in second_row
+    assert ("Over the 3 (spec, held-out seed) pairs: the best policy at SAT >= 90 in 2 (ours) "
+            f"and 1 (the peer); the peer's there where ours' is not: {first['name']} (seed 7)."
+            in text)
+    write_seed_tables(suite, str(out), MINUTES, 100, docs=False)      # a seed's own README
+    assert "over the held-out seeds" not in (out / "seed-6" / "README.md").read_text()
