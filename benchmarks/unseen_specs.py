@@ -791,26 +791,26 @@ def settings_table(suite: list, out: str) -> str:
     marked; '' where no setting has a pair."""
     from intervals import improvement_interval
 
-    parts = []
+    parts, episodes = [], set()
     for setting, members in tried_settings(out).items():
         lines = ["| spec | seeds | at the same time | env steps: setting / baseline | "
                  "SAT best: setting | SAT best: baseline | P(setting > baseline), best | "
                  "SAT last: setting | SAT last: baseline |",
                  "|---|---|---|---|---|---|---|---|---|"]
-        pairs_total, at_90, baselines, chosen = 0, [0, 0], {}, set()
+        met, baselines, chosen = [], {}, set()
         fields = setting_fields(suite[0], setting)
         for entry in suite:
             pairs = setting_pairs(entry, out, members, fields)
             if not pairs:
                 continue
-            pairs_total += len(pairs)
             for _, _, _, label in pairs:
                 baselines[label] = None
             chosen.update(p[0] for p in pairs if p[0] in CHOSEN_ON_SEEDS)
             sat = {(which, side): [episode_sat(p[1 + side], which) for p in pairs]
                    for which in ("best", "last") for side in (0, 1)}
-            for side in (0, 1):
-                at_90[side] += sum(_at_90(v.mean()) for v in sat["best", side])
+            met += [(entry["name"], _sat_at_90(setting_sat), _sat_at_90(baseline_sat))
+                    for setting_sat, baseline_sat in zip(sat["best", 0], sat["best", 1])]
+            episodes.update(len(v) for runs in sat.values() for v in runs)
             p, low, high = improvement_interval(sat["best", 0], sat["best", 1])
             same = ", ".join("yes" if _same_time(q[1], q[2]) else "no" for q in pairs)
             seeds = ", ".join(f"{q[0]}*" if q[0] in CHOSEN_ON_SEEDS else str(q[0])
@@ -822,8 +822,9 @@ def settings_table(suite: list, out: str) -> str:
                 f"{_interval_cell(sat['best', 0])} | {_interval_cell(sat['best', 1])} | "
                 f"{p:.2f} [{low:.2f}, {high:.2f}] | {_interval_cell(sat['last', 0])} | "
                 f"{_interval_cell(sat['last', 1])} |")
-        if not pairs_total:
+        if not met:
             continue
+        at_90 = _tally(met)
         names = ", ".join(name for name, _ in members)
         marked = (f" Seeds marked * are seeds a setting of today's default was chosen on "
                   f"({', '.join(map(str, sorted(chosen)))}); the others are held out."
@@ -832,16 +833,13 @@ def settings_table(suite: list, out: str) -> str:
             f"Setting `{shlex.join(setting)}` (candidates {names}), beside runs on the same "
             f"seeds whose configs differ from its own in {', '.join(sorted(fields))} alone "
             f"({', '.join(baselines)}):", "", *lines, "",
-            f"Over the {pairs_total} (spec, seed) pairs: SAT >= 90 (best policy) in "
+            f"Over the {len(met)} (spec, seed) pairs: SAT >= 90 (best policy) in "
             f"{at_90[0]} (the setting) and {at_90[1]} (the baseline).{marked}"]))
     if not parts:
         return ""
     return "\n\n".join(parts + [
-        "Means over the seeds listed, with 95% two-stage bootstrap intervals (seeds, then "
-        "each seed's 100 episodes: benchmarks/intervals.py); with one seed only the episodes "
-        "vary. P(setting > baseline) is the probability that a seed of the setting scores "
-        "above a seed of the baseline (rliable's probability of improvement), 0.5 for a tie. "
-        "\"At the same time\": both runs of the seed ended within "
+        _intervals_prose(episodes, ("setting", "the setting"), ("baseline", "the baseline"))
+        + " \"At the same time\": both runs of the seed ended within "
         f"{SAME_TIME_S // 60} minutes of each other on one machine (their spec.json), "
         "else their machines' speeds (or loads) differ and so do the env steps they "
         "reached, one pair per seed in the column's order (the candidate tables compare them "
@@ -852,6 +850,36 @@ def _at_90(sat: float) -> bool:
     """An evaluation's SAT fraction at 90% or more: ours logs it in float32, where 9 of 10 is
     0.8999999761581421."""
     return sat >= 0.9 - 1e-6
+
+
+def _sat_at_90(sat: Optional[np.ndarray]) -> bool:
+    """Whether a policy's per-episode SAT (``episode_sat``, ``peer_episode_sat``) is at 90% or
+    more of the episodes it was scored on; a policy that does not exist (None) is not."""
+    return sat is not None and _at_90(sat.mean())
+
+
+def _tally(met: list) -> tuple:
+    """From ``(label, first side at SAT >= 90, second side at SAT >= 90)`` per pair: the
+    pairs where each side is at 90, and the labels of those where the second is and the first
+    is not (the issue's second target, with the peer second)."""
+    return (sum(first for _, first, _ in met), sum(second for _, _, second in met),
+            [label for label, first, second in met if second and not first])
+
+
+def _intervals_prose(episodes: set, first: tuple, second: tuple) -> str:
+    """The footnote under a table of bootstrap intervals and P(first > second): how the
+    intervals were drawn (``intervals.LEVEL``; each seed's episode count where every run in
+    ``episodes`` has the same) and what the probability of improvement means. ``first`` and
+    ``second`` name each side as its column does and as a sentence does, e.g. ``("setting",
+    "the setting")``."""
+    from intervals import LEVEL
+
+    count = f"{next(iter(episodes))} " if len(episodes) == 1 else ""
+    return (f"Means over the seeds listed, with {LEVEL:.0%} two-stage bootstrap intervals "
+            f"(seeds, then each seed's {count}episodes: benchmarks/intervals.py); with one "
+            f"seed only the episodes vary. P({first[0]} > {second[0]}) is the probability "
+            f"that a seed of {first[1]} scores above a seed of {second[1]} (rliable's "
+            "probability of improvement), 0.5 for a tie.")
 
 
 def _first_at_90(curve: dict) -> tuple:
@@ -1050,11 +1078,8 @@ def targets_line(done: dict, suite_size: int, seed: int) -> str:
             "held out: no setting was chosen on it")
     said = []
     for which in ("best", "last"):
-        met = {name: (_satisfies(o, which), _satisfies(p, which))
-               for name, (o, p) in done.items()}
-        ours = sum(o for o, _ in met.values())
-        peer = sum(p for _, p in met.values())
-        only_peer = [name for name, (o, p) in met.items() if p and not o]
+        ours, peer, only_peer = _tally([(name, _satisfies(o, which), _satisfies(p, which))
+                                        for name, (o, p) in done.items()])
         said.append(f"{which} policies: ours at SAT >= 90 on {ours} of {len(done)}, the peer "
                     f"on {peer}; the peer there where ours is not: "
                     f"{', '.join(only_peer) or 'none'}")
@@ -1110,7 +1135,7 @@ def held_out_pairs_table(suite: list, out: str) -> str:
     lines = [f"| spec | held-out seeds | SAT best: ours [{LEVEL:.0%} interval] | SAT best: peer | "
              "P(ours > peer), best | SAT last: ours | SAT last: peer | P(ours > peer), last |",
              "|---|---|---|---|---|---|---|---|"]
-    at_90, peer_only, total = [0, 0], [], 0
+    met, episodes = [], set()
     for entry in suite:
         found = pairs.get(entry["name"], [])
         if not found:
@@ -1119,29 +1144,26 @@ def held_out_pairs_table(suite: list, out: str) -> str:
         for which in ("best", "last"):
             ours = [episode_sat(o, which) for _, o, _ in found]
             peer = [peer_episode_sat(p, which) for _, _, p in found]
+            episodes.update(len(sat) for sat in ours + peer if sat is not None)
+            if which == "best":
+                met += [(f"{entry['name']} (seed {seed})", _sat_at_90(o), _sat_at_90(p))
+                        for (seed, _, _), o, p in zip(found, ours, peer)]
             if any(sat is None for sat in peer):
                 cells += [_interval_cell(ours), "-", "-"]
                 continue
             p, low, high = improvement_interval(ours, peer)
             cells += [_interval_cell(ours), _interval_cell(peer),
                       f"{p:.2f} [{low:.2f}, {high:.2f}]"]
-        for seed, o, p in found:
-            met = (_satisfies(read_ours(o), "best"), _satisfies(read_peer(p), "best"))
-            total += 1
-            at_90[0] += met[0]
-            at_90[1] += met[1]
-            if met[1] and not met[0]:
-                peer_only.append(f"{entry['name']} (seed {seed})")
         seeds = ", ".join(str(seed) for seed, _, _ in found)
         lines.append(f"| {entry['name']} | {seeds} | " + " | ".join(cells) + " |")
+    at_90 = _tally(met)
+    peer_only = at_90[2]
     return "\n".join(lines + [
-        "", f"Over the {total} (spec, held-out seed) pairs: the best policy at SAT >= 90 in "
+        "", f"Over the {len(met)} (spec, held-out seed) pairs: the best policy at SAT >= 90 in "
         f"{at_90[0]} (ours) and {at_90[1]} (the peer); the peer's there where ours' is not: "
-        f"{', '.join(peer_only) or 'none'}. Means over the seeds listed, with 95% two-stage "
-        "bootstrap intervals (seeds, then each seed's 100 episodes: benchmarks/intervals.py); "
-        "with one seed only the episodes vary. P(ours > peer) is the probability that a seed "
-        "of ours scores above a seed of the peer (rliable's probability of improvement), 0.5 "
-        "for a tie. The peer keeps a count of its episodes, not each one, which is all the "
+        f"{', '.join(peer_only) or 'none'}. "
+        + _intervals_prose(episodes, ("ours", "ours"), ("peer", "the peer"))
+        + " The peer keeps a count of its episodes, not each one, which is all the "
         "bootstrap needs (its episodes are exchangeable)."])
 
 

@@ -723,3 +723,18 @@ def test_both_learners_over_the_held_out_seeds_with_intervals(tmp_path):
             in text)
     write_seed_tables(suite, str(out), MINUTES, 100, docs=False)      # a seed's own README
     assert "over the held-out seeds" not in (out / "seed-6" / "README.md").read_text()
+
+
+def test_the_interval_footnote_names_the_episode_count_only_where_every_run_shares_it():
+    """The tables' shared footnote says "each seed's 100 episodes" only when every run was
+    scored on 100, and names both sides of the probability of improvement."""
+    from intervals import LEVEL
+    from unseen_specs import _intervals_prose
+
+    same = _intervals_prose({100}, ("ours", "ours"), ("peer", "the peer"))
+    assert f"with {LEVEL:.0%} two-stage" in same and "each seed's 100 episodes:" in same
+    assert ("P(ours > peer) is the probability that a seed of ours scores above a seed of the "
+            "peer" in same)
+    mixed = _intervals_prose({100, 200}, ("setting", "the setting"), ("baseline", "the baseline"))
+    assert "each seed's episodes:" in mixed and "100" not in mixed
+    assert "P(setting > baseline)" in mixed
