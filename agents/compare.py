@@ -34,8 +34,8 @@ from agents.config import config_from
 from agents.metrics import EPISODE_METRICS, TABLE4_METRICS
 from jaxstl.atomic import atomic_write, write_json, write_text
 
-__all__ = ["PAPER_TABLE4", "compare", "tabulate", "table_rows", "write_table", "plot_all",
-           "plot_learning_curves"]
+__all__ = ["PAPER_CODE_PREFIX", "PAPER_TABLE4", "paper_row", "compare", "tabulate",
+           "table_rows", "write_table", "plot_all", "plot_learning_curves"]
 
 # The paper's Table 4 (Singh & Saha, AAAI 2023; means over 100 episodes of one trained
 # controller each): env -> semantics -> (CC as its code computed it, DC, MoS, SAT out of
@@ -73,6 +73,19 @@ PAPER_TABLE4 = {
                  "sss": (2901.91, 26.79, 0.27, 100, 7054.92)},
 }
 
+PAPER_CODE_PREFIX = "paper-"
+"""The prefix of the semantics that compute as the paper's published code did
+(``paper-agm``, ``paper-softmax``; docs/paper.md)."""
+
+
+def paper_row(env: str, semantics: str):
+    """The paper's Table 4 figures for ``semantics`` in ``env``, or None. The paper's AGM and
+    SoftMax rows were computed by its code's semantics, so they are set beside ``paper-agm``
+    and ``paper-softmax`` as well as beside ``agm`` and ``softmax``."""
+    rows = PAPER_TABLE4.get(env, {})
+    return rows.get(semantics, rows.get(semantics.removeprefix(PAPER_CODE_PREFIX)))
+
+
 _PRETTY = {"classical": "Classical", "agm": "AGM", "lse": "LSE", "softmax": "SoftMax",
            "sss": "SSS"}
 _MEANS = tuple(m for m in EPISODE_METRICS if m not in ("SAT", "stl_return", "nonfinite"))
@@ -91,8 +104,6 @@ def table_rows(env: str, per_semantics: dict) -> list[dict]:
     rows = []
     from agents.config import preset_env
 
-    # the paper trained on gym's models: gym:hopper's rows sit beside Hopper's
-    paper = PAPER_TABLE4.get(preset_env(env), {})
     for name, seeds in per_semantics.items():
         row = {"semantics": name}
         # episodes whose physics went non-finite are counted, not averaged: their last
@@ -107,7 +118,8 @@ def table_rows(env: str, per_semantics: dict) -> list[dict]:
                             if all("nonfinite" in m for m in seeds) else None)
         sat = _pooled(seeds, "SAT")[finite]
         row["SAT"] = None if np.all(np.isnan(sat)) else (int(np.sum(sat)), int(sat.size))
-        ref = paper.get(name)
+        # the paper trained on gym's models: gym:hopper's rows sit beside Hopper's
+        ref = paper_row(preset_env(env), name)
         for i, metric in enumerate(TABLE4_METRICS):
             row["paper_" + metric] = None if ref is None else ref[i]
         rows.append(row)

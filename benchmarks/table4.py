@@ -49,7 +49,7 @@ if ROOT not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from agents.compare import PAPER_TABLE4  # noqa: E402
+from agents.compare import PAPER_CODE_PREFIX, PAPER_TABLE4, paper_row  # noqa: E402
 from agents.config import config_from, describe_training  # noqa: E402
 from agents.metrics import TABLE4_METRICS  # noqa: E402
 from agents.rundir import RunDirError, evaluation_file, load_config  # noqa: E402
@@ -124,7 +124,7 @@ def _cell(stat, name: str) -> str:
 
 
 def _paper(env: str, semantics: str, name: str) -> str:
-    ref = PAPER_TABLE4.get(env, {}).get(semantics)
+    ref = paper_row(env, semantics)
     if ref is None or ref[PAPER_INDEX[name]] is None:
         return "–"
     value = ref[PAPER_INDEX[name]]
@@ -158,6 +158,20 @@ def leader_sentence(env: str, stats: dict, which: str) -> str:
     return (f"{which} policies: " + "; ".join(parts) + "."
             + (" One seed: the intervals are over its episodes only, not over seeds."
                if one_seed else ""))
+
+
+def improvement_subject(stats: dict):
+    """Whose probability of improvement a table reports: SSS, the paper's semantics; in a
+    run without it that sets a semantics beside the paper's code's version of it (``agm``
+    beside ``paper-agm``), the published one, as the measure of what the code's bug cost;
+    else None."""
+    if "sss" in stats:
+        return "sss"
+    for sem in stats:
+        published = sem.removeprefix(PAPER_CODE_PREFIX)
+        if published != sem and published in stats:
+            return published
+    return None
 
 
 def improvement_lines(stats: dict, ours: str = "sss") -> list:
@@ -306,7 +320,7 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
                      + f" (ours: {steps:,} env steps of CrossQ; the paper's: "
                      f"{theirs_steps / 1e6:g}M of SAC).")
     for sem, stat in ours.items():
-        row = paper.get(sem)
+        row = paper_row(env, sem)
         if row is None:
             continue
         outside = []
@@ -529,7 +543,8 @@ def env_section(configs: list, out_dir: str) -> tuple:
     lines += _table(env, config.semantics, best, last, lengths)
     lines += ["", (leader_sentence(env, best, "Best") + " ") if best else "",
               leader_sentence(env, last, "Last"), ""]
-    lines += improvement_lines(last)
+    subject = improvement_subject(last)
+    lines += improvement_lines(last, subject) if subject else []
     comparison = paper_comparison(env, last, config.total_steps)
     if comparison:
         lines += comparison + [""]
@@ -658,7 +673,8 @@ def main(argv=None) -> int:
             "spec as `eventually(live and always(safe))` (docs/paper.md). SAT counts the "
             "episodes whose safety part holds at every step; DC is the distance covered "
             "(m). Paper: SB3's SAC at 1M steps (Humanoid 2M), one seed, its code's AGM and "
-            "SoftMax (docs/paper.md).", "",
+            "SoftMax (docs/paper.md), whose rows are therefore set beside `paper-agm` and "
+            "`paper-softmax` (the semantics that compute as that code did) as well.", "",
             "A cell is the mean over seeds of each seed's mean over its episodes, with its "
             "95% interval from a two-stage bootstrap (seeds, then each seed's episodes; "
             "benchmarks/intervals.py), and each seed's mean where there are several. "

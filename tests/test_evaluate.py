@@ -509,6 +509,42 @@ def test_table4_sets_our_rows_beside_the_papers_with_intervals_and_no_cause_by_r
     assert "| MoS | 1.00 [1.00, 1.00] |" in table and "| SAT | 0.50 [0.50, 0.50] |" in table
 
 
+def test_the_papers_code_semantics_sit_beside_the_papers_rows_and_are_improved_upon():
+    """The paper's AGM row was computed by its code's AGM: it is set beside ``paper-agm``
+    (as beside ``agm``), and a run of the two reports P(agm > paper-agm); SSS stays the
+    subject wherever it ran; a run of neither gets no probability table."""
+    from agents.compare import paper_row
+    from benchmarks.table4 import _paper, improvement_subject, paper_comparison, summarise
+
+    assert paper_row("hopper", "paper-agm") == PAPER_TABLE4["hopper"]["agm"]
+    assert paper_row("hopper", "paper-softmax") == PAPER_TABLE4["hopper"]["softmax"]
+    assert paper_row("hopper", "paper-sss") == PAPER_TABLE4["hopper"]["sss"]
+    assert paper_row("hopper", "paperagm") is None and paper_row("point", "agm") is None
+    assert _paper("hopper", "paper-agm", "SAT") == "0/100"
+    assert _paper("hopper", "paper-softmax", "DC") == "13.99"
+    episodes = {"CC": [0.1], "cc_code": [1.0], "DC": [12.0], "MoS": [0.5], "DR": [10.0],
+                "length": [5], "SAT": [0.0]}
+    (row,) = table_rows("gym:hopper", {"paper-agm": [episodes]})
+    assert (row["paper_DC"], row["paper_SAT"]) == (12.72, 0)
+
+    def seeds(sat, dc):
+        return {k: {"SAT": np.asarray(sat[k], float), "MoS": np.zeros(len(sat[k])),
+                    "DC": np.full(len(sat[k]), dc), "nonfinite": np.zeros(len(sat[k]))}
+                for k in range(len(sat))}
+
+    stats = {"paper-agm": summarise(seeds([[0, 0, 1, 0], [0, 1, 0, 0]], 12.0)),
+             "agm": summarise(seeds([[1, 1, 1, 1], [1, 1, 1, 0]], 18.0))}
+    assert improvement_subject(stats) == "agm"
+    assert improvement_subject({"sss": stats["agm"], **stats}) == "sss"
+    assert improvement_subject({"classical": stats["agm"], "lse": stats["agm"]}) is None
+    by_row = {line.split(":")[0]: line for line in paper_comparison("hopper", stats, 1)[1:]}
+    # paper-agm: 2 of 8 episodes, an interval down to 0% that holds the paper's 0/100; its DC
+    # 12.0 lies below the paper's 12.72
+    assert "its DC 12.72 lies above ours [12, 12]" in by_row["- paper-agm"]
+    assert "SAT" not in by_row["- paper-agm"]
+    assert "the paper's SAT 0/100 lies below ours" in by_row["- AGM"]
+
+
 def test_table4s_aggregate_is_a_bootstrap_stratified_by_env(tmp_path):
     """Across envs: a semantics some env lacks is left out; the interval is that of the mean
     over envs when every env's seeds and episodes are drawn on their own, checked against
