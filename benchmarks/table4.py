@@ -423,6 +423,20 @@ DEFAULT_TUNING_SEEDS = (0,)
 
 
 MEASURED = {
+    "hopper": (
+        ("The paper's code's own AGM (`paper-agm`, its `eventually` bug) trained beside AGM "
+         "with gym's termination on, as the paper trained, on held-out seeds 3-5 (200k env "
+         "steps): last SAT 17, 99 and 100 of 100, AGM 100 on each; the bug alone does not "
+         "give the paper's AGM row of 0/100, which lies below paper-agm's interval "
+         "(72% [18%, 100%])",
+         "results/paper-variants/table4.md"),
+        ("The paper's code's own SoftMax (`paper-softmax`, its `always` a soft max), the same "
+         "way: 0 of 300 episodes on seeds 3-5, best and last, with training episodes of "
+         "about 200-380 steps, where the paper's SoftMax row is 100/100; SoftMax beside it "
+         "100, 0 and 99. Trained as here the bug gives the opposite of the paper's row; "
+         "what else made the paper's SoftMax satisfy is not measured",
+         "results/paper-variants/softmax/table4.md"),
+    ),
     "ant": (
         ("The Ant run of seed 0 (`results/ant-brax-model`) trained on Brax's model, not "
          "gymnasium's Ant-v5 (the preset's `gym-start` came after it). Brax's model starts "
