@@ -299,8 +299,7 @@ def paper_comparison(env: str, ours: dict, steps: int) -> list:
     whose lead agrees, and per semantics each paper figure that lies outside our interval.
     No cause is put to a difference here: what would explain one is measured, or it is
     "not measured" (the other evaluations in the run directories are listed apart)."""
-    paper = PAPER_TABLE4.get(env, {})
-    if not paper:
+    if not PAPER_TABLE4.get(env):
         return []
     agree, differ = [], []
     for name in SHOWN:
