@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 from jaxstl import ALL_SEMANTICS, SEMANTICS
+from jaxstl.syntax import MAX_BREAK_WEIGHT, check_break_weight
 
 __all__ = ["SACConfig", "PRESETS", "config_from", "ConfigError", "SEMANTICS_NAMES",
            "input_errors", "error_text"]
@@ -148,6 +149,10 @@ class SACConfig:
              "read every predicate tightened by this much in its signal's units (z < 1 as "
              "z < 1 - m); evaluations score the spec as written. 0: as written (the "
              "default but for a spec of your own on a benchmark env: 0.05, USER_SPEC_MARGIN).")
+    safety_break_weight: float = _field(
+        1.0, "A break of the reward's safety part (its top-level always parts) counts this "
+             "many times its size in the reward, while room to spare pays as before "
+             "(jaxstl.break_weighted: every sign, so what satisfies, stays). 1: as written.")
     termination_value: str = _field(
         "zero", "What a terminated training episode bootstraps from: 'zero', or 'absorbing' "
                 "(its last reward, where negative, held for ever), so that ending early never "
@@ -437,8 +442,8 @@ FIELD_GROUPS = {
                   "target_entropy"),
     "env": ("env", "spec", "safety", "spec_form", "episode_length", "backend",
             "terminate_when_unhealthy", "terminate_when_unsafe", "terminate_when_unsafe_from",
-            "termination_value", "spec_margin", "solver_iterations", "ls_iterations", "frame_skip",
-            "reset_noise_scale", "keyframe", "ant_model"),
+            "termination_value", "spec_margin", "safety_break_weight", "solver_iterations",
+            "ls_iterations", "frame_skip", "reset_noise_scale", "keyframe", "ant_model"),
     "evaluation": ("eval_every", "eval_episodes", "eval_episode_length", "best_tie_band",
                    "rollback_band", "rescore_episodes"),
 }
@@ -495,6 +500,8 @@ def describe_training(config: SACConfig) -> str:
         parts.append(f"termination value {config.termination_value}")
     if config.spec_margin:
         parts.append(f"trained on the spec tightened by {config.spec_margin:g}")
+    if config.safety_break_weight != 1:
+        parts.append(f"safety breaks weighted {config.safety_break_weight:g}x in the reward")
     if config.scored_steps != config.episode_length:
         parts.append(f"training episodes of {config.episode_length:,} steps, scored ones "
                      f"of {config.scored_steps:,}")
@@ -551,6 +558,11 @@ def validate(config: SACConfig) -> SACConfig:
             or not (math.isfinite(margin) and margin >= 0):
         _fail("spec_margin", margin, "must be a finite number >= 0 (in the signals' units; "
               "0: the spec as written)")
+    try:
+        check_break_weight(config.safety_break_weight)
+    except ValueError:
+        _fail("safety_break_weight", config.safety_break_weight,
+              f"must be a number in (0, {MAX_BREAK_WEIGHT:g}] (1: the reward as written)")
     band = config.rollback_band
     if isinstance(band, bool) or not isinstance(band, (int, float)) or not 0 <= band < 1:
         _fail("rollback_band", band, "must lie in [0, 1) (a SAT rate; 0: never roll back)")

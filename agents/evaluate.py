@@ -101,12 +101,13 @@ def _distance(env_name: str, signals: dict) -> jax.Array:
 
 def scored_formula(config: SACConfig, semantics: str = "classical"):
     """The spec a run of ``config`` trains on under ``semantics`` (its own ``spec``, or the
-    env's paper spec in its ``spec_form``; tightened by its ``spec_margin``, and then
-    normalised for AGM where defaulted): what its own STL return sums."""
+    env's paper spec in its ``spec_form``; tightened by its ``spec_margin``, its safety
+    part's breaks weighted by its ``safety_break_weight``, and then normalised for AGM where
+    defaulted): what its own STL return sums."""
+    shaping = dict(margin=config.spec_margin, safety_break_weight=config.safety_break_weight)
     if config.spec:
-        return resolve_spec(config.env, semantics, config.spec,
-                            margin=config.spec_margin).formula
-    return envs.default_formula(config.env, semantics, config.spec_form, config.spec_margin)
+        return resolve_spec(config.env, semantics, config.spec, **shaping).formula
+    return envs.default_formula(config.env, semantics, config.spec_form, **shaping)
 
 
 def rollout(config: SACConfig, semantics: str, actor_params, episodes: int, key,

@@ -64,7 +64,9 @@ class Trainer:
                       terminate_when_unhealthy=config.terminate_when_unhealthy,
                       terminate_when_unsafe=config.terminate_when_unsafe,
                       solver=config.solver or None, spec_form=config.spec_form,
-                      margin=config.spec_margin, **config.env_spec, **config.env_options)
+                      margin=config.spec_margin,
+                      safety_break_weight=config.safety_break_weight,
+                      **config.env_spec, **config.env_options)
             for name in config.semantics)
         env = self.envs[0]
         self.obs_size, self.action_size = env.observation_size, env.action_size

@@ -1,15 +1,16 @@
 """The peer learner: sbx's CrossQ on gymnasium's MuJoCo env, rewarded by our STL wrapper.
 
     python benchmarks/peer_sbx.py --env hopper [--spec TEXT] [--safety TEXT] --minutes 30 \\
-        --out DIR [--semantics sss] [--spec-margin 0] [--eval-every 10000] \\
-        [--eval-episodes 10] [--episodes 100] [--seed 0]
+        --out DIR [--semantics sss] [--spec-margin 0] [--safety-break-weight 1] \\
+        [--eval-every 10000] [--eval-episodes 10] [--episodes 100] [--seed 0]
 
 What ``benchmarks/peer_crossq.py`` and ``benchmarks/unseen_specs.py`` run beside
 ``jaxstl train``. sbx's ``CrossQ`` (256-wide actor and critics, sbx's other defaults) trains
 on ``ENV-v5`` (C MuJoCo, gym's unhealthy termination off, 1000-step episodes) wrapped in
 ``envs.gym.STLReward(spec, semantics=...)`` (``--semantics``: the reward ours trains on for
 the spec; ``sss`` by default; ``--spec-margin``: the reward read with that much to spare,
-as ours' ``--spec-margin`` trains), until ``--minutes`` of wall-clock from this
+as ours' ``--spec-margin`` trains; ``--safety-break-weight``: a break of its safety part
+counting that many times its size, as ours'), until ``--minutes`` of wall-clock from this
 process's start. Every ``--eval-every`` env steps it is scored on ``--eval-episodes``
 stochastic episodes (the same reset seeds each time), and the best policy so far is kept by
 our rule's order (SAT first, then MoS). At the end the best and the last policies are each
@@ -46,13 +47,15 @@ DC_FIELD = {"ant": "distance_from_origin"}
 NO_HEALTH_CHECK = ("halfcheetah", "swimmer")
 
 
-def make_env(env: str, semantics: str, spec, safety, margin: float = 0.0):
+def make_env(env: str, semantics: str, spec, safety, margin: float = 0.0,
+             safety_break_weight: float = 1.0):
     from envs.gym import make_stl_env
     from envs.specs import get_spec
 
     kwargs = {} if env in NO_HEALTH_CHECK else {"terminate_when_unhealthy": False}
     return make_stl_env(get_spec(env).gym_id, semantics=semantics, spec=spec, safety=safety,
-                        episode_steps=1000, margin=margin, **kwargs)
+                        episode_steps=1000, margin=margin,
+                        safety_break_weight=safety_break_weight, **kwargs)
 
 
 def score(model, env, episodes: int, first_seed: int, dc_field: str) -> dict:
@@ -91,6 +94,9 @@ def main(argv=None) -> int:
     parser.add_argument("--semantics", default="sss", help="of the training reward")
     parser.add_argument("--spec-margin", type=float, default=0.0,
                         help="the training reward's spec tightened by this much (signal units)")
+    parser.add_argument("--safety-break-weight", type=float, default=1.0,
+                        help="a break of the training reward's safety part counts this many "
+                             "times its size")
     parser.add_argument("--out", required=True)
     parser.add_argument("--eval-every", type=int, default=10_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
@@ -109,6 +115,12 @@ def main(argv=None) -> int:
         check_spec_margin(args.spec_margin)
     except ValueError as err:
         parser.error(f"--spec-margin: {err}")
+    from jaxstl.syntax import check_break_weight
+
+    try:
+        check_break_weight(args.safety_break_weight)
+    except ValueError as err:
+        parser.error(f"--safety-break-weight: {err}")
 
     import flax.serialization
     from sbx import CrossQ
@@ -118,7 +130,8 @@ def main(argv=None) -> int:
 
     os.makedirs(args.out, exist_ok=True)
     dc_field = DC_FIELD.get(args.env, "x_position")
-    train_env = make_env(args.env, args.semantics, args.spec, args.safety, args.spec_margin)
+    train_env = make_env(args.env, args.semantics, args.spec, args.safety, args.spec_margin,
+                         args.safety_break_weight)
     eval_env = make_env(args.env, "classical", args.spec, args.safety)   # as written
     deadline = STARTED + 60 * args.minutes
     rows, kept = [], {}
@@ -171,7 +184,8 @@ def main(argv=None) -> int:
     write_json(os.path.join(args.out, "result.json"), {
         "learner": "sbx CrossQ [256, 256]", "env": args.env, "spec": args.spec,
         "safety": args.safety, "semantics": args.semantics,
-        "spec_margin": args.spec_margin, "minutes": args.minutes,
+        "spec_margin": args.spec_margin, "safety_break_weight": args.safety_break_weight,
+        "minutes": args.minutes,
         "seed": args.seed,
         "env_steps": int(model.num_timesteps), "trained_s": trained_s,
         "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,

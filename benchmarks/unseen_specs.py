@@ -144,11 +144,13 @@ def run_pair(entry: dict, minutes: float, episodes: int, where: str, cores,
     for path in (ours, peer):
         shutil.rmtree(path, ignore_errors=True)
     os.makedirs(where, exist_ok=True)
-    # the peer is rewarded as ours is: the semantics (and any margin) the default gives the
-    # spec; sbx's CrossQ keeps its own termination rules
+    # the peer is rewarded as ours is: the semantics (and any margin and break weight) the
+    # default gives the spec; sbx's CrossQ keeps its own termination rules
     config = default_config(entry, minutes)
     reward = config["semantics"][0]
     margin = ["--spec-margin", str(config["spec_margin"])] if config["spec_margin"] else []
+    weight = config.get("safety_break_weight", 1.0)
+    margin += ["--safety-break-weight", str(weight)] if weight != 1 else []
     logs = {name: open(os.path.join(where, f"{name}.log"), "w") for name in ("ours", "peer")}
     try:
         procs = {
@@ -962,6 +964,12 @@ def plot_curves(suite: list, out: str, path: str) -> Optional[str]:
     return path
 
 
+def _weight_label(settings: dict) -> str:
+    """", safety breaks xK" where a run's reward weighted them (a config or a result.json)."""
+    weight = settings.get("safety_break_weight", 1.0)
+    return f", safety breaks x{weight:g}" if weight != 1 else ""
+
+
 def _ours_label(run_dir: str) -> str:
     """The default's row label: its reward's semantics (the default's changed between runs of
     the suite) and, on Ant, its model (so did the preset's)."""
@@ -969,6 +977,7 @@ def _ours_label(run_dir: str) -> str:
         config = json.load(fh)
     model = f", Ant model {config.get('ant_model', 'brax')}" if config.get("env") == "ant" else ""
     margin = f", margin {config['spec_margin']:g}" if config.get("spec_margin") else ""
+    margin += _weight_label(config)
     return f"ours (default preset, {'+'.join(config['semantics'])} reward{margin}{model})"
 
 
@@ -976,6 +985,7 @@ def _peer_label(run_dir: str) -> str:
     with open(os.path.join(run_dir, "result.json")) as fh:     # (sss before it was kept)
         result = json.load(fh)
     margin = f", margin {result['spec_margin']:g}" if result.get("spec_margin") else ""
+    margin += _weight_label(result)
     return f"sbx CrossQ ({result.get('semantics', 'sss')} reward{margin})"
 
 

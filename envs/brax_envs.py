@@ -329,7 +329,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
          num_envs: Optional[int] = None, episode_length: int = 1000, safety=None,
          terminate_when_unhealthy: bool = True, solver: Optional[dict] = None,
          spec_form: str = "as-written", terminate_when_unsafe: bool = False,
-         ant_model: str = "brax", margin: float = 0.0, **options):
+         ant_model: str = "brax", margin: float = 0.0, safety_break_weight: float = 1.0,
+         **options):
     """One of the six benchmarks (or a registered env) with the STL reward.
 
     ``backend``: the Brax physics backend (default: the env's own, MJX; Swimmer:
@@ -344,7 +345,9 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
     model, one of ``ANT_MODELS``. ``margin``: the reward and the safety part (its
     termination and ``metrics["safety"]``) ``jaxstl.tightened`` by this much, for training
     with room to spare (``envs.specs.resolve_spec``); 0 keeps the spec as written, as a
-    scored env must. ``options`` go to the Brax env's constructor."""
+    scored env must. ``safety_break_weight``: a break of the reward's safety part counts
+    this many times its size (``envs.specs.break_weighted_safety``; 1, as a scored env
+    keeps: as written). ``options`` go to the Brax env's constructor."""
     sem = jaxstl.semantics(semantics)
     robot = _robot(name)
     entry = None if robot is not None else _registered(name)
@@ -363,7 +366,8 @@ def make(name: str, semantics="sss", spec=None, backend: Optional[str] = None,
         names, default_spec, default_safety = tuple(bench.signal_doc), bench.spec, bench.safety
     resolved = resolve_spec(name, sem, spec, safety, spec_form, bench=bench,
                             default_spec=default_spec, default_safety=default_safety,
-                            signal_names=names, margin=margin)
+                            signal_names=names, margin=margin,
+                            safety_break_weight=safety_break_weight)
     formula, safety = resolved.formula, resolved.safety
     check_unsafe_termination(terminate_when_unsafe, safety, formula)
     if backend is None:   # each env's own: MJX, but Brax's Swimmer exists only on generalized
@@ -489,18 +493,20 @@ def spec_texts(name: str, spec: Optional[str] = None,
 
 
 def default_formula(name: str, semantics="sss", spec_form: str = "as-written",
-                    margin: float = 0.0):
-    """The reward formula ``make(name, semantics, spec_form=..., margin=...)`` uses by
-    default: the benchmark's spec in that form, tightened by ``margin`` and then normalised
-    for AGM (built without any env)."""
+                    margin: float = 0.0, safety_break_weight: float = 1.0):
+    """The reward formula ``make(name, semantics, spec_form=..., margin=...,
+    safety_break_weight=...)`` uses by default: the benchmark's spec in that form, tightened
+    by ``margin``, its safety part's breaks weighted, and then normalised for AGM (built
+    without any env)."""
+    shaping = dict(margin=margin, safety_break_weight=safety_break_weight)
     robot = _robot(name)
     entry = None if robot is not None else _registered(name)
     if (robot is not None and robot.gym is None) or entry is not None:   # the env's own spec
         text = robot.required_spec() if robot is not None else entry[1]
-        return resolve_spec(name, semantics, text, margin=margin).formula
+        return resolve_spec(name, semantics, text, **shaping).formula
     bench = mjcf.paper_spec(robot) if robot is not None else get_spec(name)
     return resolve_spec(name, semantics, spec_form=spec_form, bench=bench,
-                        margin=margin).formula
+                        **shaping).formula
 
 
 def _available():

@@ -81,25 +81,26 @@ def mujoco_signals(spec: EnvSpec) -> Callable:
 
 
 def _resolve(known: Optional[EnvSpec], env, spec, semantics, safety, signal_names=None,
-             spec_form: str = "as-written", margin: float = 0.0):
+             spec_form: str = "as-written", margin: float = 0.0,
+             safety_break_weight: float = 1.0):
     """``(reward formula, safety formula or None, semantics)`` of a wrapper, checked by
     the one spec resolver, ``envs.specs.resolve_spec`` (both formulas tightened by
-    ``margin``)."""
+    ``margin``, the reward's safety part's breaks weighted by ``safety_break_weight``)."""
     name = known.name if known is not None else repr(env)
     resolved = resolve_spec(name, semantics, spec, safety, spec_form, bench=known,
                             signal_names=None if signal_names is None else tuple(signal_names),
-                            margin=margin)
+                            margin=margin, safety_break_weight=safety_break_weight)
     return resolved.formula, resolved.safety, resolved.semantics
 
 
 def _resolve_with_margin(known: Optional[EnvSpec], env, spec, semantics, safety, signal_names,
-                        spec_form: str, margin: float):
+                        spec_form: str, margin: float, safety_break_weight: float = 1.0):
     """``(reward formula, safety part trained on, safety part as written, semantics)`` of a
     wrapper: the reward and the trained safety part tightened by ``margin``
     (:func:`_resolve`); the part as written, which ``info["stl_safety"]`` and SAT report,
     resolved a second time only where there is a margin."""
     phi, trained, sem = _resolve(known, env, spec, semantics, safety, signal_names, spec_form,
-                                 margin)
+                                 margin, safety_break_weight)
     written = trained if not margin else \
         _resolve(known, env, spec, semantics, safety, signal_names, spec_form)[1]
     return phi, trained, written, sem
@@ -194,18 +195,19 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
     to spare, as ``envs.make``'s option (``SACConfig.spec_margin``): the reward, and the
     termination on the safety part, read the spec ``jaxstl.tightened`` by ``margin`` in the
     signals' units, while ``info["stl_safety"]`` and the episode statistics score the spec
-    as written.
+    as written. ``safety_break_weight``: a break of the reward's safety part counts this many
+    times its size, as ``envs.make``'s option (``SACConfig.safety_break_weight``).
     """
 
     def __init__(self, env: gymnasium.Env, spec=None, signals: Optional[Callable] = None,
                  semantics="sss", safety=None, monitor: str = "host",
                  spec_form: str = "as-written", terminate_when_unsafe: bool = False,
-                 margin: float = 0.0):
+                 margin: float = 0.0, safety_break_weight: float = 1.0):
         # recorded so that gymnasium can re-create the wrapped env (env_checker does)
         gymnasium.utils.RecordConstructorArgs.__init__(
             self, spec=spec, signals=signals, semantics=semantics, safety=safety,
             monitor=monitor, spec_form=spec_form, terminate_when_unsafe=terminate_when_unsafe,
-            margin=margin)
+            margin=margin, safety_break_weight=safety_break_weight)
         gymnasium.Wrapper.__init__(self, env)
         known = _known_spec(env)
         if spec is None and known is None:
@@ -215,7 +217,7 @@ class STLReward(gymnasium.Wrapper, gymnasium.utils.RecordConstructorArgs):
             raise ValueError("signals= is needed for an env outside the six benchmarks")
         phi, tight_safety, safety, sem = _resolve_with_margin(
             known, env, spec, semantics, safety, known.signal_doc if signals is None else None,
-            spec_form, margin)
+            spec_form, margin, safety_break_weight)
         self.read_signals = mujoco_signals(known) if signals is None else signals
         check_unsafe_termination(terminate_when_unsafe, safety, phi)
         self.terminate_when_unsafe = bool(terminate_when_unsafe)
@@ -392,16 +394,18 @@ class STLVectorReward(gymnasium.vector.VectorWrapper):
     step where sub-envs end their episodes, ``stl_episode`` (each ended sub-env's ``sat``,
     ``mos``, ``stl_return`` and ``length``, as :class:`STLReward` reports them) with the
     ``_stl_episode`` mask of the ended ones; arguments as in :class:`STLReward` (``margin``
-    tightens the reward only: ``stl_safety`` and the statistics read the spec as written)."""
+    tightens the reward only: ``stl_safety`` and the statistics read the spec as written;
+    so does ``safety_break_weight``)."""
 
     def __init__(self, env: gymnasium.vector.VectorEnv, spec=None, semantics="sss",
                  safety=None, monitor: str = "host", spec_form: str = "as-written",
-                 margin: float = 0.0):
+                 margin: float = 0.0, safety_break_weight: float = 1.0):
         super().__init__(env)
         known = _known_vector_spec(env)
         phi, _, safety, sem = _resolve_with_margin(
             known, env, spec, semantics, safety,
-            known.signal_doc if known is not None else None, spec_form, margin)
+            known.signal_doc if known is not None else None, spec_form, margin,
+            safety_break_weight)
         self.formula, self.safety_formula, self.semantics = phi, safety, sem
         self._bank = _MonitorBank(phi, safety, sem, self.num_envs, monitor)
         scored = _scored_spec(known, env, spec, safety, phi, sem)
@@ -536,7 +540,8 @@ class _VectorEpisodes:
 def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
                  spec_form: str = "as-written", signals=None,
                  episode_steps: Optional[int] = None, terminate_when_unsafe: bool = False,
-                 margin: float = 0.0, **gym_kwargs) -> STLReward:
+                 margin: float = 0.0, safety_break_weight: float = 1.0,
+                 **gym_kwargs) -> STLReward:
     """The gymnasium env ``base_id`` (with ``gym_kwargs``) in :class:`STLReward`, as
     ``gymnasium.make("jaxstl/Hopper-v5", ...)`` builds it without the checker wrappers.
 
@@ -545,7 +550,8 @@ def make_stl_env(base_id: str, semantics="sss", spec=None, safety=None, monitor:
     inner = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
     return STLReward(inner, spec=spec, signals=signals, semantics=semantics, safety=safety,
                      monitor=monitor, spec_form=spec_form,
-                     terminate_when_unsafe=terminate_when_unsafe, margin=margin)
+                     terminate_when_unsafe=terminate_when_unsafe, margin=margin,
+                     safety_break_weight=safety_break_weight)
 
 
 _STL_OPTIONS = "jaxstl_stl_options"
@@ -556,7 +562,8 @@ _STL_OPTIONS = "jaxstl_stl_options"
 def base_for_stl(base_id: str, semantics="sss", spec=None, safety=None, monitor: str = "host",
                  spec_form: str = "as-written", signals=None,
                  episode_steps: Optional[int] = None, terminate_when_unsafe: bool = False,
-                 margin: float = 0.0, **gym_kwargs) -> gymnasium.Env:
+                 margin: float = 0.0, safety_break_weight: float = 1.0,
+                 **gym_kwargs) -> gymnasium.Env:
     """The entry point of the ``jaxstl/<Env>-v5`` ids (``envs.gym_ids``): the gymnasium env
     ``base_id`` alone, with the STL options kept on it. Their registration applies
     :class:`STLReward` as an *additional wrapper*, which ``gymnasium.make`` puts outside
@@ -565,7 +572,8 @@ def base_for_stl(base_id: str, semantics="sss", spec=None, safety=None, monitor:
     env = gymnasium.make(base_id, max_episode_steps=episode_steps, **gym_kwargs)
     setattr(env, _STL_OPTIONS, dict(
         semantics=semantics, spec=spec, safety=safety, monitor=monitor, spec_form=spec_form,
-        signals=signals, terminate_when_unsafe=terminate_when_unsafe, margin=margin))
+        signals=signals, terminate_when_unsafe=terminate_when_unsafe, margin=margin,
+        safety_break_weight=safety_break_weight))
     return env
 
 
@@ -577,7 +585,8 @@ def stl_reward_outside_time_limit(env: gymnasium.Env) -> STLReward:
 
 def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None,
              vectorization_mode: str = "sync", monitor: str = "host", signals=None,
-             spec_form: str = "as-written", margin: float = 0.0, **kwargs) -> STLVectorReward:
+             spec_form: str = "as-written", margin: float = 0.0,
+             safety_break_weight: float = 1.0, **kwargs) -> STLVectorReward:
     """``gymnasium.make_vec(env_id, num_envs, vectorization_mode)`` with every sub-env in
     :class:`STLSignals` and the vector env in :class:`STLVectorReward`."""
     known = None
@@ -589,7 +598,8 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
     names = tuple(known.signal_doc) if known and signals is None else None
     # checked here, before the sub-envs start (a margin does not change the signals read)
     resolved = resolve_spec(name, semantics, spec, safety, spec_form, bench=known,
-                            signal_names=names, margin=margin)
+                            signal_names=names, margin=margin,
+                            safety_break_weight=safety_break_weight)
     # the sub-envs report what the reward, the safety part and the scored spec read
     scored = resolve_spec(name, "classical", spec, safety, bench=known, signal_names=names)
     reported = tuple(sorted(set(resolved.signals) | set(scored.signals)))
@@ -597,4 +607,5 @@ def make_vec(env_id: str, num_envs: int, semantics="sss", spec=None, safety=None
     vec = gymnasium.make_vec(env_id, num_envs, vectorization_mode=vectorization_mode,
                              wrappers=wrappers, **kwargs)
     return STLVectorReward(vec, spec=spec, semantics=semantics, safety=safety,
-                           monitor=monitor, spec_form=spec_form, margin=margin)
+                           monitor=monitor, spec_form=spec_form, margin=margin,
+                           safety_break_weight=safety_break_weight)

@@ -262,6 +262,24 @@ def always_part(formula: S.Formula) -> Optional[S.Formula]:
     return None
 
 
+def break_weighted_safety(formula: S.Formula, weight: float) -> S.Formula:
+    """``formula`` with its safety part (:func:`always_part`'s: the formula itself if it is
+    an ``always``, else its top-level ``always`` conjuncts) ``jaxstl.break_weighted`` by
+    ``weight``: a break of it counts ``weight`` times its size in the reward, while room to
+    spare pays as before and every sign, so what satisfies the spec, stays. ValueError,
+    naming the formula, where there is no such part to weight."""
+    S.check_break_weight(weight)
+    if isinstance(formula, S.Always):
+        return jaxstl.break_weighted(formula, weight)
+    if isinstance(formula, S.And) and always_part(formula) is not None:
+        return S.And(tuple(jaxstl.break_weighted(c, weight) if isinstance(c, S.Always) else c
+                           for c in formula.children()))
+    raise ValueError(f"a safety break weight needs a safety part in the reward, and the "
+                     f"reward formula {formula} has no top-level always part: weight 1 "
+                     "(the default), or a spec with one (a paper spec: its as-written "
+                     "form, --spec-form as-written)")
+
+
 def check_unsafe_termination(terminate_when_unsafe: bool, safety, spec) -> None:
     """``terminate_when_unsafe`` ends an episode when the safety part is violated: refused,
     naming the spec, when there is none to watch (the Brax and gymnasium forms alike)."""
@@ -282,7 +300,7 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
                  spec_form: str = "as-written", *, bench: Optional[EnvSpec] = None,
                  default_spec=None, default_safety=None,
                  signal_names: Optional[Sequence[str]] = None,
-                 margin: float = 0.0) -> ResolvedSpec:
+                 margin: float = 0.0, safety_break_weight: float = 1.0) -> ResolvedSpec:
     """The one place where an env's reward spec is decided and checked (``envs.make``,
     ``envs.gym.STLReward``, ``envs.gym.make_vec`` and the evaluation all come here).
 
@@ -296,7 +314,10 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
     ``margin`` (a training env's, ``SACConfig.spec_margin``): both formulas
     ``jaxstl.tightened`` by it, in the signals' units and before AGM's normalisation, so
     that the reward, and a termination on the safety part, ask for the spec with that much
-    to spare; a scored env keeps 0, the spec as written."""
+    to spare; a scored env keeps 0, the spec as written. ``safety_break_weight`` (a
+    training env's, ``SACConfig.safety_break_weight``): the reward formula's safety part
+    :func:`break_weighted_safety`, after any margin; the safety formula itself, which SAT
+    and a termination read by its sign alone, is left as it is. A scored env keeps 1."""
     sem = jaxstl.semantics(semantics)
     agm_scales = None         # a default spec under AGM: normalised, once any margin is on
     if spec_form not in SPEC_FORMS:
@@ -323,6 +344,8 @@ def resolve_spec(env: str, semantics="sss", spec=None, safety=None,
         check_spec_margin(margin)
         formula = jaxstl.tightened(formula, margin)
         safety = None if safety is None else jaxstl.tightened(safety, margin)
+    if safety_break_weight != 1:
+        formula = break_weighted_safety(formula, safety_break_weight)
     if agm_scales is not None:
         formula = normalised_for_agm(formula, agm_scales)
     if signal_names is not None:

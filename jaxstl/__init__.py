@@ -15,9 +15,10 @@ from jaxstl.online import Monitor, MonitorState
 from jaxstl.parser import ParseError, parse
 from jaxstl.semantics import (ALL_SEMANTICS, EXTENSIONS, SEMANTICS, VARIANTS, Semantics,
                               semantics)
-from jaxstl.syntax import F, Formula, tightened, to_past
+from jaxstl.syntax import F, Formula, break_weighted, tightened, to_past
 
-__all__ = ["parse", "ParseError", "F", "Formula", "to_past", "tightened", "semantics", "Semantics",
+__all__ = ["parse", "ParseError", "F", "Formula", "to_past", "tightened",
+           "break_weighted", "semantics", "Semantics",
            "SEMANTICS", "VARIANTS", "EXTENSIONS", "ALL_SEMANTICS", "robustness", "Monitor",
            "MonitorState", "HostMonitor"]
 __version__ = "0.1.0"

@@ -541,16 +541,24 @@ def _shifted(pred: "Predicate", margin: float) -> "Predicate":
     return dataclasses.replace(pred, rhs=rhs)
 
 
-# Each node's value is a function of the margin its predicates move by: a negation, and an
-# implication's premise, hand their children the opposite margin, so that every predicate
-# moves the way that lowers the whole formula's robustness.
-_TIGHTEN_RULES = {
-    Predicate: lambda node: lambda m: _shifted(node, m),
-    Not: lambda node, child: lambda m: Not(child(-m)),
-    Implies: lambda node, lhs, rhs: lambda m: Implies(lhs(-m), rhs(m)),
-    Formula: lambda node, *children: lambda m: (
-        node.with_children(tuple(c(m) for c in children)) if children else node),
-}
+def _signed_rules(rewrite_predicate: Callable) -> dict:
+    """A :func:`fold` table whose node values are functions of a signed parameter ``p``
+    (a margin, a break weight) and return the rewritten node: every predicate becomes
+    ``rewrite_predicate(node, p)``, while a negation, and an implication's premise, hand
+    their children ``-p``, since there the formula's robustness is the child's negated. So
+    every predicate is rewritten on the side that the whole formula's robustness reads."""
+    return {
+        Predicate: lambda node: lambda p: rewrite_predicate(node, p),
+        Not: lambda node, child: lambda p: Not(child(-p)),
+        Implies: lambda node, lhs, rhs: lambda p: Implies(lhs(-p), rhs(p)),
+        Formula: lambda node, *children: lambda p: (
+            node.with_children(tuple(c(p) for c in children)) if children else node),
+    }
+
+
+# The margin each predicate moves by: the opposite one under a negation or in a premise, so
+# that every predicate moves the way that lowers the whole formula's robustness.
+_TIGHTEN_RULES = _signed_rules(_shifted)
 
 
 def tightened(phi: FormulaLike, margin: float) -> Formula:
@@ -566,6 +574,58 @@ def tightened(phi: FormulaLike, margin: float) -> Formula:
             or not math.isfinite(margin):
         raise ValueError(f"a margin must be a finite number, got {margin!r}")
     return fold(as_formula(phi), _TIGHTEN_RULES, "tightening")(float(margin))
+
+
+MAX_BREAK_WEIGHT = 1e6
+"""The largest break weight: float32's rounding of ``g`` (below) keeps every sign for
+weights up to about 2^24; 10^6 leaves a factor of 16 to spare."""
+
+
+def check_break_weight(weight) -> None:
+    """Refuse a break weight (:func:`break_weighted`'s) outside (0, ``MAX_BREAK_WEIGHT``],
+    naming it."""
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)) \
+            or not 0 < weight <= MAX_BREAK_WEIGHT:
+        raise ValueError(f"a break weight must be a number in (0, {MAX_BREAK_WEIGHT:g}], "
+                         f"got {weight!r}")
+
+
+def _break_weighted(pred: "Predicate", weight: float) -> "Predicate":
+    """``pred`` as ``g(r) > 0``, with ``r`` its robustness (``lhs - rhs`` for ``>``, ``rhs -
+    lhs`` for ``<``) and ``g(r) = r`` where ``r >= 0`` and ``weight * r`` where ``r < 0``,
+    written with ``abs`` as ``(1 + w)/2 r - (w - 1)/2 |r|`` (in float32 the two terms
+    round to within about ``w`` ulps of ``g``, never across 0 for ``w`` up to
+    ``MAX_BREAK_WEIGHT``). A negative ``weight`` stands for the mirror image under a
+    negation: ``|w| r`` where ``r > 0``, ``r`` where ``r <= 0`` (``(1 + |w|)/2 r + (|w| -
+    1)/2 |r|``). A non-strict comparison stays non-strict."""
+    high = pred.op in (">", ">=")
+    r = BinOp("-", pred.lhs, pred.rhs) if high else BinOp("-", pred.rhs, pred.lhs)
+    w = abs(weight)
+    bend = (1.0 - w) / 2.0 if weight > 0 else (w - 1.0) / 2.0   # the |r| term's coefficient
+    g = BinOp("+" if bend >= 0 else "-", BinOp("*", Const((1.0 + w) / 2.0), r),
+              BinOp("*", Const(abs(bend)), Abs(r)))
+    return Predicate(g, ">=" if pred.op in (">=", "<=") else ">", Const(0.0))
+
+
+# The weight's sign says which side of a predicate is the whole formula's break: under a
+# negation or in a premise, the predicate's room to spare is.
+_BREAK_WEIGHT_RULES = _signed_rules(_break_weighted)
+
+
+def break_weighted(phi: FormulaLike, weight: float) -> Formula:
+    """``phi`` whose breaks count ``weight`` times: every predicate's robustness ``r`` is
+    read as ``weight * r`` where it is negative and as ``r`` where it is not (mirrored under
+    a negation or in an implication's premise). The map is increasing and keeps every
+    sign, so it commutes with ``min``, ``max`` and every window: the classical robustness of
+    the result is exactly ``rho(phi)`` where that is >= 0 and ``weight * rho(phi)`` where it
+    is negative, and a signal satisfies the result just where it satisfies ``phi``. What a
+    trainer's ``safety_break_weight`` does to the reward's safety part (docs/training.md).
+    ``weight`` must lie in (0, ``MAX_BREAK_WEIGHT``]; 1 returns ``phi`` unchanged."""
+    check_break_weight(weight)
+    phi = as_formula(phi)
+    if weight == 1:
+        return phi
+    return fold(phi, _BREAK_WEIGHT_RULES, "break weighting")(float(weight))
 
 
 # --------------------------------------------------------------------------
