@@ -42,6 +42,7 @@ import csv
 import dataclasses
 import os
 import sys
+from typing import Optional
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
@@ -458,13 +459,18 @@ MEASURED = {
 measured"; each file must exist (checked when the report is written)."""
 
 
-def measured_lines(env: str) -> list:
+def measured_lines(env: str, out_dir: Optional[str] = None) -> list:
     """The env's :data:`MEASURED` sentences, each naming its file; SystemExit for a file
-    that is not there (a sentence may not outlive its measurement)."""
+    that is not there (a sentence may not outlive its measurement). A report written into
+    ``out_dir`` leaves out the sentences that cite a file in that directory: those are its
+    own figures (``results/paper-variants/table4.md`` is what its sentence cites)."""
     lines = []
     for sentence, path in MEASURED.get(env, ()):
         if not os.path.isfile(os.path.join(ROOT, path)):
             raise SystemExit(f"table4.MEASURED[{env!r}] cites {path}, which does not exist")
+        if out_dir is not None and os.path.samefile(
+                os.path.dirname(os.path.join(ROOT, path)), out_dir):
+            continue
         lines.append(f"- Measured: {sentence} (`{path}`).")
     return lines + [""] if lines else []
 
@@ -561,7 +567,7 @@ def env_section(configs: list, out_dir: str) -> tuple:
     comparison = paper_comparison(env, last, config.total_steps)
     if comparison:
         lines += comparison + [""]
-    lines += measured_lines(env)
+    lines += measured_lines(env, out_dir)
     if tuning:
         lines += [f"Seed(s) {_seed_list(tuned_here)}, on which the preset was tuned, apart:",
                   ""]

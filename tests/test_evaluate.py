@@ -596,6 +596,13 @@ def test_table4s_measured_sentences_name_committed_files(monkeypatch):
         assert len(lines) == len(entries) + 1 and all(
             line.startswith("- Measured: ") and line.endswith("`).") for line in lines[:-1])
     assert table4.measured_lines("walker2d") == []
+    # a report never cites its own directory's files: the paper-variants table leaves out
+    # the sentence that cites it, and keeps the one citing its softmax/ table
+    own = os.path.join(table4.ROOT, "results", "paper-variants")
+    kept = table4.measured_lines("hopper", own)
+    cited = [line for line in table4.measured_lines("hopper") if line not in kept]
+    assert len(cited) == 1 and "(`results/paper-variants/table4.md`)." in cited[0]
+    assert any("results/paper-variants/softmax/table4.md" in line for line in kept)
     monkeypatch.setitem(table4.MEASURED, "walker2d", (("a claim", "no/such/file.json"),))
     with pytest.raises(SystemExit, match="cites no/such/file.json"):
         table4.measured_lines("walker2d")
