@@ -436,6 +436,16 @@ MEASURED = {
          "100, 0 and 99. Trained as here the bug gives the opposite of the paper's row; "
          "what else made the paper's SoftMax satisfy is not measured",
          "results/paper-variants/softmax/table4.md"),
+        ("Under this preset (gym's termination off), on the same held-out seeds 3-5: "
+         "`paper-agm` satisfied in 300 of 300 episodes beside AGM's 300, going 11.9 m "
+         "[8.49, 14.2] against 18.0 [16.9, 18.8], so the bug costs distance and no "
+         "satisfaction there",
+         "results/paper-variants/termination-off/table4.md"),
+        ("Under this preset on seeds 3-5, the published SoftMax satisfied in 0 of 300 "
+         "episodes, best and last, going 1.7 m [1.41, 2.14], where it satisfied on all of "
+         "the tuning seeds 0-2 above; `paper-softmax` beside it: last 0 of 300, best 198 "
+         "(100, 98 and 0). Why SoftMax stands still on these seeds is not measured",
+         "results/paper-variants/termination-off/softmax/table4.md"),
     ),
     "ant": (
         ("The Ant run of seed 0 (`results/ant-brax-model`) trained on Brax's model, not "
