@@ -19,7 +19,7 @@ import jaxstl
 from agents.config import ConfigError, config_from, describe_training
 from envs.specs import break_weighted_safety, resolve_spec
 from tests.strategies import formulas, traces
-from tests.test_margin import SINKING, _episode, _height, _Sinking
+from tests.test_margin import SINKING, _episode, _height, _Sinking, paired_sinking_steps
 from tests.toy_env import POINT_SAFETY, POINT_SPEC, register_point
 
 register_point()
@@ -182,21 +182,11 @@ def test_the_vector_wrapper_and_the_gym_ids_hand_the_weight_on():
     import gymnasium
 
     import envs                                  # registers the jaxstl/<Env>-v5 ids
-    from envs.gym import make_vec
 
-    if "jaxstl-test/Sinking-v0" not in gymnasium.registry:
-        gymnasium.register("jaxstl-test/Sinking-v0", entry_point=_Sinking)
-    vectors = {w: make_vec("jaxstl-test/Sinking-v0", 2, semantics="classical", spec=SINKING,
-                           signals=_height, safety_break_weight=w) for w in (1.0, 3.0)}
-    for vec in vectors.values():
-        vec.reset(seed=0)
-    for _ in range(7):
-        (_, plain, _, _, plain_info), (_, heavy, _, _, heavy_info) = (
-            vec.step(np.zeros((2, 1), np.float32)) for vec in vectors.values())
+    for (plain, plain_info), (heavy, heavy_info) in paired_sinking_steps(
+            7, safety_break_weight=3.0):
         np.testing.assert_allclose(heavy, np.where(plain >= 0, plain, 3 * plain), atol=1e-6)
         np.testing.assert_array_equal(heavy_info["stl_safety"], plain_info["stl_safety"])
-    for vec in vectors.values():
-        vec.close()
     spec = "always[0,5](z > 0.8)"
     env = gymnasium.make(envs.GYM_IDS["hopper"], spec=spec, semantics="classical",
                          safety_break_weight=2.0)

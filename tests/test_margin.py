@@ -221,22 +221,32 @@ def test_the_gym_termination_watches_the_tightened_safety_part():
     assert len(plain) == 6 and plain[-1][3]["stl_episode"]["sat"] == 0.0
 
 
-def test_the_vector_wrapper_tightens_the_reward_and_reports_the_written_safety():
+def paired_sinking_steps(steps: int, **options):
+    """Two vector envs of :class:`_Sinking` (2 sub-envs each, classical semantics, the
+    spec ``SINKING``): one plain, one with ``options`` (e.g. ``margin=0.25``), reset with
+    seed 0 and stepped ``steps`` times with zero actions. Yields per step ``((reward,
+    info), (reward, info))`` of the plain and the other env; both are closed at the end."""
     from envs.gym import make_vec
 
     if "jaxstl-test/Sinking-v0" not in gymnasium.registry:
         gymnasium.register("jaxstl-test/Sinking-v0", entry_point=_Sinking)
-    vectors = {m: make_vec("jaxstl-test/Sinking-v0", 2, semantics="classical", spec=SINKING,
-                           signals=_height, margin=m) for m in (0.0, 0.25)}
-    for vec in vectors.values():
-        vec.reset(seed=0)
-    for _ in range(4):
-        (_, plain, _, _, plain_info), (_, tight, _, _, tight_info) = (
-            vec.step(np.zeros((2, 1), np.float32)) for vec in vectors.values())
+    vectors = [make_vec("jaxstl-test/Sinking-v0", 2, semantics="classical", spec=SINKING,
+                        signals=_height, **extra) for extra in ({}, options)]
+    try:
+        for vec in vectors:
+            vec.reset(seed=0)
+        for _ in range(steps):
+            yield tuple((reward, info) for _, reward, _, _, info in (
+                vec.step(np.zeros((2, 1), np.float32)) for vec in vectors))
+    finally:
+        for vec in vectors:
+            vec.close()
+
+
+def test_the_vector_wrapper_tightens_the_reward_and_reports_the_written_safety():
+    for (plain, plain_info), (tight, tight_info) in paired_sinking_steps(4, margin=0.25):
         np.testing.assert_allclose(tight, plain - 0.25)
         np.testing.assert_array_equal(tight_info["stl_safety"], plain_info["stl_safety"])
-    for vec in vectors.values():
-        vec.close()
 
 
 @pytest.mark.parametrize("margin", [-0.1, math.nan, True])
